@@ -1,0 +1,147 @@
+"""The built-in robots of the thesis: KUKA LWR IV+ and a two-arm NAO.
+
+Sources: thesis tables 3.1–3.4 and the notes on how to read them. Lengths in metres, angles in radians.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from softprio.robots.chain import SerialChain
+from softprio.robots.robot import Robot
+from softprio.robots.transforms import trans
+
+_PI2 = np.pi / 2
+
+#: KUKA LWR IV+ standard DH rows (d, a, alpha), thesis table 3.1; base Tz(0.11), tool Tz(0.18).
+KUKA_LWR4_DH: tuple[tuple[float, float, float], ...] = (
+    (0.2, 0.0, _PI2),
+    (0.0, 0.0, -_PI2),
+    (0.4, 0.0, -_PI2),
+    (0.0, 0.0, _PI2),
+    (0.39, 0.0, _PI2),
+    (0.0, 0.0, -_PI2),
+    (0.078, 0.0, 0.0),
+)
+
+#: KUKA LWR IV+ joint limits (data sheet): ±170° on joints 1, 3, 5, 7 and ±120° on joints 2, 4, 6.
+KUKA_LWR4_LIMITS = np.deg2rad(
+    [[-170, 170], [-120, 120], [-170, 170], [-120, 120], [-170, 170], [-120, 120], [-170, 170]]
+).astype(float)
+
+
+def kuka_lwr4() -> Robot:
+    """The KUKA LWR IV+ (7 joints) with points ``"ee"`` (flange + 0.18 m tool) and ``"elbow"``.
+
+    The elbow is the frame after joint 3 (thesis table 3.2): it lies on joint 3's axis, so its position
+    Jacobian has rank 2 at every configuration and its third column is zero.
+    At q = 0 the end effector is at [0, 0, 1.358] and the elbow at [0, 0, 0.71].
+    """
+    base = trans(z=0.11)
+    ee = SerialChain.from_dh(KUKA_LWR4_DH, "standard", base=base, tool=trans(z=0.18))
+    elbow = SerialChain.from_dh(KUKA_LWR4_DH[:3], "standard", base=base)
+    return Robot(
+        "kuka_lwr4",
+        {"ee": ee, "elbow": elbow},
+        joint_limits=KUKA_LWR4_LIMITS,
+        joint_names=[f"a{i}" for i in range(1, 8)],
+    )
+
+
+def _nao_arm_table(side: int) -> list[tuple[float, float, float, float]]:
+    """Rows (d, a, alpha, offset) of one NAO arm chain in modified DH; ``side`` +1 left, -1 right.
+
+    Thesis tables 3.3/3.4 with row 4's alpha read as +pi/2 (as printed it is 0, which makes two joint axes
+    coincide); with that reading the zero-position hands land where the thesis says they do.
+    """
+    return [
+        (0.0, 0.0, -_PI2, 0.0),  # torso pitch (bend over), shared
+        (0.1, 0.0, _PI2, 0.0),  # torso yaw (turn), shared
+        (side * 0.098, 0.0, -_PI2, 0.0),  # ShoulderPitch
+        (0.0, 0.0, _PI2, _PI2),  # ShoulderRoll
+        (0.105, side * 0.015, _PI2, 0.0),  # ElbowYaw
+        (0.0, 0.0, -_PI2, 0.0),  # ElbowRoll
+    ]
+
+
+#: Hand tool transform of thesis tables 3.3/3.4 (rotation -90° about z, 0.1137 m along -y of the last frame).
+NAO_HAND_TOOL = np.array([[0.0, 1.0, 0.0, 0.0], [-1.0, 0.0, 0.0, -0.1137], [0.0, 0.0, 1.0, 0.0], [0, 0, 0, 1.0]])
+
+#: Torso limits (a modelling choice, NAO has no torso joints): ±pi/4 rad (±45°) for both the bend and the turn.
+NAO_TORSO_LIMIT = np.pi / 4
+
+NAO_JOINT_NAMES = [
+    "TorsoPitch",
+    "TorsoYaw",
+    "LShoulderPitch",
+    "LShoulderRoll",
+    "LElbowYaw",
+    "LElbowRoll",
+    "RShoulderPitch",
+    "RShoulderRoll",
+    "RElbowYaw",
+    "RElbowRoll",
+]
+
+
+def _nao_limits(torso_limit: float) -> np.ndarray:
+    """Joint limits in :data:`NAO_JOINT_NAMES` order.
+
+    The DH joint variables of the arm joints coincide with NAO's own joint angles (same axes and signs at the
+    zero pose: ShoulderPitch +y, ShoulderRoll +z, ElbowYaw +x, ElbowRoll +z), so NAO's published limits apply
+    unchanged. Note that NAO's ElbowRoll range excludes 0 by 0.03491 rad (2°).
+    """
+    t = float(torso_limit)
+    return np.array(
+        [
+            [-t, t],
+            [-t, t],
+            [-2.08567, 2.08567],
+            [-0.31416, 1.32645],
+            [-2.08567, 2.08567],
+            [-1.54462, -0.03491],
+            [-2.08567, 2.08567],
+            [-1.32645, 0.31416],
+            [-2.08567, 2.08567],
+            [0.03491, 1.54462],
+        ]
+    )
+
+
+def nao_two_arms(torso_limit: float = NAO_TORSO_LIMIT) -> Robot:
+    """A two-arm NAO (10 joints) with points ``"left_hand"`` and ``"right_hand"``.
+
+    Joint order: the two shared torso joints (pitch, yaw), the four left-arm joints (ShoulderPitch,
+    ShoulderRoll, ElbowYaw, ElbowRoll), the four right-arm joints. Each hand is a six-joint modified-DH chain
+    (thesis tables 3.3/3.4, row 4's alpha read as +pi/2) whose first two joints are the shared torso joints.
+    At q = 0 the hands are at [0.2187, ±0.113, 0.1] with identity orientation.
+
+    Args:
+        torso_limit: symmetric limit of both torso joints [rad]. NAO has no torso joints: the thesis adds two
+            to couple the arms. ±pi/4 (45°) is our modelling choice: a human-like bend and turn, inside what NAO's
+            hip joints can produce (HipYawPitch spans about -65°..42°, HipPitch about -88°..28°). It is the
+            smallest round value with which each hand can reach the thesis's target on its own (the right target
+            lies 0.24 m from the right shoulder, beyond the 0.22 m arm, so it needs the torso): measured best
+            single-hand errors 0.06 mm (left) and 0.95 mm (right); with ±0.5 rad the right hand gets no closer
+            than 5.9 mm.
+    """
+    left = SerialChain.from_dh(_nao_arm_table(+1), "modified", tool=NAO_HAND_TOOL, joint_indices=[0, 1, 2, 3, 4, 5])
+    right = SerialChain.from_dh(_nao_arm_table(-1), "modified", tool=NAO_HAND_TOOL, joint_indices=[0, 1, 6, 7, 8, 9])
+    return Robot(
+        "nao_two_arms",
+        {"left_hand": left, "right_hand": right},
+        joint_limits=_nao_limits(torso_limit),
+        joint_names=NAO_JOINT_NAMES,
+    )
+
+
+def nao_start_configuration(robot: Robot) -> np.ndarray:
+    """The NAO's zero pose moved into the joint limits: q = 0 except ElbowRoll at ∓0.03491 rad.
+
+    NAO's elbow-roll range excludes 0, so the thesis's zero position is 2° outside it; we start at the nearest
+    configuration inside the limits. The hands then start within 2 mm of the thesis's start points.
+    """
+    return np.clip(np.zeros(robot.n_joints), robot.joint_limits[:, 0], robot.joint_limits[:, 1])
+
+
+BUILTIN_ROBOTS = {"kuka_lwr4": kuka_lwr4, "nao_two_arms": nao_two_arms}
