@@ -1,0 +1,70 @@
+"""Learning from kinesthetic demonstrations (thesis §2.3.3).
+
+A person guides the robot a few times; from those demonstrations softprio learns
+
+* a smooth reference trajectory by GMM/GMR on (phase, position): :func:`fit_reference` -> :class:`Reference`;
+* a feature point the robot must pass, by k-means: :func:`extract_feature_point` -> :class:`FeaturePoint`, whose
+  acceptance sphere gives the A-level constraint g = min_t ||p(t) - c|| - r <= 0 (:func:`feature_constraint`).
+
+Demonstrations live in a :class:`DemonstrationSet` (from arrays, CSV or NPZ files; planar sets embedded in the
+workspace); :func:`synthesize_demonstrations` is a synthetic teacher for the built-in scenarios;
+:func:`plot_demonstrations` draws all of it in the thesis's colours.
+
+Importing this package does not import scikit-learn, scipy.spatial or matplotlib; they load on first use.
+"""
+
+from softprio.demos.dataset import (
+    DEFAULT_DT,
+    MIN_DEMONSTRATIONS,
+    MIN_SAMPLES,
+    DemonstrationSet,
+    load_demonstrations,
+    save_demonstrations,
+)
+from softprio.demos.features import (
+    DEFAULT_MIN_RADIUS,
+    DEFAULT_N_CLUSTERS,
+    FeaturePoint,
+    extract_feature_point,
+    feature_constraint,
+)
+from softprio.demos.gmr import DEFAULT_MAX_COMPONENTS, GaussianMixtureRegression, Reference, fit_reference
+from softprio.demos.phase import WarpingPath, align_to_reference, dtw_path, phase_grid, phase_of, resample
+from softprio.demos.plotting import plot_demonstrations
+from softprio.demos.teacher import push_bump, synthesize_demonstrations, taught_path
+
+load = load_demonstrations
+"""Alias of :func:`load_demonstrations`: ``softprio.demos.load(path)``."""
+
+save = save_demonstrations
+"""Alias of :func:`save_demonstrations`: ``softprio.demos.save(demos, path)``."""
+
+__all__ = [
+    "DEFAULT_DT",
+    "DEFAULT_MAX_COMPONENTS",
+    "DEFAULT_MIN_RADIUS",
+    "DEFAULT_N_CLUSTERS",
+    "MIN_DEMONSTRATIONS",
+    "MIN_SAMPLES",
+    "DemonstrationSet",
+    "FeaturePoint",
+    "GaussianMixtureRegression",
+    "Reference",
+    "WarpingPath",
+    "align_to_reference",
+    "dtw_path",
+    "extract_feature_point",
+    "feature_constraint",
+    "fit_reference",
+    "load",
+    "load_demonstrations",
+    "phase_grid",
+    "phase_of",
+    "plot_demonstrations",
+    "push_bump",
+    "resample",
+    "save",
+    "save_demonstrations",
+    "synthesize_demonstrations",
+    "taught_path",
+]
