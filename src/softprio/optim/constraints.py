@@ -1,0 +1,111 @@
+"""The constraints seen by the optimiser: the user's g(x) ≤ 0 followed by box bounds as extra constraints.
+
+With m user constraints and ``bounds=(lower, upper)`` (each a scalar or shape (n,), entries may be ±inf), the
+reported constraint layout, used for ``violations`` in the result, has length m + 2n::
+
+    [g_1(x) … g_m(x),  lower_1 − x_1 … lower_n − x_n,  x_1 − upper_1 … x_n − upper_n]
+
+Bounds that are infinite are never active; the optimiser only carries constraint vectors for the finite ones.
+Without bounds the layout is just the m user constraints. A non-finite user value g_j(x) counts as violated
+(its violation is +inf).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from softprio.errors import OptimizationError
+
+__all__ = ["BoxBounds", "as_bounds", "check_constraint_values", "positive_violations"]
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class BoxBounds:
+    """Box bounds lower ≤ x ≤ upper, shape (n,) each, lower ≤ upper, with the indices of the finite entries."""
+
+    lower: FloatArray
+    upper: FloatArray
+    lower_active: NDArray[np.intp]
+    upper_active: NDArray[np.intp]
+
+    @property
+    def n_finite(self) -> int:
+        """Number of finite bounds, i.e. of constraints the optimiser carries for them."""
+        return int(self.lower_active.size + self.upper_active.size)
+
+    def values(self, x: FloatArray) -> FloatArray:
+        """lower − x and x − upper at the finite bounds, concatenated, shape (n_finite,)."""
+        return np.concatenate(
+            (self.lower[self.lower_active] - x[self.lower_active], x[self.upper_active] - self.upper[self.upper_active])
+        )
+
+    def full_values(self, compact: FloatArray) -> FloatArray:
+        """The (2n,) layout [lower − x, x − upper] from :meth:`values`; −inf where a bound is infinite."""
+        n = self.lower.shape[0]
+        full = np.full(2 * n, -np.inf)
+        k = self.lower_active.size
+        full[self.lower_active] = compact[:k]
+        full[n + self.upper_active] = compact[k:]
+        return full
+
+
+def as_bounds(bounds: Any, n: int) -> BoxBounds | None:
+    """Validate ``bounds=(lower, upper)`` (scalars or shape (n,), no NaN, lower ≤ upper) or None."""
+    if bounds is None:
+        return None
+    if not isinstance(bounds, tuple | list) or len(bounds) != 2:
+        raise OptimizationError(f"bounds must be None or a pair (lower, upper), got {type(bounds).__name__}")
+    arrays = []
+    for name, value in zip(("lower", "upper"), bounds, strict=True):
+        arr = np.array(-np.inf if value is None and name == "lower" else np.inf if value is None else value,
+                       dtype=np.float64)
+        if arr.ndim == 0:
+            arr = np.full(n, float(arr))
+        if arr.shape != (n,):
+            raise OptimizationError(f"bounds {name} must be a scalar or have shape ({n},), got shape {arr.shape}")
+        if np.any(np.isnan(arr)):
+            raise OptimizationError(f"bounds {name} must not contain NaN")
+        arrays.append(arr)
+    lower, upper = arrays
+    if np.any(lower == np.inf) or np.any(upper == -np.inf):
+        raise OptimizationError("bounds lower must not be +inf and upper must not be -inf")
+    bad = np.flatnonzero(lower > upper)
+    if bad.size:
+        i = int(bad[0])
+        raise OptimizationError(
+            f"bounds must satisfy lower <= upper, got lower[{i}]={lower[i]} > upper[{i}]={upper[i]}"
+        )
+    return BoxBounds(lower, upper, np.flatnonzero(np.isfinite(lower)), np.flatnonzero(np.isfinite(upper)))
+
+
+def check_constraint_values(value: Any, m: int | None) -> FloatArray:
+    """The user's g(x) as a float array of shape (m,) (``m=None``: any length, first call); else raise."""
+    try:
+        g = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise OptimizationError(f"constraints must return an array of floats, got {value!r}") from None
+    if g.ndim == 0:
+        g = g.reshape(1)
+    if g.ndim != 1 or (m is not None and g.shape[0] != m):
+        expected = f"({m},)" if m is not None else "(m,)"
+        raise OptimizationError(
+            f"constraints must return an array of shape {expected} (the shape of the first call), "
+            f"got shape {g.shape}"
+        )
+    # a non-finite value is violated: make it +inf so that every later test (g > 0) agrees
+    return np.where(np.isfinite(g), g, np.inf)
+
+
+def positive_violations(g: FloatArray) -> FloatArray:
+    """The violation max(g_j, 0) of each constraint (+inf for a non-finite value), same shape as g."""
+    return np.where(np.isnan(g), np.inf, np.maximum(g, 0.0))
+
+
+ConstraintFn = Callable[[FloatArray], ArrayLike]
