@@ -25,6 +25,7 @@ from softprio.demos.features import (
     DEFAULT_MIN_RADIUS,
     DEFAULT_N_CLUSTERS,
     FeaturePoint,
+    agreement_radius,
     extract_feature_point,
     feature_constraint,
 )
@@ -51,6 +52,7 @@ __all__ = [
     "GaussianMixtureRegression",
     "Reference",
     "WarpingPath",
+    "agreement_radius",
     "align_to_reference",
     "dtw_path",
     "extract_feature_point",
