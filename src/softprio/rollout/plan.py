@@ -1,0 +1,232 @@
+"""Turn robot, tasks and controller into flat arrays once; run rollouts from priority parameters many times."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from softprio.control.controllers import Controller, Structure
+from softprio.errors import InputError
+from softprio.priorities import PriorityProfile, check_simplex
+from softprio.robots.robot import Robot
+from softprio.tasks import Task, feedforward_velocity
+
+Array = NDArray[np.float64]
+Implementation = Literal["compiled", "numpy"]
+
+#: Solves per control step at most when joints hit their limits (one plain solve and two re-solves).
+MAX_LIMIT_PASSES = 3
+
+
+@dataclass(frozen=True)
+class RolloutResult:
+    """What a rollout produced.
+
+    Attributes:
+        times: step instants t_k = k·dt, shape (N+1,) [s].
+        q: joint trajectory, shape (N+1, n) [rad].
+        qdot: joint velocities applied at each step, shape (N, n) [rad/s].
+        points: task point positions, shape (n_tasks, N+1, 3) [m].
+        references: task reference positions, shape (n_tasks, N+1, 3) [m].
+        errors: ‖x_d − x‖ per step and task, shape (N+1, n_tasks) [m].
+        alpha: task priorities used at each step, shape (N, n_tasks) (one-hot rows for a strict hierarchy).
+        weights: hierarchy weights used at each step, shape (N, n_h).
+        task_names: one name per task.
+    """
+
+    times: Array
+    q: Array
+    qdot: Array
+    points: Array
+    references: Array
+    errors: Array
+    alpha: Array
+    weights: Array
+    task_names: tuple[str, ...]
+
+    def final_distances(self, targets: Array) -> Array:
+        """Distance of each task point to ``targets`` (n_tasks, 3) at the last step [m]."""
+        return np.linalg.norm(self.points[:, -1] - targets, axis=1)
+
+
+def _check_q0(robot: Robot, q0: ArrayLike) -> Array:
+    q = robot.check_q(q0)
+    lo, hi = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
+    bad = np.flatnonzero((q < lo) | (q > hi))
+    if bad.size:
+        j = int(bad[0])
+        raise InputError(
+            f"q0 is outside the joint limits at joint {j} ({robot.joint_names[j]}): {q[j]:.6g} not in "
+            f"[{lo[j]:.6g}, {hi[j]:.6g}] rad"
+        )
+    return q
+
+
+class RolloutPlan:
+    """A rollout problem compiled to arrays: robot chains, task references, controller structure.
+
+    Args:
+        robot: the robot.
+        tasks: the tasks, in priority-parameter order.
+        controller: :class:`~softprio.control.StrictHierarchy`, :class:`~softprio.control.OTC` or
+            :class:`~softprio.control.SoftWeighted`.
+        q0: start configuration, shape (n,) [rad], inside the joint limits.
+        dt: control period [s], > 0.
+        n_steps: number of control steps N ≥ 1.
+        profile: the priority model (default :class:`PriorityProfile` with ``n_tasks`` tasks and its defaults).
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        tasks: Sequence[Task],
+        controller: Controller,
+        q0: ArrayLike,
+        dt: float,
+        n_steps: int,
+        profile: PriorityProfile | None = None,
+    ) -> None:
+        if not (np.isfinite(dt) and dt > 0):
+            raise InputError(f"dt must be a finite number > 0 [s], got {dt}")
+        if int(n_steps) != n_steps or n_steps < 1:
+            raise InputError(f"n_steps must be an integer >= 1, got {n_steps}")
+        if len(tasks) == 0:
+            raise InputError("a rollout needs at least one task")
+        self.robot = robot
+        self.tasks = tuple(tasks)
+        self.controller = controller
+        self.q0 = _check_q0(robot, q0)
+        self.dt = float(dt)
+        self.n_steps = int(n_steps)
+        n_tasks = len(self.tasks)
+        self.profile = profile if profile is not None else PriorityProfile(n_tasks)
+        if self.profile.n_tasks != n_tasks:
+            raise InputError(f"priority profile is for {self.profile.n_tasks} tasks, the rollout has {n_tasks}")
+        self.times = np.arange(self.n_steps + 1) * self.dt
+        self.horizon = self.n_steps * self.dt
+        self.form = controller.form
+        self.damping = float(controller.damping)
+        self.max_passes = MAX_LIMIT_PASSES
+        self.structure: Structure = controller.structure(n_tasks)
+        self._basis = self.profile.basis(self.times[:-1], self.horizon)
+
+        # Chains: one per distinct point, padded to the longest.
+        points = list(dict.fromkeys(t.point for t in self.tasks))
+        chains = [robot.chain(p) for p in points]
+        max_k = max(c.n_chain_joints for c in chains)
+        self._ch_fixed = np.tile(np.eye(4), (len(chains), max_k + 1, 1, 1))
+        self._ch_off_cos = np.ones((len(chains), max_k))
+        self._ch_off_sin = np.zeros((len(chains), max_k))
+        self._ch_jidx = np.zeros((len(chains), max_k), dtype=np.int64)
+        self._ch_len = np.array([c.n_chain_joints for c in chains], dtype=np.int64)
+        self._ch_last_moves = np.array([c.last_joint_moves_point for c in chains], dtype=np.bool_)
+        for i, c in enumerate(chains):
+            k = c.n_chain_joints
+            self._ch_fixed[i, : k + 1] = c.fixed
+            self._ch_off_cos[i, :k] = np.cos(c.offsets)
+            self._ch_off_sin[i, :k] = np.sin(c.offsets)
+            self._ch_jidx[i, :k] = c.joint_indices
+
+        # Tasks.
+        self.task_names = tuple(t.name for t in self.tasks)
+        if len(set(self.task_names)) != n_tasks:
+            raise InputError(f"task names must be distinct, got {list(self.task_names)}")
+        self._task_chain = np.array([points.index(t.point) for t in self.tasks], dtype=np.int64)
+        starts = [robot.position(t.point, self.q0) for t in self.tasks]
+        self.references = np.stack([t.reference_samples(s, self.n_steps) for t, s in zip(self.tasks, starts, strict=True)])
+        self.feedforward = np.stack([feedforward_velocity(r, self.dt) for r in self.references])
+        self.gains = np.array([t.gain for t in self.tasks], dtype=float)
+        self.tolerances = np.array([t.tolerance for t in self.tasks], dtype=float)
+        self.targets = np.stack([np.asarray(t.target, dtype=float) for t in self.tasks])
+
+    @property
+    def n_params(self) -> int:
+        """Number of priority parameters (0 for a strict hierarchy)."""
+        return self.profile.n_params if self.controller.uses_priorities else 0
+
+    def alpha(self, params: ArrayLike) -> Array:
+        """Task priorities α at the N control steps, shape (N, n_tasks)."""
+        return self.profile.alpha_from_basis(params, self._basis)
+
+    def weights(self, params: ArrayLike | None = None, alpha: ArrayLike | None = None) -> tuple[Array, Array]:
+        """Hierarchy weights (N, n_h) and task priorities (N, n_tasks) from parameters or explicit priorities."""
+        n_tasks = len(self.tasks)
+        if not self.controller.uses_priorities:
+            if params is not None or alpha is not None:
+                raise InputError("a StrictHierarchy has fixed priorities; do not pass params or alpha")
+            w = self.controller.weights(n_tasks, self.times[:-1])  # type: ignore[union-attr]
+            a = np.zeros((self.n_steps, n_tasks))
+            top = self.structure.orders[np.argmax(w, axis=1), 0]
+            a[np.arange(self.n_steps), top] = 1.0
+            return w, a
+        if (params is None) == (alpha is None):
+            raise InputError(f"{type(self.controller).__name__} needs exactly one of params or alpha")
+        a = self.alpha(params) if params is not None else check_simplex(alpha, self.n_steps, n_tasks)
+        return a, a
+
+    def run(
+        self,
+        params: ArrayLike | None = None,
+        alpha: ArrayLike | None = None,
+        implementation: Implementation = "compiled",
+    ) -> RolloutResult:
+        """Simulate the closed loop for N steps.
+
+        Args:
+            params: flat priority parameters, shape (n_tasks × n_rbf,) (OTC and SoftWeighted).
+            alpha: explicit priorities instead, shape (N, n_tasks), rows on the simplex.
+            implementation: ``"compiled"`` (numba kernel) or ``"numpy"`` (the reference).
+        """
+        w, a = self.weights(params, alpha)
+        if implementation == "compiled":
+            q, qdot, x, err = self._run_compiled(w)
+        elif implementation == "numpy":
+            from softprio.rollout.reference import rollout_reference
+
+            q, qdot, x, err = rollout_reference(self, w)
+        else:
+            raise InputError(f"unknown implementation {implementation!r}; expected 'compiled' or 'numpy'")
+        return RolloutResult(self.times, q, qdot, x, self.references, err, a, w, self.task_names)
+
+    def _run_compiled(self, weights: Array) -> tuple[Array, Array, Array, Array]:
+        from softprio.rollout.kernel import rollout_kernel
+
+        n, n_tasks, n_steps = self.robot.n_joints, len(self.tasks), self.n_steps
+        out_q = np.empty((n_steps + 1, n))
+        out_qdot = np.empty((n_steps, n))
+        out_x = np.empty((n_tasks, n_steps + 1, 3))
+        out_err = np.empty((n_steps + 1, n_tasks))
+        rollout_kernel(
+            self.q0, self.dt, n_steps, self.robot.joint_limits[:, 0].copy(), self.robot.joint_limits[:, 1].copy(),
+            self._ch_fixed, self._ch_off_cos, self._ch_off_sin, self._ch_jidx, self._ch_len, self._ch_last_moves,
+            self._task_chain, self.references, self.feedforward, self.gains, self.tolerances, self.targets,
+            self.structure.orders, self.structure.depths, np.ascontiguousarray(weights), self.form == "exact",
+            self.damping, self.max_passes, out_q, out_qdot, out_x, out_err,
+        )  # fmt: skip
+        return out_q, out_qdot, out_x, out_err
+
+    def errors_only(self, params: ArrayLike) -> Array:
+        """Per-step task errors (N+1, n_tasks) from the compiled kernel: the learner's hot path."""
+        w, _ = self.weights(params)
+        return self._run_compiled(w)[3]
+
+
+def rollout(
+    robot: Robot,
+    tasks: Sequence[Task],
+    controller: Controller,
+    q0: ArrayLike,
+    dt: float,
+    n_steps: int,
+    params: ArrayLike | None = None,
+    alpha: ArrayLike | None = None,
+    profile: PriorityProfile | None = None,
+    implementation: Implementation = "compiled",
+) -> RolloutResult:
+    """One rollout: :class:`RolloutPlan` then :meth:`RolloutPlan.run`. For many rollouts keep the plan."""
+    plan = RolloutPlan(robot, tasks, controller, q0, dt, n_steps, profile)
+    return plan.run(params=params, alpha=alpha, implementation=implementation)
