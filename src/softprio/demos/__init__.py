@@ -30,7 +30,15 @@ from softprio.demos.features import (
     feature_constraint,
 )
 from softprio.demos.gmr import DEFAULT_MAX_COMPONENTS, GaussianMixtureRegression, Reference, fit_reference
-from softprio.demos.phase import WarpingPath, align_to_reference, dtw_path, phase_grid, phase_of, resample
+from softprio.demos.phase import (
+    WarpingPath,
+    align_to_reference,
+    dtw_path,
+    path_at_phase,
+    phase_grid,
+    phase_of,
+    resample,
+)
 from softprio.demos.plotting import plot_demonstrations
 from softprio.demos.teacher import push_bump, synthesize_demonstrations, taught_path
 
@@ -60,6 +68,7 @@ __all__ = [
     "fit_reference",
     "load",
     "load_demonstrations",
+    "path_at_phase",
     "phase_grid",
     "phase_of",
     "plot_demonstrations",

@@ -343,13 +343,13 @@ def _validate_demo(demo: _RawDemo, where: str) -> tuple[FloatArray, FloatArray]:
     bad_t = ~np.isfinite(t)
     if bad_t.any():
         k = int(np.argmax(bad_t))
-        raise DemonstrationError(f"{where}: non-finite time {t[k]} at {_sample_label(demo, k)}")
+        raise DemonstrationError(f"{where}: non-finite time {float(t[k])} at {_sample_label(demo, k)}")
     steps = np.diff(t)
     if not (steps > 0).all():
         k = int(np.argmax(~(steps > 0))) + 1
         raise DemonstrationError(
-            f"{where}: times must be strictly increasing, but t={t[k]!r} at {_sample_label(demo, k)} "
-            f"follows t={t[k - 1]!r}"
+            f"{where}: times must be strictly increasing, but t={float(t[k])!r} at {_sample_label(demo, k)} "
+            f"follows t={float(t[k - 1])!r}"
         )
     return p, t
 
