@@ -173,6 +173,7 @@ class CMAES11:
         sigma = float(np.max(self.sigma0))
         f_parent = _as_value(f0)
         self._a0_norm_sq = float(np.sum((self.sigma0 / sigma) ** 2))
+        self._sigma0_sq = self.sigma0**2
         self.state = CMAES11State(
             x=x.copy(),
             f=f_parent,
@@ -334,17 +335,19 @@ class CMAES11:
         """
         st, p = self.state, self.params
         reasons: dict[str, float] = {}
-        if st.numerical_failure or not (math.isfinite(st.sigma) and np.all(np.isfinite(st.A))):
+        row_sq = np.einsum("ij,ij->i", st.A, st.A)  # ‖A[i, :]‖², shape (n,)
+        a_sq = float(row_sq.sum())
+        if st.numerical_failure or not (math.isfinite(st.sigma) and math.isfinite(a_sq)):
             reasons["numerical"] = st.sigma
             return reasons
-        condition = math.sqrt(float(np.einsum("ij,ij->", st.A, st.A) * np.einsum("ij,ij->", st.A_inv, st.A_inv)))
+        condition = math.sqrt(a_sq * float(np.einsum("ij,ij->", st.A_inv, st.A_inv)))
         if condition > p.tol_condition:
             reasons["tol_condition"] = condition
-        ratio = self.stds / self.sigma0
-        if float(np.max(ratio)) < p.tol_sigma:
-            reasons["tol_sigma"] = float(np.max(ratio))
-        if float(np.max(ratio)) > p.tol_sigma_up:
-            reasons["tol_sigma_up"] = float(np.max(ratio))
+        ratio = st.sigma * math.sqrt(float(np.max(row_sq / self._sigma0_sq)))  # largest std / sigma0
+        if ratio < p.tol_sigma:
+            reasons["tol_sigma"] = ratio
+        if ratio > p.tol_sigma_up:
+            reasons["tol_sigma_up"] = ratio
         if st.tells_since_improvement >= p.stagnation_evals:
             reasons["stagnation"] = float(st.tells_since_improvement)
         if st.infeasible_streak >= p.max_infeasible_streak:
