@@ -132,7 +132,7 @@ def test_active_update_never_makes_A_singular(n: int, z_scale: float, c_minus: f
     es.state.ancestors.extend([-4.0, -3.0, -2.0, -1.0])  # five accepted parents, the oldest at -4
     es.ask()
     z = rng.standard_normal(n)
-    z = z / max(np.linalg.norm(z), 1e-300) * z_scale if z_scale > 0 else z
+    z = z / max(float(np.linalg.norm(z)), 1e-300) * z_scale if z_scale > 0 else z
     es.state.pending = {"z": z, "Az": A @ z, "y": es.state.x + A @ z}
     assert es.tell(None, 1.0) == "failure"  # worse than the parent (f=0) and the fifth ancestor (-4)
     eig = np.linalg.eigvalsh(es.state.A @ es.state.A.T)
