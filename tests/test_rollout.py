@@ -17,8 +17,10 @@ from softprio.tasks import TOLERANCE_BAND, ReachingTask, TrackingTask, min_jerk
 KUKA = kuka_lwr4()
 NAO = nao_two_arms()
 Q0_KUKA = np.deg2rad([0, 30, 0, -60, 0, 45, 0])
-# The KUKA with limits 0.3 rad either side of Q0_KUKA, so that limits bind within a short rollout.
-KUKA_TIGHT = Robot("kuka_tight", KUKA.points, joint_limits=np.c_[Q0_KUKA - 0.3, Q0_KUKA + 0.3])
+# The KUKA with joints 1 and 4 limited to ±0.05 rad about Q0_KUKA, so that limits bind within a short rollout.
+_TIGHT = KUKA.joint_limits.copy()
+_TIGHT[[0, 3]] = np.c_[Q0_KUKA[[0, 3]] - 0.05, Q0_KUKA[[0, 3]] + 0.05]
+KUKA_TIGHT = Robot("kuka_tight", KUKA.points, joint_limits=_TIGHT)
 N = 120
 DT = 0.01
 
@@ -69,10 +71,33 @@ def test_compiled_kernel_equals_numpy_reference(controller, robot_name: str) -> 
             np.testing.assert_allclose(getattr(fast, name), getattr(slow, name), rtol=0, atol=1e-9, err_msg=name)
 
 
+@pytest.mark.parametrize("controller", CONTROLLERS, ids=lambda c: f"{type(c).__name__}-{c.form}")
+def test_compiled_kernel_equals_numpy_reference_for_three_tasks(controller) -> None:
+    from softprio.robots.builtin import KUKA_LWR4_DH, KUKA_LWR4_LIMITS
+    from softprio.robots.transforms import trans
+
+    robot = Robot.from_dh(KUKA_LWR4_DH, base=trans(z=0.11), tool=trans(z=0.18), joint_limits=KUKA_LWR4_LIMITS,
+                          extra_points={"elbow": 3, "wrist": 5})
+    tau = np.linspace(0, 1, N + 1)[:, None]
+    wrist0 = robot.position("wrist", Q0_KUKA)
+    tasks = [*kuka_tasks(), TrackingTask("wrist", wrist0 + np.array([0.0, -0.05, 0.05]) * tau),
+             TrackingTask("ee", np.tile(robot.position("ee", Q0_KUKA), (N + 1, 1)), name="ee_hold")]
+    ctl = controller
+    if isinstance(controller, StrictHierarchy) and controller.order is not None:
+        ctl = StrictHierarchy(order=(1, 0, 3, 2), form=controller.form)
+    elif isinstance(controller, StrictHierarchy) and controller.switches:
+        ctl = StrictHierarchy(switches=((0.5, (2, 1, 0, 3)),))
+    plan = RolloutPlan(robot, tasks, ctl, Q0_KUKA, DT, N)
+    p = params_for(plan, 5)
+    fast, slow = plan.run(p), plan.run(p, implementation="numpy")
+    np.testing.assert_allclose(fast.q, slow.q, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(fast.errors, slow.errors, rtol=0, atol=1e-9)
+
+
 def test_kernel_equals_reference_when_joint_limits_bind() -> None:
-    # Far-away references drive several KUKA joints into their limits, exercising the re-solve passes.
-    tasks = kuka_tasks(ee_shift=(-0.5, 0.5, -0.5), elbow_shift=(0.2, -0.2, -0.2))
-    for controller in (OTC(), OTC("thesis"), StrictHierarchy()):
+    # Joints 1 and 4 of KUKA_TIGHT hit their limits, exercising the re-solve passes.
+    tasks = kuka_tasks()
+    for controller in CONTROLLERS:
         plan = RolloutPlan(KUKA_TIGHT, tasks, controller, Q0_KUKA, DT, N)
         p = params_for(plan, 4)
         fast, slow = plan.run(p), plan.run(p, implementation="numpy")
@@ -84,7 +109,7 @@ def test_kernel_equals_reference_when_joint_limits_bind() -> None:
 
 def test_single_task_tracks_reachable_reference_with_shrinking_error() -> None:
     ee0 = KUKA.position("ee", Q0_KUKA)
-    ref = min_jerk(ee0 + [0.02, -0.02, 0.01], ee0 + [0.15, 0.1, -0.1], N)
+    ref = min_jerk([*ee0, 0.02, -0.02, 0.01], [*ee0, 0.15, 0.1, -0.1], N)
     res = rollout(KUKA, [TrackingTask("ee", ref)], StrictHierarchy(), Q0_KUKA, DT, N)
     err = res.errors[:, 0]
     assert err[0] > 0.02
@@ -117,11 +142,16 @@ def test_top_task_is_unaffected_by_lower_tasks(form: str) -> None:
         alone = hierarchy_velocity(jacs, vels, np.array([0, 1]), 1, form, damping)
         sigma_min = np.linalg.svd(jacs[0], compute_uv=False)[-1]
         np.testing.assert_allclose(jacs[0] @ both, jacs[0] @ alone, atol=10 * damping**2 / sigma_min**2)
-    # Along a whole rollout: the top task's point moves exactly as if it were alone.
+    # Along a rollout, at every visited configuration, the top task's commanded velocity is the one it would
+    # get alone.
     tasks = kuka_tasks()
-    both_r = rollout(KUKA, tasks, StrictHierarchy(form=form, damping=1e-4), Q0_KUKA, DT, N)
-    alone_r = rollout(KUKA, tasks[:1], StrictHierarchy(form=form, damping=1e-4), Q0_KUKA, DT, N)
-    np.testing.assert_allclose(both_r.points[0], alone_r.points[0], atol=1e-7)
+    res = rollout(KUKA, tasks, StrictHierarchy(form=form), Q0_KUKA, DT, N)
+    for k in range(0, N, 10):
+        q = res.q[k]
+        jac = KUKA.jacobian("ee", q)
+        v = res.references[0, k + 1] - res.references[0, k]
+        v = v / DT + tasks[0].gain * (res.references[0, k] - res.points[0, k])
+        np.testing.assert_allclose(jac @ res.qdot[k], jac @ damped_pinv(jac, 0.01) @ v, atol=1e-9)
 
 
 def test_exact_form_tracks_a_compatible_lower_task_the_thesis_form_does_not() -> None:
@@ -131,7 +161,7 @@ def test_exact_form_tracks_a_compatible_lower_task_the_thesis_form_does_not() ->
     exact = rollout(KUKA, tasks, StrictHierarchy(form="exact"), Q0_KUKA, DT, N)
     thesis = rollout(KUKA, tasks, StrictHierarchy(form="thesis"), Q0_KUKA, DT, N)
     assert exact.errors[:, 1].sum() < 0.5 * thesis.errors[:, 1].sum()
-    np.testing.assert_allclose(exact.errors[:, 0].sum(), thesis.errors[:, 0].sum(), rtol=1e-3)
+    assert max(exact.errors[:, 0].max(), thesis.errors[:, 0].max()) < 1e-4
 
 
 def test_damped_inverse_handles_rank_deficiency() -> None:
@@ -154,13 +184,16 @@ def test_rollout_through_singular_configuration_stays_finite() -> None:
 
 @pytest.mark.parametrize("controller", CONTROLLERS, ids=lambda c: f"{type(c).__name__}-{c.form}")
 def test_joint_limits_hold_along_every_rollout(controller) -> None:
-    # Far-away targets drive several joints into their limits.
-    tasks = kuka_tasks(ee_shift=(-0.5, 0.5, -0.5), elbow_shift=(0.2, -0.2, -0.2))
+    # Joints 1 and 4 of KUKA_TIGHT hit their limits; far-away references push the full KUKA into its own.
+    tasks = kuka_tasks()
     plan = RolloutPlan(KUKA_TIGHT, tasks, controller, Q0_KUKA, DT, N)
     res = plan.run(params_for(plan, 1))
     lo, hi = KUKA_TIGHT.joint_limits[:, 0], KUKA_TIGHT.joint_limits[:, 1]
     assert np.all(res.q >= lo) and np.all(res.q <= hi)
     assert np.any(np.minimum(res.q - lo, hi - res.q) < 0.01), "the test should reach a limit"
+    far = RolloutPlan(KUKA, kuka_tasks(ee_shift=(-1.5, 1.0, -1.0)), controller, Q0_KUKA, DT, N)
+    res = far.run(params_for(far, 1))
+    assert np.all(res.q >= KUKA.joint_limits[:, 0]) and np.all(res.q <= KUKA.joint_limits[:, 1])
     nao = RolloutPlan(NAO, nao_tasks(), controller, nao_start_configuration(NAO), DT, N).run(
         params_for(RolloutPlan(NAO, nao_tasks(), controller, nao_start_configuration(NAO), DT, N), 1)
     )
@@ -178,10 +211,24 @@ def test_reaching_with_tolerance_stops_inside_the_sphere() -> None:
     assert d_no[0] < 0.005 and d[1] < d_no[1], "the tolerance frees null space for the other hand"
 
 
-def test_kernel_band_matches_tasks_module() -> None:
+def test_kernel_constants_match_the_reference() -> None:
+    from softprio.control.solve import RANK_ABS_TOL, RANK_TOL
     from softprio.rollout import kernel
 
     assert kernel._BAND == TOLERANCE_BAND
+    assert kernel._RANK_TOL == RANK_TOL
+    assert kernel._RANK_ABS_TOL == RANK_ABS_TOL
+
+
+def test_truncated_pinv_is_exact_for_rank_deficient_jacobians() -> None:
+    from softprio.control.solve import truncated_pinv
+
+    rng = np.random.default_rng(11)
+    for q in rng.uniform(KUKA.joint_limits[:, 0], KUKA.joint_limits[:, 1], size=(10, 7)):
+        jac = KUKA.jacobian("elbow", q)
+        np.testing.assert_allclose(truncated_pinv(jac), np.linalg.pinv(jac, rcond=1e-6), atol=1e-10)
+        null = np.eye(7) - truncated_pinv(jac) @ jac
+        np.testing.assert_allclose(jac @ null, 0.0, atol=1e-12)
 
 
 def test_seeded_runs_repeat_bit_for_bit() -> None:
@@ -197,7 +244,7 @@ def test_seeded_runs_repeat_bit_for_bit() -> None:
 def test_switching_schedule_swaps_the_stack() -> None:
     ctl = StrictHierarchy(order=(0, 1), switches=((0.6, (1, 0)),))
     res = rollout(KUKA, kuka_tasks(), ctl, Q0_KUKA, DT, N)
-    switch = int(round(0.6 / DT))
+    switch = round(0.6 / DT)
     assert np.all(res.alpha[:switch, 0] == 1) and np.all(res.alpha[switch:, 1] == 1)
     before = rollout(KUKA, kuka_tasks(), StrictHierarchy(order=(0, 1)), Q0_KUKA, DT, N)
     np.testing.assert_array_equal(res.q[: switch + 1], before.q[: switch + 1])

@@ -3,12 +3,16 @@
 Every controller here is a weighted sum of *hierarchies*. A hierarchy is an ordered stack of tasks
 ``(o_1, …, o_d)``; its joint velocity h is built level by level, each task acting in the null space of those above.
 With J_k the task Jacobians (3×n), v_k their desired velocities (3,), X# the damped pseudo-inverse
-Xᵀ(XXᵀ + λ²I)⁻¹ and N_0 = I:
+Xᵀ(XXᵀ + λ²I)⁻¹, X⁺ the (rank-truncated, SVD) pseudo-inverse and N_0 = I:
 
 - ``form="exact"`` (task-priority, Nakamura/Siciliano–Slotine):
-  h ← h + (J_k N_{k−1})# (v_k − J_k h),   N_k = N_{k−1} − (J_k N_{k−1})# (J_k N_{k−1})
+  h ← h + (J_k N_{k−1})# (v_k − J_k h),   N_k = N_{k−1} − (J_k N_{k−1})⁺ (J_k N_{k−1})
 - ``form="thesis"`` (plain projection, thesis eq. 2.11b): h ← h + N_{k−1} J_k# v_k, same N_k.
-  For two tasks: h_1 = J_1# v_1 + (I − J_1# J_1) J_2# v_2.
+  For two tasks: h_1 = J_1# v_1 + (I − J_1⁺ J_1) J_2# v_2.
+
+Damping keeps every velocity bounded near singularities; the projectors are built from the exact pseudo-inverse
+so that they are true projectors at any rank (the KUKA elbow's Jacobian has rank 2), and a lower task never
+disturbs a higher one (see :mod:`softprio.control.solve`).
 
 The three controllers:
 

@@ -1,4 +1,18 @@
-"""Readable numpy versions of the controller maths (the specification the compiled kernel is tested against)."""
+"""Readable numpy versions of the controller maths (the specification the compiled kernel is tested against).
+
+Two inverses of a task Jacobian X (m×n, here m = 3) are used, both from the Gram matrix M = X Xᵀ = U diag(μ) Uᵀ:
+
+- the **damped** inverse X# = Xᵀ (M + λ² I)⁻¹ = Xᵀ U diag(1/(μ + λ²)) Uᵀ turns desired velocities into joint
+  velocities; its norm never exceeds 1/(2λ), so a singular configuration never produces inf or NaN;
+- the **truncated** (SVD) pseudo-inverse X⁺ = Xᵀ U diag(1/μ_i if μ_i > max(RANK_TOL · max μ, RANK_ABS_TOL), else 0) Uᵀ
+  builds the
+  null-space projectors N = I − X⁺X. These are exact projectors whatever the rank (the KUKA elbow's Jacobian has
+  rank 2 everywhere), so a lower task never disturbs a higher one, damping or not.
+
+Each task enters a hierarchy with an activation a ∈ [0, 1] (1 unless it has a tolerance, see
+:mod:`softprio.tasks`): its velocity contribution and its projector are scaled by a, so a task fades out
+continuously and, at a = 0, leaves its whole null space to the tasks below.
+"""
 
 from __future__ import annotations
 
@@ -7,21 +21,44 @@ from numpy.typing import NDArray
 
 Array = NDArray[np.float64]
 
+#: Relative rank tolerance on μ = σ²: singular values below 1e-6 of the largest count as zero in projectors.
+RANK_TOL = 1e-12
+#: Absolute rank tolerance on μ [m²/rad²]: singular values below 1e-9 m/rad are rounding noise (a task that is
+#: exactly dependent on the ones above, such as a repeated task, projects to a Jacobian of rounding errors).
+RANK_ABS_TOL = 1e-18
+
 
 def damped_pinv(jac: Array, damping: float) -> Array:
-    """Damped pseudo-inverse J# = Jᵀ (J Jᵀ + λ² I)⁻¹ of a (m, n) matrix, shape (n, m).
-
-    It tends to the Moore–Penrose inverse as λ → 0 for any rank (rank-deficient J included, such as the KUKA
-    elbow's), and its norm never exceeds 1/(2λ), so no singular configuration produces inf or NaN.
-    """
+    """Damped pseudo-inverse J# = Jᵀ (J Jᵀ + λ² I)⁻¹ of a (m, n) matrix, shape (n, m)."""
     m = jac.shape[0]
     return jac.T @ np.linalg.inv(jac @ jac.T + damping**2 * np.eye(m))
 
 
+def truncated_pinv(jac: Array) -> Array:
+    """Moore–Penrose pseudo-inverse with negligible singular values dropped (see the module docstring), (n, m)."""
+    mu, u = np.linalg.eigh(jac @ jac.T)
+    top = mu.max(initial=0.0)
+    keep = mu > max(RANK_TOL * top, RANK_ABS_TOL)
+    inv_mu = np.where(keep, 1.0 / np.where(keep, mu, 1.0), 0.0)
+    return jac.T @ (u * inv_mu) @ u.T
+
+
 def hierarchy_velocity(
-    jacobians: Array, velocities: Array, order: NDArray[np.int64], depth: int, form: str, damping: float
+    jacobians: Array,
+    velocities: Array,
+    order: NDArray[np.int64],
+    depth: int,
+    form: str,
+    damping: float,
+    activations: Array | None = None,
 ) -> Array:
     """Joint velocity of one task stack, shape (n,).
+
+    With N_0 = I, for each level k (task J_k, v_k, activation a_k), Ĵ_k = J_k N_{k−1}:
+
+    - exact form:  h ← h + a_k Ĵ_k# (v_k − J_k h)
+    - thesis form: h ← h + a_k N_{k−1} J_k# v_k
+    - both:        N_k = N_{k−1} − a_k Ĵ_k⁺ Ĵ_k
 
     Args:
         jacobians: task Jacobians, shape (n_tasks, 3, n) [m/rad].
@@ -29,19 +66,21 @@ def hierarchy_velocity(
         order: task indices, top first; the first ``depth`` are used.
         form: ``"exact"`` or ``"thesis"`` (see :mod:`softprio.control.controllers`).
         damping: λ [m/rad].
+        activations: task activations, shape (n_tasks,) (default all 1).
     """
     n = jacobians.shape[2]
+    act = np.ones(jacobians.shape[0]) if activations is None else activations
     qdot = np.zeros(n)
     null = np.eye(n)
     for level in range(depth):
-        jac, v = jacobians[order[level]], velocities[order[level]]
+        t = order[level]
+        jac, v, a = jacobians[t], velocities[t], act[t]
         jac_proj = jac @ null
-        jac_proj_pinv = damped_pinv(jac_proj, damping)
         if form == "exact":
-            qdot = qdot + jac_proj_pinv @ (v - jac @ qdot)
+            qdot = qdot + a * damped_pinv(jac_proj, damping) @ (v - jac @ qdot)
         else:
-            qdot = qdot + null @ damped_pinv(jac, damping) @ v
-        null = null - jac_proj_pinv @ jac_proj
+            qdot = qdot + a * null @ damped_pinv(jac, damping) @ v
+        null = null - a * truncated_pinv(jac_proj) @ jac_proj
     return qdot
 
 
@@ -53,10 +92,13 @@ def controller_velocity(
     weights: Array,
     form: str,
     damping: float,
+    activations: Array | None = None,
 ) -> Array:
     """q̇ = Σ_h w_h · hierarchy_h for one control step; ``weights`` shape (n_h,)."""
     qdot = np.zeros(jacobians.shape[2])
     for h in range(depths.shape[0]):
         if weights[h] != 0.0:
-            qdot += weights[h] * hierarchy_velocity(jacobians, velocities, orders[h], int(depths[h]), form, damping)
+            qdot += weights[h] * hierarchy_velocity(
+                jacobians, velocities, orders[h], int(depths[h]), form, damping, activations
+            )
     return qdot

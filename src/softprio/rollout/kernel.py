@@ -13,6 +13,8 @@ import numpy as np
 from numba import njit
 
 _BAND = 0.2  # keep equal to softprio.tasks.TOLERANCE_BAND (a test checks it)
+_RANK_TOL = 1e-12  # keep equal to softprio.control.solve.RANK_TOL (a test checks it)
+_RANK_ABS_TOL = 1e-18  # keep equal to softprio.control.solve.RANK_ABS_TOL
 
 
 @njit(cache=True, fastmath=False, nogil=True)
@@ -114,33 +116,146 @@ def _damped_pinv3(a, lam2, n, out):
 
 
 @njit(cache=True, nogil=True)
-def _hierarchy(jacs, vels, pinvs, order, depth, exact, lam2, n, h, null, jp, jpinv, m3, res):
+def _truncated_pinv3(a, n, out, m, vec):
+    """out (n, 3) = truncated pseudo-inverse of a (3, n); ``m`` and ``vec`` are (3, 3) work buffers.
+
+    Gram matrix M = a aᵀ. When M is well conditioned (det M > 1e-6 (tr M / 3)³) its adjugate inverse is exact to
+    rounding; otherwise M is diagonalised by cyclic Jacobi rotations and eigenvalues μ ≤ RANK_TOL · max μ are
+    dropped, as in softprio.control.solve.truncated_pinv.
+    """
+    m00 = 0.0
+    m01 = 0.0
+    m02 = 0.0
+    m11 = 0.0
+    m12 = 0.0
+    m22 = 0.0
+    for c in range(n):
+        x0 = a[0, c]
+        x1 = a[1, c]
+        x2 = a[2, c]
+        m00 += x0 * x0
+        m01 += x0 * x1
+        m02 += x0 * x2
+        m11 += x1 * x1
+        m12 += x1 * x2
+        m22 += x2 * x2
+    c00 = m11 * m22 - m12 * m12
+    c01 = m02 * m12 - m01 * m22
+    c02 = m01 * m12 - m02 * m11
+    det = m00 * c00 + m01 * c01 + m02 * c02
+    tr3 = (m00 + m11 + m22) / 3.0
+    if tr3 > 1e-12 and det > 1e-6 * tr3 * tr3 * tr3:
+        inv_det = 1.0 / det
+        w00 = c00 * inv_det
+        w01 = c01 * inv_det
+        w02 = c02 * inv_det
+        w11 = (m00 * m22 - m02 * m02) * inv_det
+        w12 = (m01 * m02 - m00 * m12) * inv_det
+        w22 = (m00 * m11 - m01 * m01) * inv_det
+    else:
+        m[0, 0] = m00
+        m[0, 1] = m01
+        m[0, 2] = m02
+        m[1, 0] = m01
+        m[1, 1] = m11
+        m[1, 2] = m12
+        m[2, 0] = m02
+        m[2, 1] = m12
+        m[2, 2] = m22
+        for r in range(3):
+            for c in range(3):
+                vec[r, c] = 1.0 if r == c else 0.0
+        for _sweep in range(12):
+            off = abs(m[0, 1]) + abs(m[0, 2]) + abs(m[1, 2])
+            if off <= 1e-17 * (abs(m[0, 0]) + abs(m[1, 1]) + abs(m[2, 2])) or off == 0.0:
+                break
+            for p, q in ((0, 1), (0, 2), (1, 2)):
+                apq = m[p, q]
+                if apq == 0.0:
+                    continue
+                theta = (m[q, q] - m[p, p]) / (2.0 * apq)
+                t = 1.0 / (abs(theta) + np.sqrt(theta * theta + 1.0))
+                if theta < 0.0:
+                    t = -t
+                cs = 1.0 / np.sqrt(t * t + 1.0)
+                sn = t * cs
+                for k in range(3):  # M <- M G (columns p, q)
+                    mkp = m[k, p]
+                    mkq = m[k, q]
+                    m[k, p] = cs * mkp - sn * mkq
+                    m[k, q] = sn * mkp + cs * mkq
+                for k in range(3):  # M <- Gᵀ M (rows p, q)
+                    mpk = m[p, k]
+                    mqk = m[q, k]
+                    m[p, k] = cs * mpk - sn * mqk
+                    m[q, k] = sn * mpk + cs * mqk
+                m[p, q] = 0.0
+                m[q, p] = 0.0
+                for k in range(3):
+                    vkp = vec[k, p]
+                    vkq = vec[k, q]
+                    vec[k, p] = cs * vkp - sn * vkq
+                    vec[k, q] = sn * vkp + cs * vkq
+        keep = max(_RANK_TOL * max(m[0, 0], m[1, 1], m[2, 2]), _RANK_ABS_TOL)
+        w00 = 0.0
+        w01 = 0.0
+        w02 = 0.0
+        w11 = 0.0
+        w12 = 0.0
+        w22 = 0.0
+        for i in range(3):
+            mu = m[i, i]
+            if mu > keep:
+                inv_mu = 1.0 / mu
+                u0 = vec[0, i]
+                u1 = vec[1, i]
+                u2 = vec[2, i]
+                w00 += u0 * u0 * inv_mu
+                w01 += u0 * u1 * inv_mu
+                w02 += u0 * u2 * inv_mu
+                w11 += u1 * u1 * inv_mu
+                w12 += u1 * u2 * inv_mu
+                w22 += u2 * u2 * inv_mu
+    for c in range(n):
+        x0 = a[0, c]
+        x1 = a[1, c]
+        x2 = a[2, c]
+        out[c, 0] = x0 * w00 + x1 * w01 + x2 * w02
+        out[c, 1] = x0 * w01 + x1 * w11 + x2 * w12
+        out[c, 2] = x0 * w02 + x1 * w12 + x2 * w22
+
+
+@njit(cache=True, nogil=True)
+def _hierarchy(jacs, vels, acts, pinvs, tpinvs, order, depth, exact, lam2, n, h, null, jp, jpinv, m3, vec3):
     """Joint velocity h (n,) of one stack; see softprio.control.solve.hierarchy_velocity.
 
-    ``pinvs`` (n_tasks, n, 3) holds every task's own damped inverse J_i#, computed once per step. The projector
-    N_1 = I − J_1# J_1 of the top task is never formed: level 1 uses J N_1 = J − (J J_1#) J_1, and the explicit
-    n×n projector is built only for stacks deeper than two.
+    ``pinvs`` and ``tpinvs`` (n_tasks, n, 3) hold every task's damped inverse J_i# and truncated pseudo-inverse
+    J_i⁺, computed once per step. The top task's projector N_1 = I − a_1 J_1⁺ J_1 is never formed: level 1 uses
+    J N_1 = J − a_1 (J J_1⁺) J_1, and the explicit n×n projector is built only for stacks deeper than two.
     """
     top = order[0]
     j1 = jacs[top]
     p1 = pinvs[top]
+    t1 = tpinvs[top]
+    a1 = acts[top]
     v1 = vels[top]
     for c in range(n):
-        h[c] = p1[c, 0] * v1[0] + p1[c, 1] * v1[1] + p1[c, 2] * v1[2]
+        h[c] = a1 * (p1[c, 0] * v1[0] + p1[c, 1] * v1[1] + p1[c, 2] * v1[2])
     for level in range(1, depth):
         t = order[level]
         jac = jacs[t]
         v = vels[t]
+        a = acts[t]
         if level == 1:
-            # m3 = J J_1# (3x3), nine independent sums; jp = J - m3 J_1
+            # m3 = a_1 J J_1⁺ (3x3), nine independent sums; jp = J - m3 J_1
             a00 = a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0
             for c in range(n):
                 x0 = jac[0, c]
                 x1 = jac[1, c]
                 x2 = jac[2, c]
-                y0 = p1[c, 0]
-                y1 = p1[c, 1]
-                y2 = p1[c, 2]
+                y0 = t1[c, 0]
+                y1 = t1[c, 1]
+                y2 = t1[c, 2]
                 a00 += x0 * y0
                 a01 += x0 * y1
                 a02 += x0 * y2
@@ -150,18 +265,10 @@ def _hierarchy(jacs, vels, pinvs, order, depth, exact, lam2, n, h, null, jp, jpi
                 a20 += x2 * y0
                 a21 += x2 * y1
                 a22 += x2 * y2
-            m3[0, 0] = a00
-            m3[0, 1] = a01
-            m3[0, 2] = a02
-            m3[1, 0] = a10
-            m3[1, 1] = a11
-            m3[1, 2] = a12
-            m3[2, 0] = a20
-            m3[2, 1] = a21
-            m3[2, 2] = a22
-            for r in range(3):
-                for c in range(n):
-                    jp[r, c] = jac[r, c] - (m3[r, 0] * j1[0, c] + m3[r, 1] * j1[1, c] + m3[r, 2] * j1[2, c])
+            for c in range(n):
+                jp[0, c] = jac[0, c] - a1 * (a00 * j1[0, c] + a01 * j1[1, c] + a02 * j1[2, c])
+                jp[1, c] = jac[1, c] - a1 * (a10 * j1[0, c] + a11 * j1[1, c] + a12 * j1[2, c])
+                jp[2, c] = jac[2, c] - a1 * (a20 * j1[0, c] + a21 * j1[1, c] + a22 * j1[2, c])
         else:
             for r in range(3):
                 for c in range(n):
@@ -169,9 +276,8 @@ def _hierarchy(jacs, vels, pinvs, order, depth, exact, lam2, n, h, null, jp, jpi
                     for k in range(n):
                         acc += jac[r, k] * null[k, c]
                     jp[r, c] = acc
-        if exact or level < depth - 1:
-            _damped_pinv3(jp, lam2, n, jpinv)
         if exact:
+            _damped_pinv3(jp, lam2, n, jpinv)
             r0 = v[0]
             r1 = v[1]
             r2 = v[2]
@@ -180,13 +286,10 @@ def _hierarchy(jacs, vels, pinvs, order, depth, exact, lam2, n, h, null, jp, jpi
                 r0 -= jac[0, c] * hc
                 r1 -= jac[1, c] * hc
                 r2 -= jac[2, c] * hc
-            res[0] = r0
-            res[1] = r1
-            res[2] = r2
             for c in range(n):
-                h[c] += jpinv[c, 0] * res[0] + jpinv[c, 1] * res[1] + jpinv[c, 2] * res[2]
+                h[c] += a * (jpinv[c, 0] * r0 + jpinv[c, 1] * r1 + jpinv[c, 2] * r2)
         else:
-            # h += N_{level-1} J# v
+            # h += a N_{level-1} J# v
             pj = pinvs[t]
             if level == 1:
                 r0 = 0.0
@@ -197,32 +300,30 @@ def _hierarchy(jacs, vels, pinvs, order, depth, exact, lam2, n, h, null, jp, jpi
                     r0 += j1[0, c] * u
                     r1 += j1[1, c] * u
                     r2 += j1[2, c] * u
-                res[0] = r0
-                res[1] = r1
-                res[2] = r2
                 for c in range(n):
-                    h[c] += (pj[c, 0] * v[0] + pj[c, 1] * v[1] + pj[c, 2] * v[2]) - (
-                        p1[c, 0] * res[0] + p1[c, 1] * res[1] + p1[c, 2] * res[2]
-                    )
+                    u = pj[c, 0] * v[0] + pj[c, 1] * v[1] + pj[c, 2] * v[2]
+                    h[c] += a * (u - a1 * (t1[c, 0] * r0 + t1[c, 1] * r1 + t1[c, 2] * r2))
             else:
                 for c in range(n):
-                    res_c = pj[c, 0] * v[0] + pj[c, 1] * v[1] + pj[c, 2] * v[2]
+                    u = a * (pj[c, 0] * v[0] + pj[c, 1] * v[1] + pj[c, 2] * v[2])
                     for k in range(n):
-                        h[k] += null[k, c] * res_c
+                        h[k] += null[k, c] * u
         if level < depth - 1:
+            _truncated_pinv3(jp, n, jpinv, m3, vec3)
             if level == 1:
-                # null = I - J_1# J_1 - jp# jp (both products symmetric)
+                # null = I - a_1 J_1⁺ J_1 - a jp⁺ jp (both products symmetric)
                 for r in range(n):
                     for c in range(r, n):
-                        acc = (1.0 if r == c else 0.0) - (p1[r, 0] * j1[0, c] + p1[r, 1] * j1[1, c]
-                                                          + p1[r, 2] * j1[2, c])
-                        acc -= jpinv[r, 0] * jp[0, c] + jpinv[r, 1] * jp[1, c] + jpinv[r, 2] * jp[2, c]
+                        acc = (1.0 if r == c else 0.0) - a1 * (
+                            t1[r, 0] * j1[0, c] + t1[r, 1] * j1[1, c] + t1[r, 2] * j1[2, c]
+                        )
+                        acc -= a * (jpinv[r, 0] * jp[0, c] + jpinv[r, 1] * jp[1, c] + jpinv[r, 2] * jp[2, c])
                         null[r, c] = acc
                         null[c, r] = acc
             else:
                 for r in range(n):
                     for c in range(r, n):
-                        acc = jpinv[r, 0] * jp[0, c] + jpinv[r, 1] * jp[1, c] + jpinv[r, 2] * jp[2, c]
+                        acc = a * (jpinv[r, 0] * jp[0, c] + jpinv[r, 1] * jp[1, c] + jpinv[r, 2] * jp[2, c])
                         null[r, c] -= acc
                         if c != r:
                             null[c, r] = null[r, c]
@@ -279,8 +380,10 @@ def rollout_kernel(
     jp = np.zeros((3, n))
     jpinv = np.zeros((n, 3))
     m3 = np.zeros((3, 3))
+    vec3 = np.zeros((3, 3))
     pinvs = np.zeros((n_tasks, n, 3))
-    res = np.zeros(3)
+    tpinvs = np.zeros((n_tasks, n, 3))
+    acts = np.ones(n_tasks)
     locked = np.zeros(n, dtype=np.bool_)
     for c in range(n):
         out_q[0, c] = q[c]
@@ -310,14 +413,11 @@ def rollout_kernel(
                 s = (np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) - (1.0 - _BAND) * r) / (_BAND * r)
                 s = min(max(s, 0.0), 1.0)
                 act = s * s * (3.0 - 2.0 * s)
+            acts[t] = act
             g = task_gain[t]
-            vels[t, 0] = act * (task_vel[t, k, 0] + g * e0)
-            vels[t, 1] = act * (task_vel[t, k, 1] + g * e1)
-            vels[t, 2] = act * (task_vel[t, k, 2] + g * e2)
-            if act != 1.0:
-                for r3 in range(3):
-                    for c in range(n):
-                        jacs[t, r3, c] *= act
+            vels[t, 0] = task_vel[t, k, 0] + g * e0
+            vels[t, 1] = task_vel[t, k, 1] + g * e1
+            vels[t, 2] = task_vel[t, k, 2] + g * e2
         if k == n_steps:
             break
         for c in range(n):
@@ -335,11 +435,15 @@ def rollout_kernel(
                 qdot[c] = 0.0
             for t in range(n_tasks):
                 _damped_pinv3(src[t], lam2, n, pinvs[t])
+                _truncated_pinv3(src[t], n, tpinvs[t], m3, vec3)
             for hh in range(n_h):
                 w = weights[k, hh]
                 if w == 0.0:
                     continue
-                _hierarchy(src, vels, pinvs, orders[hh], depths[hh], exact, lam2, n, h, null, jp, jpinv, m3, res)
+                _hierarchy(
+                    src, vels, acts, pinvs, tpinvs, orders[hh], depths[hh], exact, lam2, n, h, null, jp, jpinv, m3,
+                    vec3,
+                )
                 for c in range(n):
                     qdot[c] += w * h[c]
             newly = False

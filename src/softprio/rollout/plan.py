@@ -9,7 +9,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from softprio.control.controllers import Controller, Structure
+from softprio.control.controllers import Controller, StrictHierarchy, Structure
 from softprio.errors import InputError
 from softprio.priorities import PriorityProfile, check_simplex
 from softprio.robots.robot import Robot
@@ -106,7 +106,7 @@ class RolloutPlan:
         self.profile = profile if profile is not None else PriorityProfile(n_tasks)
         if self.profile.n_tasks != n_tasks:
             raise InputError(f"priority profile is for {self.profile.n_tasks} tasks, the rollout has {n_tasks}")
-        self.times = np.arange(self.n_steps + 1) * self.dt
+        self.times: Array = np.arange(self.n_steps + 1, dtype=float) * self.dt
         self.horizon = self.n_steps * self.dt
         self.form = controller.form
         self.damping = float(controller.damping)
@@ -137,7 +137,9 @@ class RolloutPlan:
             raise InputError(f"task names must be distinct, got {list(self.task_names)}")
         self._task_chain = np.array([points.index(t.point) for t in self.tasks], dtype=np.int64)
         starts = [robot.position(t.point, self.q0) for t in self.tasks]
-        self.references = np.stack([t.reference_samples(s, self.n_steps) for t, s in zip(self.tasks, starts, strict=True)])
+        self.references = np.stack(
+            [t.reference_samples(s, self.n_steps) for t, s in zip(self.tasks, starts, strict=True)]
+        )
         self.feedforward = np.stack([feedforward_velocity(r, self.dt) for r in self.references])
         self.gains = np.array([t.gain for t in self.tasks], dtype=float)
         self.tolerances = np.array([t.tolerance for t in self.tasks], dtype=float)
@@ -158,14 +160,19 @@ class RolloutPlan:
         if not self.controller.uses_priorities:
             if params is not None or alpha is not None:
                 raise InputError("a StrictHierarchy has fixed priorities; do not pass params or alpha")
-            w = self.controller.weights(n_tasks, self.times[:-1])  # type: ignore[union-attr]
+            assert isinstance(self.controller, StrictHierarchy)
+            w = self.controller.weights(n_tasks, self.times[:-1])
             a = np.zeros((self.n_steps, n_tasks))
             top = self.structure.orders[np.argmax(w, axis=1), 0]
             a[np.arange(self.n_steps), top] = 1.0
             return w, a
         if (params is None) == (alpha is None):
             raise InputError(f"{type(self.controller).__name__} needs exactly one of params or alpha")
-        a = self.alpha(params) if params is not None else check_simplex(alpha, self.n_steps, n_tasks)
+        if params is not None:
+            a = self.alpha(params)
+        else:
+            assert alpha is not None
+            a = check_simplex(alpha, self.n_steps, n_tasks)
         return a, a
 
     def run(

@@ -5,7 +5,8 @@ It uses the robot's own kinematics (:meth:`Robot.position`, :meth:`Robot.jacobia
 
 One control step k (t_k = k·dt), for every task i with point position x_i and Jacobian J_i at q_k:
 
-1. a_i = tolerance activation (1 without a tolerance); v_i = a_i (ẋ_d,i,k + K_i (x_d,i,k − x_i)); J_i ← a_i J_i.
+1. v_i = ẋ_d,i,k + K_i (x_d,i,k − x_i); a_i = tolerance activation (1 without a tolerance), which scales the task's
+   contribution and projector inside every hierarchy (see :mod:`softprio.control.solve`).
 2. Joint limits by clamping with re-solving: q̇ = Σ_h w_k,h hierarchy_h; joints whose next value q_k + dt q̇ would
    leave [lower, upper] are locked (their Jacobian columns zeroed, so every task is re-solved without them) and
    q̇ is recomputed, at most ``max_passes`` solves per step; the final q_k+1 is clipped to the limits, and the
@@ -37,22 +38,23 @@ def rollout_reference(plan, weights):  # type: ignore[no-untyped-def]
     for k in range(n_steps + 1):
         jacs = np.zeros((n_tasks, 3, n))
         vels = np.zeros((n_tasks, 3))
+        acts = np.ones(n_tasks)
         for i, task in enumerate(plan.tasks):
             x = robot.position(task.point, q)
             out_x[i, k] = x
             out_err[k, i] = np.linalg.norm(plan.references[i, k] - x)
             if k < n_steps:
-                act = tolerance_activation(float(np.linalg.norm(x - plan.targets[i])), plan.tolerances[i])
-                ff = plan.feedforward[i, k]
-                vels[i] = act * (ff + plan.gains[i] * (plan.references[i, k] - x))
-                jacs[i] = act * robot.jacobian(task.point, q)
+                acts[i] = tolerance_activation(float(np.linalg.norm(x - plan.targets[i])), plan.tolerances[i])
+                vels[i] = plan.feedforward[i, k] + plan.gains[i] * (plan.references[i, k] - x)
+                jacs[i] = robot.jacobian(task.point, q)
         if k == n_steps:
             break
         locked = np.zeros(n, dtype=bool)
         for _ in range(plan.max_passes):
             solve_jacs = np.where(locked[None, None, :], 0.0, jacs)
             qdot = controller_velocity(
-                solve_jacs, vels, plan.structure.orders, plan.structure.depths, weights[k], plan.form, plan.damping
+                solve_jacs, vels, plan.structure.orders, plan.structure.depths, weights[k], plan.form, plan.damping,
+                acts,
             )
             q_next = q + dt * qdot
             newly = ~locked & ((q_next > upper) | (q_next < lower))
