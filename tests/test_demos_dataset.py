@@ -79,7 +79,11 @@ def test_resampled_phase_normalises_different_speeds() -> None:
         ([_arc(10), np.zeros(10)], None, r"shape \(T, 2\) or \(T, 3\), got shape \(10,\)"),
         ([_arc(10), np.where(np.arange(30).reshape(10, 3) == 13, np.nan, 0.0)], None, r"non-finite .* sample 4"),
         ([_arc(10), _arc(10)], [None, np.arange(9.0)], r"demonstration 1 .*times must have shape \(10,\)"),
-        ([_arc(6), _arc(6)], [np.array([0, 1, 2, 2, 3, 4.0]), None], r"demonstration 0 .*strictly increasing.* sample 3"),
+        (
+            [_arc(6), _arc(6)],
+            [np.array([0, 1, 2, 2, 3, 4.0]), None],
+            r"demonstration 0 .*strictly increasing.* sample 3",
+        ),
         ([_arc(6), _arc(6)], [np.array([0, 1, 2, np.inf, 3, 4.0]), None], r"non-finite time inf at sample 3"),
         ([_arc(6), [["a", "b", "c"]] * 6], None, r"demonstration 1 .*positions are not numeric"),
     ],
@@ -161,14 +165,24 @@ GOOD_ROWS = "".join(f"{0.01 * k},{k},{k},{k}\n" for k in range(6))
         ("t,x,z\n" + GOOD_ROWS, r"bad\.csv: line 1: missing column\(s\) 'y'"),
         ("t,x,y,zz\n" + GOOD_ROWS, r"bad\.csv: line 1: unknown column 'zz' .*did you mean 'z'\?"),
         ("t,x,y,x\n" + GOOD_ROWS, r"line 1: column 'x' appears twice"),
-        ("t,x,y,z\n" + GOOD_ROWS + "0.9,1,oops,3\n", r"bad\.csv: line 8 \(demonstration 'bad'\), column 'y': 'oops' is not"),
-        ("t,x,y,z\n" + GOOD_ROWS + "0.9,1,nan,3\n", r"line 8 \(demonstration 'bad'\), column 'y': non-finite value 'nan'"),
+        (
+            "t,x,y,z\n" + GOOD_ROWS + "0.9,1,oops,3\n",
+            r"bad\.csv: line 8 \(demonstration 'bad'\), column 'y': 'oops' is not",
+        ),
+        (
+            "t,x,y,z\n" + GOOD_ROWS + "0.9,1,nan,3\n",
+            r"line 8 \(demonstration 'bad'\), column 'y': non-finite value 'nan'",
+        ),
         ("t,x,y,z\n" + GOOD_ROWS + "0.9,1,3\n", r"bad\.csv: line 8: expected 4 cells \(t, x, y, z\), got 3"),
         ("t,x,y,z\n" + GOOD_ROWS, r"bad\.csv: need at least 2 demonstrations, got 1"),
-        ("demo,t,x,y,z\n" + "".join(f"a,{k},0,0,0\nb,{k},0,0,0\n" for k in range(6)) + "c,0,0,0,0\n",
-         r"bad\.csv: demonstration 2 \(id 'c'\): has 1 samples, need at least 5"),
-        ("demo,t,x,y,z\n" + "".join(f"a,{k},0,0,0\nb,{k % 3},0,0,0\n" for k in range(6)),
-         r"bad\.csv: demonstration 1 \(id 'b'\): times must be strictly increasing, but t=0.0 at line 9"),
+        (
+            "demo,t,x,y,z\n" + "".join(f"a,{k},0,0,0\nb,{k},0,0,0\n" for k in range(6)) + "c,0,0,0,0\n",
+            r"bad\.csv: demonstration 2 \(id 'c'\): has 1 samples, need at least 5",
+        ),
+        (
+            "demo,t,x,y,z\n" + "".join(f"a,{k},0,0,0\nb,{k % 3},0,0,0\n" for k in range(6)),
+            r"bad\.csv: demonstration 1 \(id 'b'\): times must be strictly increasing, but t=0.0 at line 9",
+        ),
         ("demo,t,x,y,z\n , 0,0,0,0\n", r"bad\.csv: line 2: empty 'demo' cell"),
     ],
 )

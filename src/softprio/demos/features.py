@@ -73,7 +73,7 @@ DEFAULT_SAMPLES_PER_DEMO = 100
 _SPREADS = ("agreement", "rms")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class FeaturePoint:
     """A feature point and its spherical acceptance region, the A-level constraint g = min_t ||p(t) - c|| - r.
 

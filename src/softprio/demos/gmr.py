@@ -210,7 +210,7 @@ def _standardisation(a: FloatArray) -> tuple[FloatArray, FloatArray]:
     return mean, scale
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Reference:
     """A GMR reference trajectory.
 
@@ -230,7 +230,7 @@ class Reference:
     n_components: int
     duration: float
     velocity: FloatArray
-    model: GaussianMixtureRegression = field(repr=False, compare=False)
+    model: GaussianMixtureRegression = field(repr=False)
 
     @property
     def times(self) -> FloatArray:
