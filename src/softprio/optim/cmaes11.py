@@ -25,7 +25,11 @@ rate rarely exceeds 0.44 outside the first iterations; it can be switched on thr
 
 Steps 5 and 6 update A⁻¹ in closed form (:mod:`softprio.optim.linalg`); step 3 does so for one violated constraint
 and recomputes the inverse for several; A⁻¹ is also recomputed every ``n_refresh`` closed-form updates against
-round-off drift.
+round-off drift. Every update is homogeneous of degree one in (A, s, v), so (σ, A, s, v) and (λσ, A/λ, s/λ, v/λ)
+are the same search state; over long constrained runs the constraint updates shrink A while σ grows, and the
+implementation moves that scale into σ whenever ‖A‖_F drifts by a factor 10³ from its start (an exact
+re-parametrisation, not a change of the algorithm). Beyond the papers, the run stops when the condition bound
+‖A‖_F ‖A⁻¹‖_F exceeds ``tol_condition`` (1e14), where A⁻¹ is no longer accurate in double precision.
 
 Non-finite values: a non-finite g_j counts as violated (so y is infeasible and v_j is updated); a non-finite f(y)
 of a feasible y is a failed offspring: it is not accepted, counts as an unsuccessful offspring in P_succ (σ

@@ -117,7 +117,11 @@ class _Evaluator:
         if self.fg is not None:
             if f_cached is not None:
                 return f_cached
-            out = self.fg(x)  # only reached for an unconstrained x0 in fg mode without a prior call
+            # reached when no constraint is carried (fg returns an empty g and no bound is finite)
+            out = self.fg(x)
+            if not isinstance(out, tuple | list) or len(out) != 2:
+                raise OptimizationError(f"fg must return a pair (f, g), got {type(out).__name__}")
+            check_constraint_values(out[1], self.m)
             self.evaluations += 1
             self.constraint_evaluations += 1
             return _as_value(out[0])

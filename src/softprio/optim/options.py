@@ -27,6 +27,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import numbers
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -155,10 +156,10 @@ class CMAES11Options:
                 raise OptimizationError(f"option {name}={getattr(self, name)!r} is invalid: expected {expected}")
 
         def real(value: Any) -> bool:
-            return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+            return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
 
         def integer(value: Any) -> bool:
-            return isinstance(value, int) and not isinstance(value, bool)
+            return isinstance(value, numbers.Integral) and not isinstance(value, bool)
 
         opt = self
         ranges = {

@@ -23,7 +23,8 @@ class OptimizeResult:
     feasible: whether x satisfies every constraint (all g_j(x) ≤ 0 and finite, and the bounds).
     evaluations: calls of the objective f; with ``fg`` instead, calls of fg (every one yields an f value).
     constraint_evaluations: calls of the constraint function g (or of fg); 0 without user constraints.
-    feasibility_evaluations: the part of the calls made by the feasibility phase (calls of g, or of fg).
+    feasibility_evaluations: the calls made by the feasibility phase (calls of g, or of fg; with bounds as the
+        only constraints, the bound checks), x0's included when x0 is infeasible.
     violations: max(g_j(x), 0) per constraint in the layout [user constraints (m), lower − x (n), x − upper (n)]
         (bounds part only when bounds were given; +inf for a non-finite g_j), shape (m,) or (m + 2n,).
     stop: the reasons the run ended, reason → value (e.g. ``{"f_target": f}``, ``{"max_evals": 1000}``).
