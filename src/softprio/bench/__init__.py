@@ -1,0 +1,1 @@
+"""Benchmarks: rollout speed against peer libraries, optimiser comparisons."""
