@@ -38,8 +38,8 @@ def test_feature_point_lands_on_bottleneck(bottleneck: float, seed: int) -> None
     ds = synthesize_demonstrations(ARC, 3, seed, push=PUSH, noise=NOISE, bottleneck=bottleneck, bottleneck_width=WIDTH)
     fp = extract_feature_point(ds)
     cross, phase = _closest_on_path(taught_path(ARC, PUSH), fp.center)
-    assert cross <= 4 * NOISE  # measured <= 1.6 mm over 80 seeds x bottlenecks
-    assert abs(phase - bottleneck) <= WIDTH  # measured <= 0.045
+    assert cross <= 4 * NOISE  # measured <= 1.5 mm over 80 runs (s_b in 0.3, 0.45, 0.6, 0.75 x seeds 0-19)
+    assert abs(phase - bottleneck) <= WIDTH  # measured <= 0.046 over the same 80 runs
     assert all(feature_constraint(p, fp) <= 0.0 for p in ds)
     assert fp.radius == max(float(agreement_radius(fp.center, ds)), DEFAULT_MIN_RADIUS)
     assert fp.candidates.sum() <= 8  # the start and end clusters were excluded

@@ -21,9 +21,10 @@ LINE = np.column_stack([0.4 + 0.3 * S, -0.2 + 0.4 * S, 0.5 - 0.1 * S])
 ARC = np.column_stack([0.5 + 0.2 * np.cos(np.pi * S), 0.2 * np.sin(np.pi * S), 0.4 + 0.1 * S])
 PUSH = np.array([0.0, 0.0, 0.08])  # the teacher pushes the robot 8 cm up mid-way
 
-# GMR with at most 10 components approximates the 0.7 m arc-plus-push curve by blended local linear pieces; the
-# geometric error of that approximation at zero noise and deviation was measured at 5-6 mm (seeds 0-2).
-MODEL_ERROR_ARC = 0.006
+# GMR with at most 10 components approximates the 0.7 m arc-plus-push curve by blended local linear pieces. The
+# Hausdorff error of that approximation, measured on 5 demonstrations without deviation or warp (seeds 0-5), was
+# 8.2 mm at zero noise and 5.7-6.5 mm at 0.5 mm noise: the allowance below is that model error, rounded up.
+MODEL_ERROR_ARC = 0.009
 
 
 def hausdorff(a: np.ndarray, b: np.ndarray) -> float:
@@ -59,8 +60,8 @@ def test_gmr_recovers_taught_path_not_nominal() -> None:
     ref = fit_reference(ds, n_steps=100)
     tol = MODEL_ERROR_ARC + 3 * np.hypot(deviation, noise) / np.sqrt(n_demos)
     q = taught_path(ARC, PUSH)
-    assert hausdorff(ref.mean, q) <= tol  # measured 7.1 mm against tol 11.3 mm
-    assert hausdorff(ref.mean, ARC) > 5 * tol  # the nominal path (what a wrong reference would be) fails
+    assert hausdorff(ref.mean, q) <= tol  # measured 5.6 mm (seeds 0-9: 5.2-6.4 mm) against tol 14.3 mm
+    assert hausdorff(ref.mean, ARC) > 5 * tol  # 80.9 mm: the nominal path (a wrong reference) fails
     assert 2 <= ref.n_components <= 10
     assert ref.duration == pytest.approx(float(np.mean(ds.durations)))
     # velocity: finite differences of the mean over the reference's times
