@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import tempfile
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 
 from softprio import DemonstrationError, InputError
 from softprio.demos import (
@@ -127,6 +131,21 @@ def test_npz_round_trip_exact(tmp_path: Path, demos: DemonstrationSet) -> None:
     assert back == demos
 
 
+@settings(max_examples=20, deadline=None)
+@given(
+    data=st.lists(
+        arrays(np.float64, st.tuples(st.integers(5, 12), st.just(3)), elements=st.floats(-1e6, 1e6, width=64)),
+        min_size=2,
+        max_size=4,
+    )
+)
+def test_round_trip_is_exact_for_any_finite_floats(data: list[np.ndarray]) -> None:
+    ds = DemonstrationSet.from_arrays(data)
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in ("a.csv", "a.npz", "dir"):
+            assert load(save(ds, Path(tmp) / name)) == ds
+
+
 def test_planar_round_trip_and_id_labels(tmp_path: Path) -> None:
     ds = DemonstrationSet.from_arrays([_arc(8, 2), _arc(11, 2)], ids=["left", "right"])
     for name in ("p.csv", "p.npz", "pdir"):
@@ -233,6 +252,10 @@ def test_save_rejects_bad_targets(tmp_path: Path, demos: DemonstrationSet) -> No
     odd = DemonstrationSet.from_arrays([_arc(6), _arc(6)], ids=["a b", "c/d"])
     with pytest.raises(InputError, match=r"cannot be file names"):
         odd.save(tmp_path / "dir")
+    (tmp_path / "stale").mkdir()
+    _write(tmp_path / "stale" / "old.csv", "t,x,y\n")
+    with pytest.raises(InputError, match=r"already holds other \.csv files \['old\.csv'\]"):
+        demos.save(tmp_path / "stale")
     assert load(odd.save(tmp_path / "ok.csv")) == odd  # any id is fine in a single CSV
 
 

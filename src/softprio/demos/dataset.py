@@ -588,7 +588,8 @@ def load_demonstrations(path: str | Path) -> DemonstrationSet:
 
 def save_demonstrations(demos: DemonstrationSet, path: str | Path) -> Path:
     """Write ``demos`` to ``path``: ``.csv`` (one file with a ``demo`` column), ``.npz``, or a path without suffix
-    (a directory, created if needed, with one ``<id>.csv`` per demonstration; ids must then be file-name safe).
+    (a directory, created if needed, with one ``<id>.csv`` per demonstration; ids must then be file-name safe and
+    the directory must hold no other ``.csv`` files).
 
     Values are written exactly: CSV cells use Python's shortest round-trip float repr. Returns ``Path(path)``.
     """
@@ -605,6 +606,13 @@ def save_demonstrations(demos: DemonstrationSet, path: str | Path) -> Path:
         if unsafe:
             raise InputError(f"ids {unsafe} cannot be file names; save to a single .csv or .npz file instead")
         path.mkdir(parents=True, exist_ok=True)
+        names = {f"{i}.csv" for i in demos.ids}
+        stale = sorted(f.name for f in path.iterdir() if f.suffix.lower() == ".csv" and f.name not in names)
+        if stale:
+            raise InputError(
+                f"{path} already holds other .csv files {stale}, which load() would read as demonstrations; "
+                "use an empty directory"
+            )
         for item in zip(demos.ids, demos.positions, demos.times, strict=True):
             _write_csv(path / f"{item[0]}.csv", demos.dim, [item], with_demo=False)
     else:
