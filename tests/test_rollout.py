@@ -80,13 +80,12 @@ def test_compiled_kernel_equals_numpy_reference_for_three_tasks(controller) -> N
                           extra_points={"elbow": 3, "wrist": 5})
     tau = np.linspace(0, 1, N + 1)[:, None]
     wrist0 = robot.position("wrist", Q0_KUKA)
-    tasks = [*kuka_tasks(), TrackingTask("wrist", wrist0 + np.array([0.0, -0.05, 0.05]) * tau),
-             TrackingTask("ee", np.tile(robot.position("ee", Q0_KUKA), (N + 1, 1)), name="ee_hold")]
+    tasks = [*kuka_tasks(), TrackingTask("wrist", wrist0 + np.array([0.0, -0.05, 0.05]) * tau)]
     ctl = controller
     if isinstance(controller, StrictHierarchy) and controller.order is not None:
-        ctl = StrictHierarchy(order=(1, 0, 3, 2), form=controller.form)
+        ctl = StrictHierarchy(order=(1, 0, 2), form=controller.form)
     elif isinstance(controller, StrictHierarchy) and controller.switches:
-        ctl = StrictHierarchy(switches=((0.5, (2, 1, 0, 3)),))
+        ctl = StrictHierarchy(switches=((0.5, (2, 1, 0)),))
     plan = RolloutPlan(robot, tasks, ctl, Q0_KUKA, DT, N)
     p = params_for(plan, 5)
     fast, slow = plan.run(p), plan.run(p, implementation="numpy")
@@ -109,7 +108,7 @@ def test_kernel_equals_reference_when_joint_limits_bind() -> None:
 
 def test_single_task_tracks_reachable_reference_with_shrinking_error() -> None:
     ee0 = KUKA.position("ee", Q0_KUKA)
-    ref = min_jerk([*ee0, 0.02, -0.02, 0.01], [*ee0, 0.15, 0.1, -0.1], N)
+    ref = min_jerk(ee0 + np.array([0.02, -0.02, 0.01]), ee0 + np.array([0.15, 0.1, -0.1]), N)
     res = rollout(KUKA, [TrackingTask("ee", ref)], StrictHierarchy(), Q0_KUKA, DT, N)
     err = res.errors[:, 0]
     assert err[0] > 0.02

@@ -46,6 +46,11 @@ FORMS: tuple[str, ...] = ("exact", "thesis")
 #: (0.05–1 m/rad away from singularities), large enough to bound |J#| by 1/(2λ) = 50 rad/m at a singularity.
 DEFAULT_DAMPING = 0.01
 
+#: Default joint speed bound [rad/s], applied per hierarchy level (lower levels are slowed first). A modelling
+#: choice of the order of the KUKA LWR IV+'s slowest axes (about 110°/s); without a bound, a lower task pushed
+#: against an algorithmic singularity would ask for joint speeds of tens of rad/s through the damped inverse.
+DEFAULT_MAX_JOINT_SPEED = 2.0
+
 
 @dataclass(frozen=True)
 class Structure:
@@ -69,9 +74,11 @@ def _check_form(form: str) -> None:
         raise InputError(f"unknown controller form {form!r}; expected one of {list(FORMS)}")
 
 
-def _check_damping(damping: float) -> None:
+def _check_damping(damping: float, max_joint_speed: float) -> None:
     if not (np.isfinite(damping) and damping > 0):
         raise InputError(f"damping must be a finite number > 0 [m/rad], got {damping}")
+    if not max_joint_speed > 0:
+        raise InputError(f"max_joint_speed must be > 0 [rad/s] (inf for none), got {max_joint_speed}")
 
 
 def _check_order(order: Sequence[int], n_tasks: int, what: str) -> tuple[int, ...]:
@@ -95,17 +102,19 @@ class StrictHierarchy:
         switches: ``(time [s], order)`` pairs: from that time on the stack is the given order.
         form: ``"exact"`` or ``"thesis"``, see the module docstring.
         damping: λ of the damped pseudo-inverses [m/rad].
+        max_joint_speed: joint speed bound [rad/s] (``inf`` for none), see :func:`~softprio.control.solve.speed_scale`.
     """
 
     order: tuple[int, ...] | None = None
     switches: tuple[tuple[float, tuple[int, ...]], ...] = ()
     form: Form = "exact"
     damping: float = DEFAULT_DAMPING
+    max_joint_speed: float = DEFAULT_MAX_JOINT_SPEED
     uses_priorities: bool = field(default=False, init=False)
 
     def __post_init__(self) -> None:
         _check_form(self.form)
-        _check_damping(self.damping)
+        _check_damping(self.damping, self.max_joint_speed)
         times = [float(t) for t, _ in self.switches]
         if any(not np.isfinite(t) for t in times) or times != sorted(times):
             raise InputError(f"switch times must be finite and increasing [s], got {times}")
@@ -139,15 +148,17 @@ class OTC:
     Args:
         form: ``"exact"`` (default) or ``"thesis"``.
         damping: λ of the damped pseudo-inverses [m/rad].
+        max_joint_speed: joint speed bound [rad/s] (``inf`` for none), see :func:`~softprio.control.solve.speed_scale`.
     """
 
     form: Form = "exact"
     damping: float = DEFAULT_DAMPING
+    max_joint_speed: float = DEFAULT_MAX_JOINT_SPEED
     uses_priorities: bool = field(default=True, init=False)
 
     def __post_init__(self) -> None:
         _check_form(self.form)
-        _check_damping(self.damping)
+        _check_damping(self.damping, self.max_joint_speed)
 
     def structure(self, n_tasks: int) -> Structure:
         return Structure(otc_orders(n_tasks), np.full(n_tasks, n_tasks, dtype=np.int64))
@@ -159,14 +170,16 @@ class SoftWeighted:
 
     Args:
         damping: λ of the damped pseudo-inverses [m/rad].
+        max_joint_speed: joint speed bound [rad/s] (``inf`` for none), see :func:`~softprio.control.solve.speed_scale`.
     """
 
     damping: float = DEFAULT_DAMPING
+    max_joint_speed: float = DEFAULT_MAX_JOINT_SPEED
     form: Form = "exact"
     uses_priorities: bool = field(default=True, init=False)
 
     def __post_init__(self) -> None:
-        _check_damping(self.damping)
+        _check_damping(self.damping, self.max_joint_speed)
 
     def structure(self, n_tasks: int) -> Structure:
         return Structure(otc_orders(n_tasks), np.ones(n_tasks, dtype=np.int64))

@@ -43,6 +43,17 @@ def truncated_pinv(jac: Array) -> Array:
     return jac.T @ (u * inv_mu) @ u.T
 
 
+def speed_scale(h: Array, delta: Array, max_speed: float) -> float:
+    """Largest s ∈ [0, 1] with |h_j + s δ_j| ≤ max_speed for every joint j (h itself within the bound)."""
+    s = 1.0
+    for hj, dj in zip(h, delta, strict=True):
+        if dj > 0.0:
+            s = min(s, (max_speed - hj) / dj)
+        elif dj < 0.0:
+            s = min(s, (-max_speed - hj) / dj)
+    return max(s, 0.0)
+
+
 def hierarchy_velocity(
     jacobians: Array,
     velocities: Array,
@@ -51,14 +62,18 @@ def hierarchy_velocity(
     form: str,
     damping: float,
     activations: Array | None = None,
+    max_speed: float = np.inf,
 ) -> Array:
     """Joint velocity of one task stack, shape (n,).
 
     With N_0 = I, for each level k (task J_k, v_k, activation a_k), Ĵ_k = J_k N_{k−1}:
 
-    - exact form:  h ← h + a_k Ĵ_k# (v_k − J_k h)
-    - thesis form: h ← h + a_k N_{k−1} J_k# v_k
-    - both:        N_k = N_{k−1} − a_k Ĵ_k⁺ Ĵ_k
+    - exact form:  δ_k = a_k Ĵ_k# (v_k − J_k h)
+    - thesis form: δ_k = a_k N_{k−1} J_k# v_k
+    - both:        h ← h + s_k δ_k,   N_k = N_{k−1} − a_k Ĵ_k⁺ Ĵ_k
+
+    where s_k ∈ [0, 1] is the largest factor that keeps every joint speed |h_j| ≤ ``max_speed``: a level that would
+    exceed the speed bound is slowed down, never the levels above it (at the top, the task itself is slowed).
 
     Args:
         jacobians: task Jacobians, shape (n_tasks, 3, n) [m/rad].
@@ -67,6 +82,7 @@ def hierarchy_velocity(
         form: ``"exact"`` or ``"thesis"`` (see :mod:`softprio.control.controllers`).
         damping: λ [m/rad].
         activations: task activations, shape (n_tasks,) (default all 1).
+        max_speed: joint speed bound [rad/s] (default none).
     """
     n = jacobians.shape[2]
     act = np.ones(jacobians.shape[0]) if activations is None else activations
@@ -77,9 +93,10 @@ def hierarchy_velocity(
         jac, v, a = jacobians[t], velocities[t], act[t]
         jac_proj = jac @ null
         if form == "exact":
-            qdot = qdot + a * damped_pinv(jac_proj, damping) @ (v - jac @ qdot)
+            delta = a * damped_pinv(jac_proj, damping) @ (v - jac @ qdot)
         else:
-            qdot = qdot + a * null @ damped_pinv(jac, damping) @ v
+            delta = a * null @ damped_pinv(jac, damping) @ v
+        qdot = qdot + speed_scale(qdot, delta, max_speed) * delta
         null = null - a * truncated_pinv(jac_proj) @ jac_proj
     return qdot
 
@@ -93,12 +110,13 @@ def controller_velocity(
     form: str,
     damping: float,
     activations: Array | None = None,
+    max_speed: float = np.inf,
 ) -> Array:
-    """q̇ = Σ_h w_h · hierarchy_h for one control step; ``weights`` shape (n_h,)."""
+    """q̇ = Σ_h w_h · hierarchy_h for one control step; ``weights`` shape (n_h,) on the simplex."""
     qdot = np.zeros(jacobians.shape[2])
     for h in range(depths.shape[0]):
         if weights[h] != 0.0:
             qdot += weights[h] * hierarchy_velocity(
-                jacobians, velocities, orders[h], int(depths[h]), form, damping, activations
+                jacobians, velocities, orders[h], int(depths[h]), form, damping, activations, max_speed
             )
     return qdot

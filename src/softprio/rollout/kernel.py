@@ -226,7 +226,23 @@ def _truncated_pinv3(a, n, out, m, vec):
 
 
 @njit(cache=True, nogil=True)
-def _hierarchy(jacs, vels, acts, pinvs, tpinvs, order, depth, exact, lam2, n, h, null, jp, jpinv, m3, vec3):
+def _add_scaled(h, dlt, n, vmax):
+    """h += s·dlt with the largest s ∈ [0, 1] keeping |h_j| ≤ vmax (softprio.control.solve.speed_scale)."""
+    s = 1.0
+    for c in range(n):
+        d = dlt[c]
+        if d > 0.0:
+            s = min(s, (vmax - h[c]) / d)
+        elif d < 0.0:
+            s = min(s, (-vmax - h[c]) / d)
+    s = max(s, 0.0)
+    for c in range(n):
+        h[c] += s * dlt[c]
+
+
+@njit(cache=True, nogil=True)
+def _hierarchy(jacs, vels, acts, pinvs, tpinvs, order, depth, exact, lam2, vmax, n, h, dlt, null, jp, jpinv, m3,
+               vec3):
     """Joint velocity h (n,) of one stack; see softprio.control.solve.hierarchy_velocity.
 
     ``pinvs`` and ``tpinvs`` (n_tasks, n, 3) hold every task's damped inverse J_i# and truncated pseudo-inverse
@@ -240,7 +256,9 @@ def _hierarchy(jacs, vels, acts, pinvs, tpinvs, order, depth, exact, lam2, n, h,
     a1 = acts[top]
     v1 = vels[top]
     for c in range(n):
-        h[c] = a1 * (p1[c, 0] * v1[0] + p1[c, 1] * v1[1] + p1[c, 2] * v1[2])
+        h[c] = 0.0
+        dlt[c] = a1 * (p1[c, 0] * v1[0] + p1[c, 1] * v1[1] + p1[c, 2] * v1[2])
+    _add_scaled(h, dlt, n, vmax)
     for level in range(1, depth):
         t = order[level]
         jac = jacs[t]
@@ -287,7 +305,7 @@ def _hierarchy(jacs, vels, acts, pinvs, tpinvs, order, depth, exact, lam2, n, h,
                 r1 -= jac[1, c] * hc
                 r2 -= jac[2, c] * hc
             for c in range(n):
-                h[c] += a * (jpinv[c, 0] * r0 + jpinv[c, 1] * r1 + jpinv[c, 2] * r2)
+                dlt[c] = a * (jpinv[c, 0] * r0 + jpinv[c, 1] * r1 + jpinv[c, 2] * r2)
         else:
             # h += a N_{level-1} J# v
             pj = pinvs[t]
@@ -302,12 +320,15 @@ def _hierarchy(jacs, vels, acts, pinvs, tpinvs, order, depth, exact, lam2, n, h,
                     r2 += j1[2, c] * u
                 for c in range(n):
                     u = pj[c, 0] * v[0] + pj[c, 1] * v[1] + pj[c, 2] * v[2]
-                    h[c] += a * (u - a1 * (t1[c, 0] * r0 + t1[c, 1] * r1 + t1[c, 2] * r2))
+                    dlt[c] = a * (u - a1 * (t1[c, 0] * r0 + t1[c, 1] * r1 + t1[c, 2] * r2))
             else:
+                for c in range(n):
+                    dlt[c] = 0.0
                 for c in range(n):
                     u = a * (pj[c, 0] * v[0] + pj[c, 1] * v[1] + pj[c, 2] * v[2])
                     for k in range(n):
-                        h[k] += null[k, c] * u
+                        dlt[k] += null[k, c] * u
+        _add_scaled(h, dlt, n, vmax)
         if level < depth - 1:
             _truncated_pinv3(jp, n, jpinv, m3, vec3)
             if level == 1:
@@ -353,6 +374,7 @@ def rollout_kernel(
     weights,
     exact,
     damping,
+    max_speed,
     max_passes,
     out_q,
     out_qdot,
@@ -375,6 +397,7 @@ def rollout_kernel(
     zs = np.zeros((ch_fixed.shape[1], 3))
     os_ = np.zeros((ch_fixed.shape[1], 3))
     h = np.zeros(n)
+    dlt = np.zeros(n)
     qdot = np.zeros(n)
     null = np.zeros((n, n))
     jp = np.zeros((3, n))
@@ -441,8 +464,8 @@ def rollout_kernel(
                 if w == 0.0:
                     continue
                 _hierarchy(
-                    src, vels, acts, pinvs, tpinvs, orders[hh], depths[hh], exact, lam2, n, h, null, jp, jpinv, m3,
-                    vec3,
+                    src, vels, acts, pinvs, tpinvs, orders[hh], depths[hh], exact, lam2, max_speed, n, h, dlt, null, jp,
+                    jpinv, m3, vec3,
                 )
                 for c in range(n):
                     qdot[c] += w * h[c]

@@ -110,6 +110,7 @@ class RolloutPlan:
         self.horizon = self.n_steps * self.dt
         self.form = controller.form
         self.damping = float(controller.damping)
+        self.max_joint_speed = float(controller.max_joint_speed)
         self.max_passes = MAX_LIMIT_PASSES
         self.structure: Structure = controller.structure(n_tasks)
         self._basis = self.profile.basis(self.times[:-1], self.horizon)
@@ -212,7 +213,7 @@ class RolloutPlan:
             self._ch_fixed, self._ch_off_cos, self._ch_off_sin, self._ch_jidx, self._ch_len, self._ch_last_moves,
             self._task_chain, self.references, self.feedforward, self.gains, self.tolerances, self.targets,
             self.structure.orders, self.structure.depths, np.ascontiguousarray(weights), self.form == "exact",
-            self.damping, self.max_passes, out_q, out_qdot, out_x, out_err,
+            self.damping, self.max_joint_speed, self.max_passes, out_q, out_qdot, out_x, out_err,
         )  # fmt: skip
         return out_q, out_qdot, out_x, out_err
 

@@ -54,7 +54,7 @@ def rollout_reference(plan, weights):  # type: ignore[no-untyped-def]
             solve_jacs = np.where(locked[None, None, :], 0.0, jacs)
             qdot = controller_velocity(
                 solve_jacs, vels, plan.structure.orders, plan.structure.depths, weights[k], plan.form, plan.damping,
-                acts,
+                acts, plan.max_joint_speed,
             )
             q_next = q + dt * qdot
             newly = ~locked & ((q_next > upper) | (q_next < lower))
