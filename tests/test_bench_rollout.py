@@ -35,12 +35,24 @@ def test_benchmark_scenario(form: str) -> None:
     assert np.all(res.q > lim[:, 0] + 0.1) and np.all(res.q < lim[:, 1] - 0.1)
     # Both hierarchies are active at every step.
     assert np.all(res.weights > 0.05)
+    # The joint speed bound never binds (where it binds, the level scale s ∈ [0, 1] can jump between 0 and 1 on
+    # rounding-level differences, and no two implementations could be compared to 1e-8).
+    assert np.max(np.abs(res.qdot)) < 0.8 * plan.max_joint_speed
     assert np.all(np.isfinite(res.q))
 
 
-def test_benchmark_plan_rejects_unknown_form() -> None:
+def test_benchmark_plan_rejects_unknown_form_and_length() -> None:
     with pytest.raises(InputError, match="form"):
         benchmark_plan("fast")  # type: ignore[arg-type]
+    with pytest.raises(InputError, match="n_steps"):
+        benchmark_plan("exact", n_steps=201)
+
+
+def test_short_benchmark_plan_is_a_prefix() -> None:
+    full, params = benchmark_plan("exact")
+    short, params_short = benchmark_plan("exact", n_steps=20)
+    assert np.array_equal(params, params_short)
+    assert np.array_equal(short.references, full.references[:, :21])
 
 
 def test_run_benchmark_rows_schema() -> None:
@@ -131,6 +143,7 @@ def test_rtb_agrees_with_kernel(form: str) -> None:
 def test_peer_loop_limit_clamp_matches_kernel(form: str) -> None:
     """With tight limits on joints 4 and 6 the peer loop's clamp-and-re-solve reproduces the kernel (Pinocchio)."""
     pytest.importorskip("pinocchio")
+    from softprio.control import OTC
     from softprio.robots.robot import Robot
     from softprio.rollout import RolloutPlan
 
@@ -141,7 +154,9 @@ def test_peer_loop_limit_clamp_matches_kernel(form: str) -> None:
     lim[3, 0] = q0[3] - 0.2  # the benchmark references drive joint 4 down by more than this
     lim[5, 1] = q0[5] + 0.15  # and joint 6 up by more than this
     robot = Robot(base.name, base.points, joint_limits=lim, joint_names=base.joint_names)
-    plan = RolloutPlan(robot, plan0.tasks, plan0.controller, q0, plan0.dt, plan0.n_steps, plan0.profile)
+    # No speed bound: with locked joints it binds here, and its level scale is discontinuous (see above).
+    controller = OTC(form=plan0.form, max_joint_speed=np.inf)
+    plan = RolloutPlan(robot, plan0.tasks, controller, q0, plan0.dt, plan0.n_steps, plan0.profile)
     ours = plan.run(params)
     assert np.sum(ours.qdot[:, 3] == 0.0) > 10 and np.sum(ours.qdot[:, 5] == 0.0) > 10  # both joints were locked
     q, qdot, _, _ = peers.peer_rollout(plan, "pinocchio", params)
@@ -163,7 +178,8 @@ def test_peer_loop_tolerance_activation_matches_kernel() -> None:
     ee0 = robot.position("ee", plan0.q0)
     tasks = [ReachingTask("ee", ee0 + np.array([0.1, 0.1, -0.1]), tolerance=0.08), plan0.tasks[1]]
     for form in ("exact", "thesis"):
-        plan = RolloutPlan(robot, tasks, OTC(form=form), plan0.q0, plan0.dt, plan0.n_steps)  # type: ignore[arg-type]
+        controller = OTC(form=form, max_joint_speed=np.inf)  # type: ignore[arg-type]
+        plan = RolloutPlan(robot, tasks, controller, plan0.q0, plan0.dt, plan0.n_steps)
         alpha = np.tile([0.7, 0.3], (plan.n_steps, 1))
         ours = plan.run(alpha=alpha)
         assert ours.final_distances(plan.targets)[0] < 0.08  # the task did enter its sphere and fade

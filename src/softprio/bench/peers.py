@@ -15,10 +15,11 @@ Everything else is the same numpy controller for both peers, and it is the contr
 :mod:`softprio.control.solve` / :mod:`softprio.rollout.reference` / :mod:`softprio.rollout.kernel` step for step:
 v_i = ẋ_d + K (x_d − x) with the tolerance activation a_i scaling each task's contribution and projector; each
 task's damped inverse J_i# = J_iᵀ (J_i J_iᵀ + λ² I)⁻¹ (velocities) and truncated pseudo-inverse J_i⁺ (projectors)
-once per solve; the hierarchies of the plan's controller structure in its form (``"exact"`` or ``"thesis"``);
-q̇ = Σ_h w_h h; and joint limits by clamping with re-solving (joints that would leave their limits are locked,
-i.e. their Jacobian columns zeroed, and the step is re-solved, at most ``plan.max_passes`` solves; the final q is
-clipped). The peer libraries are imported lazily inside functions, so this module imports without them.
+once per solve; the hierarchies of the plan's controller structure in its form (``"exact"`` or ``"thesis"``),
+each level's step scaled down so no joint speed exceeds ``plan.max_joint_speed``; q̇ = Σ_h w_h h; and joint
+limits by clamping with re-solving (joints that would leave their limits are locked, i.e. their Jacobian columns
+zeroed, and the step is re-solved, at most ``plan.max_passes`` solves; the final q is clipped).
+The peer libraries are imported lazily inside functions, so this module imports without them.
 """
 
 from __future__ import annotations
@@ -204,6 +205,21 @@ def _truncated_pinv(jac: Array) -> Array:
     return out
 
 
+def _add_scaled(h: Array, delta: Array, vmax: float) -> Array:
+    """h + s·δ with the largest s ∈ [0, 1] keeping every |h_j + s δ_j| ≤ vmax (see
+    :func:`softprio.control.solve.speed_scale`); a single check when the full step already fits."""
+    full = h + delta
+    if float(np.max(np.abs(full))) <= vmax:
+        return full
+    s = 1.0
+    pos, neg = delta > 0.0, delta < 0.0
+    if pos.any():
+        s = min(s, float(np.min((vmax - h[pos]) / delta[pos])))
+    if neg.any():
+        s = min(s, float(np.min((-vmax - h[neg]) / delta[neg])))
+    return h + max(s, 0.0) * delta
+
+
 def _hierarchy(
     jacs: Array,
     vels: Array,
@@ -214,16 +230,18 @@ def _hierarchy(
     depth: int,
     exact: bool,
     lam2: float,
+    vmax: float,
     eye: Array,
 ) -> Array:
     """Joint velocity of one stack (see :func:`softprio.control.solve.hierarchy_velocity`), shape (n,).
 
-    With Ĵ_k = J_k N_{k−1}: exact h ← h + a_k Ĵ_k# (v_k − J_k h), thesis h ← h + a_k N_{k−1} J_k# v_k, and
-    N_k = N_{k−1} − a_k Ĵ_k⁺ Ĵ_k. ``damped`` and ``truncated`` hold each task's own J# and J⁺ (level 1 uses them).
+    With Ĵ_k = J_k N_{k−1}: exact δ_k = a_k Ĵ_k# (v_k − J_k h), thesis δ_k = a_k N_{k−1} J_k# v_k; then
+    h ← h + s_k δ_k with the joint speed scale s_k ∈ [0, 1] (|h_j| ≤ ``vmax``) and N_k = N_{k−1} − a_k Ĵ_k⁺ Ĵ_k.
+    ``damped`` and ``truncated`` hold each task's own J# and J⁺ (level 1 uses them).
     """
     top = order[0]
     a1 = acts[top]
-    h = a1 * (damped[top] @ vels[top])
+    h = _add_scaled(np.zeros(eye.shape[0]), a1 * (damped[top] @ vels[top]), vmax)
     if depth == 1:
         return h
     null = eye - a1 * (truncated[top] @ jacs[top])
@@ -232,9 +250,10 @@ def _hierarchy(
         jac, a = jacs[t], acts[t]
         jac_proj = jac @ null
         if exact:
-            h = h + a * (_damped_pinv(jac_proj, lam2) @ (vels[t] - jac @ h))
+            delta = a * (_damped_pinv(jac_proj, lam2) @ (vels[t] - jac @ h))
         else:
-            h = h + a * (null @ (damped[t] @ vels[t]))
+            delta = a * (null @ (damped[t] @ vels[t]))
+        h = _add_scaled(h, delta, vmax)
         if level < depth - 1:
             null = null - a * (_truncated_pinv(jac_proj) @ jac_proj)
     return h
@@ -272,6 +291,7 @@ def _loop(plan: Any, weights: Array, kin: Kinematics) -> tuple[Array, Array, Arr
     orders, depths = plan.structure.orders, plan.structure.depths
     n_h = depths.shape[0]
     exact, lam2, max_passes = plan.form == "exact", plan.damping**2, plan.max_passes
+    vmax = float(plan.max_joint_speed)
     eye = np.eye(n)
     q = plan.q0.copy()
     out_q = np.zeros((n_steps + 1, n))
@@ -299,7 +319,9 @@ def _loop(plan: Any, weights: Array, kin: Kinematics) -> tuple[Array, Array, Arr
             for hh in range(n_h):
                 w = weights[k, hh]
                 if w != 0.0:
-                    h = _hierarchy(src, vels, acts, damped, truncated, orders[hh], int(depths[hh]), exact, lam2, eye)
+                    h = _hierarchy(
+                        src, vels, acts, damped, truncated, orders[hh], int(depths[hh]), exact, lam2, vmax, eye
+                    )
                     qdot += w * h
             q_next = q + dt * qdot
             newly = ~locked & ((q_next > upper) | (q_next < lower))

@@ -90,7 +90,9 @@ def benchmark_plan(form: Form = "exact", n_steps: int = N_STEPS) -> tuple[Rollou
 
     Args:
         form: the OTC form, ``"exact"`` or ``"thesis"``.
-        n_steps: number of control steps (200 for the benchmark; fewer for quick tests).
+        n_steps: number of control steps, 1 … 200 (200 for the benchmark; fewer for quick tests). A shorter plan
+            follows the first ``n_steps`` steps of the 200-step references, so its speeds are the same (compressing
+            the motion instead would push joints against the controller's joint speed bound).
 
     Returns:
         the :class:`RolloutPlan` and its fixed priority parameters, shape (2 × 5,): task ``"ee"`` rises from
@@ -98,12 +100,15 @@ def benchmark_plan(form: Form = "exact", n_steps: int = N_STEPS) -> tuple[Rollou
     """
     if form not in FORMS:
         raise InputError(f"unknown controller form {form!r}; expected one of {list(FORMS)}")
+    if int(n_steps) != n_steps or not 1 <= n_steps <= N_STEPS:
+        raise InputError(f"n_steps must be an integer in [1, {N_STEPS}], got {n_steps}")
+    n_steps = int(n_steps)
     robot = kuka_lwr4()
     q0 = np.deg2rad(np.asarray(Q0_DEG))
     ee0, elbow0 = robot.position("ee", q0), robot.position("elbow", q0)
     tasks = [
-        TrackingTask("ee", _reference(ee0, EE_DISPLACEMENT, 2, n_steps)),
-        TrackingTask("elbow", _reference(elbow0, ELBOW_DISPLACEMENT, 1, n_steps)),
+        TrackingTask("ee", _reference(ee0, EE_DISPLACEMENT, 2, N_STEPS)[: n_steps + 1]),
+        TrackingTask("elbow", _reference(elbow0, ELBOW_DISPLACEMENT, 1, N_STEPS)[: n_steps + 1]),
     ]
     profile = PriorityProfile(len(tasks))
     plan = RolloutPlan(robot, tasks, OTC(form=form), q0, DT, n_steps, profile)
