@@ -44,14 +44,17 @@ def truncated_pinv(jac: Array) -> Array:
 
 
 def speed_scale(h: Array, delta: Array, max_speed: float) -> float:
-    """Largest s ∈ [0, 1] with |h_j + s δ_j| ≤ max_speed for every joint j (h itself within the bound)."""
-    s = 1.0
-    for hj, dj in zip(h, delta, strict=True):
-        if dj > 0.0:
-            s = min(s, (max_speed - hj) / dj)
-        elif dj < 0.0:
-            s = min(s, (-max_speed - hj) / dj)
-    return max(s, 0.0)
+    """Speed factor of a level: s = min(1, max(0, (v_max − ‖h‖∞) / ‖δ‖∞)).
+
+    It guarantees ‖h + s δ‖∞ ≤ v_max whenever ‖h‖∞ ≤ v_max, and it is a continuous function of h and δ (a
+    per-joint exact scaling is not: it jumps when a joint sits at the bound and δ_j changes sign), so nearby
+    rollouts stay nearby and the compiled kernel and this reference agree to rounding.
+    """
+    top = float(np.max(np.abs(delta))) if delta.size else 0.0
+    if top == 0.0 or not np.isfinite(max_speed):
+        return 1.0
+    room = max_speed - float(np.max(np.abs(h)))
+    return min(1.0, max(0.0, room / top))
 
 
 def hierarchy_velocity(

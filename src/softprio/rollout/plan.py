@@ -217,6 +217,15 @@ class RolloutPlan:
         )  # fmt: skip
         return out_q, out_qdot, out_x, out_err
 
+    def kinematics(self, q: ArrayLike) -> tuple[Array, Array]:
+        """Task point positions (n_tasks, 3) [m] and position Jacobians (n_tasks, 3, n) at ``q`` (compiled)."""
+        from softprio.rollout.kernel import points_and_jacobians
+
+        return points_and_jacobians(
+            np.asarray(q, dtype=float), self._ch_fixed, self._ch_off_cos, self._ch_off_sin, self._ch_jidx,
+            self._ch_len, self._ch_last_moves, self._task_chain,
+        )  # type: ignore[no-any-return]  # fmt: skip
+
     def errors_only(self, params: ArrayLike) -> Array:
         """Per-step task errors (N+1, n_tasks) from the compiled kernel: the learner's hot path."""
         w, _ = self.weights(params)
