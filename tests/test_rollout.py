@@ -263,6 +263,14 @@ def test_priorities_lie_on_the_simplex(params: list[float], n_steps: int) -> Non
     np.testing.assert_allclose(alpha.sum(axis=1), 1.0, atol=1e-12)
 
 
+def test_compiled_priorities_equal_the_profile() -> None:
+    plan = RolloutPlan(KUKA, kuka_tasks(), OTC(), Q0_KUKA, DT, N, PriorityProfile(2, n_rbf=7, scale=1.5, shift=0.3))
+    rng = np.random.default_rng(12)
+    for _ in range(5):
+        p = rng.uniform(-10, 10, plan.n_params)
+        np.testing.assert_allclose(plan.alpha(p), plan.alpha(p, "numpy"), rtol=0, atol=1e-14)
+
+
 def test_profile_bounds_give_near_strict_priorities_and_constant_weights() -> None:
     profile = PriorityProfile(n_tasks=2, n_rbf=4)
     lo, hi = profile.bounds

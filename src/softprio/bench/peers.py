@@ -30,7 +30,7 @@ from typing import Any, cast
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from softprio.control.solve import RANK_TOL
+from softprio.control.solve import speed_scale, truncated_pinv
 from softprio.errors import InputError
 from softprio.robots.builtin import KUKA_LWR4_DH
 from softprio.tasks import tolerance_activation
@@ -177,17 +177,12 @@ KINEMATICS: dict[str, Callable[[list[str]], Kinematics]] = {"pinocchio": pinocch
 def _task_inverses(jacs: Array, lam2: float) -> tuple[Array, Array]:
     """Damped inverses J# = Jᵀ (J Jᵀ + λ² I)⁻¹ and truncated pseudo-inverses J⁺ of a stack (m, 3, n).
 
-    J⁺ = Jᵀ U diag(1/μ_i, or 0 where μ_i ≤ RANK_TOL · max μ) Uᵀ from the eigen-decomposition J Jᵀ = U diag(μ) Uᵀ,
-    as :func:`softprio.control.solve.truncated_pinv`. Both have shape (m, n, 3).
+    J⁺ is :func:`softprio.control.solve.truncated_pinv`, the controller's own. Both have shape (m, n, 3).
     """
-    jac_t = jacs.transpose(0, 2, 1)
-    gram = jacs @ jac_t
+    gram = jacs @ jacs.transpose(0, 2, 1)
     # (J Jᵀ + λ²I) is symmetric, so J# = (solve(G, J))ᵀ.
     damped = cast(Array, np.linalg.solve(gram + lam2 * np.eye(3), jacs).transpose(0, 2, 1))
-    mu, u = np.linalg.eigh(gram)
-    top = mu.max(axis=1, keepdims=True)
-    inv_mu = np.where((mu > RANK_TOL * top) & (mu > 0), 1.0 / np.where(mu > 0, mu, 1.0), 0.0)
-    truncated: Array = jac_t @ (u * inv_mu[:, None, :]) @ u.transpose(0, 2, 1)
+    truncated = np.stack([truncated_pinv(j) for j in jacs])
     return damped, truncated
 
 
@@ -196,28 +191,9 @@ def _damped_pinv(jac: Array, lam2: float) -> Array:
     return cast(Array, np.linalg.solve(jac @ jac.T + lam2 * np.eye(3), jac).T)
 
 
-def _truncated_pinv(jac: Array) -> Array:
-    """J⁺ of one (3, n) matrix, shape (n, 3); see :func:`_task_inverses`."""
-    mu, u = np.linalg.eigh(jac @ jac.T)
-    top = mu.max()
-    inv_mu = np.where((mu > RANK_TOL * top) & (mu > 0), 1.0 / np.where(mu > 0, mu, 1.0), 0.0)
-    out: Array = jac.T @ (u * inv_mu) @ u.T
-    return out
-
-
 def _add_scaled(h: Array, delta: Array, vmax: float) -> Array:
-    """h + s·δ with the largest s ∈ [0, 1] keeping every |h_j + s δ_j| ≤ vmax (see
-    :func:`softprio.control.solve.speed_scale`); a single check when the full step already fits."""
-    full = h + delta
-    if float(np.max(np.abs(full))) <= vmax:
-        return full
-    s = 1.0
-    pos, neg = delta > 0.0, delta < 0.0
-    if pos.any():
-        s = min(s, float(np.min((vmax - h[pos]) / delta[pos])))
-    if neg.any():
-        s = min(s, float(np.min((-vmax - h[neg]) / delta[neg])))
-    return h + max(s, 0.0) * delta
+    """h + s·δ with the controller's joint speed scale s (:func:`softprio.control.solve.speed_scale`)."""
+    return h + speed_scale(h, delta, vmax) * delta
 
 
 def _hierarchy(
@@ -255,7 +231,7 @@ def _hierarchy(
             delta = a * (null @ (damped[t] @ vels[t]))
         h = _add_scaled(h, delta, vmax)
         if level < depth - 1:
-            null = null - a * (_truncated_pinv(jac_proj) @ jac_proj)
+            null = null - a * (truncated_pinv(jac_proj) @ jac_proj)
     return h
 
 

@@ -28,7 +28,8 @@ def _chain_fk(q_cos, q_sin, ch_fixed, ch_off_cos, ch_off_sin, ch_jidx, ch, nk, l
               os_):
     """Position xs[t] (3,) and position Jacobian jacs[t] (3, n) of chain ``ch`` for task ``t``.
 
-    ``tmp`` (3, 4) holds the running transform; ``zs`` and ``os_`` (≥ nk, 3) the joint axes and origins.
+    ``tmp`` (3, 4) holds the running transform; ``zs[t]`` and ``os_[t]`` (max_k + 1, 3) receive the joint axes
+    and origins (row nk: the point's frame), which :func:`_prefix_point` reuses for points on a prefix chain.
     """
     for r in range(3):
         for c in range(4):
@@ -40,8 +41,8 @@ def _chain_fk(q_cos, q_sin, ch_fixed, ch_off_cos, ch_off_sin, ch_jidx, ch, nk, l
     for i in range(nk):
         j = ch_jidx[ch, i]
         for r in range(3):
-            zs[i, r] = tmp[r, 2]
-            os_[i, r] = tmp[r, 3]
+            zs[t, i, r] = tmp[r, 2]
+            os_[t, i, r] = tmp[r, 3]
         # cos/sin of q_j + offset_i from the per-joint values
         oc = ch_off_cos[ch, i]
         osn = ch_off_sin[ch, i]
@@ -60,22 +61,37 @@ def _chain_fk(q_cos, q_sin, ch_fixed, ch_off_cos, ch_off_sin, ch_jidx, ch, nk, l
             tmp[r, 2] = t0 * ch_fixed[ch, i + 1, 0, 2] + t1 * ch_fixed[ch, i + 1, 1, 2] + t2 * ch_fixed[ch, i + 1, 2, 2]
             tmp[r, 3] = (t0 * ch_fixed[ch, i + 1, 0, 3] + t1 * ch_fixed[ch, i + 1, 1, 3]
                          + t2 * ch_fixed[ch, i + 1, 2, 3] + t3)
-    px = tmp[0, 3]
-    py = tmp[1, 3]
-    pz = tmp[2, 3]
+    for r in range(3):
+        zs[t, nk, r] = tmp[r, 2]
+        os_[t, nk, r] = tmp[r, 3]
+    _prefix_point(ch_jidx, ch, nk, last_moves, n, xs, jacs, t, zs, os_, t)
+
+
+@jit
+def _prefix_point(ch_jidx, ch, nk, last_moves, n, xs, jacs, t, zs, os_, src):
+    """Position and Jacobian of task ``t`` whose point is frame ``nk`` of the chain already computed for task
+    ``src`` (its own chain ``ch`` being the first ``nk`` joints of that one): no forward kinematics needed."""
+    px = os_[src, nk, 0]
+    py = os_[src, nk, 1]
+    pz = os_[src, nk, 2]
     xs[t, 0] = px
     xs[t, 1] = py
     xs[t, 2] = pz
+    if src != t:
+        for c in range(n):
+            jacs[t, 0, c] = 0.0
+            jacs[t, 1, c] = 0.0
+            jacs[t, 2, c] = 0.0
     for i in range(nk):
         if i == nk - 1 and not last_moves:
             continue
         j = ch_jidx[ch, i]
-        dx = px - os_[i, 0]
-        dy = py - os_[i, 1]
-        dz = pz - os_[i, 2]
-        jacs[t, 0, j] = zs[i, 1] * dz - zs[i, 2] * dy
-        jacs[t, 1, j] = zs[i, 2] * dx - zs[i, 0] * dz
-        jacs[t, 2, j] = zs[i, 0] * dy - zs[i, 1] * dx
+        dx = px - os_[src, i, 0]
+        dy = py - os_[src, i, 1]
+        dz = pz - os_[src, i, 2]
+        jacs[t, 0, j] = zs[src, i, 1] * dz - zs[src, i, 2] * dy
+        jacs[t, 1, j] = zs[src, i, 2] * dx - zs[src, i, 0] * dz
+        jacs[t, 2, j] = zs[src, i, 0] * dy - zs[src, i, 1] * dx
 
 
 @jit
@@ -254,6 +270,15 @@ def _jacobi_w(m00, m01, m02, m11, m12, m22, m, vec):
 
 
 @jit
+def _task_inverses(a, t, lam2, n, pinvs, tpinvs, m, vec):
+    """pinvs[t] = a[t]# (damped) and tpinvs[t] = a[t]⁺ (truncated) from one Gram matrix."""
+    m00, m01, m02, m11, m12, m22 = _gram(a, t, n)
+    i00, i01, i02, i11, i12, i22, _ = _sym_inverse(m00 + lam2, m01, m02, m11 + lam2, m12, m22 + lam2)
+    _apply_w(a, t, n, (i00, i01, i02, i11, i12, i22), pinvs, t)
+    _truncated_from_gram(a, t, n, tpinvs, t, m, vec, m00, m01, m02, m11, m12, m22)
+
+
+@jit
 def _truncated_pinv3(a, t, n, out, to, m, vec):
     """out[to] (n, 3) = truncated pseudo-inverse of a[t] (3, n); ``m`` and ``vec`` are (3, 3) work buffers.
 
@@ -262,6 +287,12 @@ def _truncated_pinv3(a, t, n, out, to, m, vec):
     eigenvalues μ ≤ max(RANK_TOL · max μ, RANK_ABS_TOL) are dropped, as in softprio.control.solve.truncated_pinv.
     """
     m00, m01, m02, m11, m12, m22 = _gram(a, t, n)
+    _truncated_from_gram(a, t, n, out, to, m, vec, m00, m01, m02, m11, m12, m22)
+
+
+@jit
+def _truncated_from_gram(a, t, n, out, to, m, vec, m00, m01, m02, m11, m12, m22):
+    """out[to] = a[t]⁺ given the Gram matrix entries of a[t] (see :func:`_truncated_pinv3`)."""
     tr3 = (m00 + m11 + m22) / 3.0
     i00, i01, i02, i11, i12, i22, det = _sym_inverse(m00, m01, m02, m11, m12, m22)
     if tr3 > 1e-12 and det > 1e-6 * tr3 * tr3 * tr3:
@@ -412,8 +443,7 @@ def _solve_step(src, vels, acts, pinvs, tpinvs, orders, depths, weights, k, exac
     for c in range(n):
         qdot[c] = 0.0
     for t in range(n_tasks):
-        _damped_pinv3(src, t, lam2, n, pinvs, t)
-        _truncated_pinv3(src, t, n, tpinvs, t, m3, vec3)
+        _task_inverses(src, t, lam2, n, pinvs, tpinvs, m3, vec3)
     for hh in range(n_h):
         w = weights[k, hh]
         if w == 0.0:
@@ -438,6 +468,7 @@ def rollout_kernel(
     ch_len,
     ch_last_moves,
     task_chain,
+    task_prefix,
     task_ref,
     task_vel,
     task_gain,
@@ -470,8 +501,8 @@ def rollout_kernel(
     vels = np.zeros((n_tasks, 3))
     acts = np.ones(n_tasks)
     tmp = np.zeros((3, 4))
-    zs = np.zeros((max_k, 3))
-    os_ = np.zeros((max_k, 3))
+    zs = np.zeros((n_tasks, max_k, 3))
+    os_ = np.zeros((n_tasks, max_k, 3))
     h = np.zeros(n)
     dlt = np.zeros(n)
     qdot = np.zeros(n)
@@ -490,9 +521,15 @@ def rollout_kernel(
             q_cos[c] = np.cos(q[c])
             q_sin[c] = np.sin(q[c])
         for t in range(n_tasks):
-            ch = task_chain[t]
-            _chain_fk(q_cos, q_sin, ch_fixed, ch_off_cos, ch_off_sin, ch_jidx, ch, ch_len[ch], ch_last_moves[ch], n,
-                      xs, jacs, t, tmp, zs, os_)
+            if task_prefix[t] < 0:
+                ch = task_chain[t]
+                _chain_fk(q_cos, q_sin, ch_fixed, ch_off_cos, ch_off_sin, ch_jidx, ch, ch_len[ch], ch_last_moves[ch],
+                          n, xs, jacs, t, tmp, zs, os_)
+        for t in range(n_tasks):
+            if task_prefix[t] >= 0:
+                ch = task_chain[t]
+                _prefix_point(ch_jidx, ch, ch_len[ch], ch_last_moves[ch], n, xs, jacs, t, zs, os_, task_prefix[t])
+        for t in range(n_tasks):
             e0 = task_ref[t, k, 0] - xs[t, 0]
             e1 = task_ref[t, k, 1] - xs[t, 1]
             e2 = task_ref[t, k, 2] - xs[t, 2]
@@ -560,10 +597,26 @@ def points_and_jacobians(q, ch_fixed, ch_off_cos, ch_off_sin, ch_jidx, ch_len, c
     pos = np.zeros((n_tasks, 3))
     jac = np.zeros((n_tasks, 3, n))
     tmp = np.zeros((3, 4))
-    zs = np.zeros((ch_fixed.shape[1], 3))
-    os_ = np.zeros((ch_fixed.shape[1], 3))
+    zs = np.zeros((n_tasks, ch_fixed.shape[1], 3))
+    os_ = np.zeros((n_tasks, ch_fixed.shape[1], 3))
     for t in range(n_tasks):
         ch = task_chain[t]
         _chain_fk(q_cos, q_sin, ch_fixed, ch_off_cos, ch_off_sin, ch_jidx, ch, ch_len[ch], ch_last_moves[ch], n, pos,
                   jac, t, tmp, zs, os_)
     return pos, jac
+
+
+@njit(cache=True, nogil=True, fastmath=_FASTMATH, error_model="numpy")
+def alpha_kernel(basis, params, n_tasks, n_rbf, scale, shift, out):
+    """Priorities α (N, n_tasks) from the normalised basis (N, n_rbf): softprio.priorities.PriorityProfile."""
+    for k in range(basis.shape[0]):
+        total = 0.0
+        for i in range(n_tasks):
+            u = 0.0
+            for j in range(n_rbf):
+                u += basis[k, j] * params[i * n_rbf + j]
+            a = 1.0 / (1.0 + np.exp(-scale * (u - shift)))
+            out[k, i] = a
+            total += a
+        for i in range(n_tasks):
+            out[k, i] /= total

@@ -12,6 +12,7 @@ from numpy.typing import ArrayLike, NDArray
 from softprio.control.controllers import Controller, StrictHierarchy, Structure
 from softprio.errors import InputError
 from softprio.priorities import PriorityProfile, check_simplex
+from softprio.robots.chain import SerialChain
 from softprio.robots.robot import Robot
 from softprio.tasks import Task, feedforward_velocity
 
@@ -64,6 +65,30 @@ def _check_q0(robot: Robot, q0: ArrayLike) -> Array:
             f"[{lo[j]:.6g}, {hi[j]:.6g}] rad"
         )
     return q
+
+
+def _is_prefix(short: SerialChain, long: SerialChain) -> bool:
+    """Whether the point of ``short`` is frame k of ``long`` (k = short's joints) for every configuration."""
+    k = short.n_chain_joints
+    return (
+        k < long.n_chain_joints
+        and np.array_equal(short.joint_indices, long.joint_indices[:k])
+        and np.array_equal(short.offsets, long.offsets[:k])
+        and np.allclose(short.fixed, long.fixed[: k + 1], rtol=0.0, atol=1e-15)
+    )
+
+
+def _prefix_sources(task_chains: list[SerialChain]) -> NDArray[np.int64]:
+    """Per task, another task whose chain contains this task's chain as a prefix (computed first), else -1."""
+    out = np.full(len(task_chains), -1, dtype=np.int64)
+    for t, chain in enumerate(task_chains):
+        for u, other in enumerate(task_chains):
+            if u != t and _is_prefix(chain, other) and not any(
+                _is_prefix(other, third) for third in task_chains if third is not other
+            ):
+                out[t] = u
+                break
+    return out
 
 
 class RolloutPlan:
@@ -137,6 +162,7 @@ class RolloutPlan:
         if len(set(self.task_names)) != n_tasks:
             raise InputError(f"task names must be distinct, got {list(self.task_names)}")
         self._task_chain = np.array([points.index(t.point) for t in self.tasks], dtype=np.int64)
+        self._task_prefix = _prefix_sources([chains[c] for c in self._task_chain])
         starts = [robot.position(t.point, self.q0) for t in self.tasks]
         self.references = np.stack(
             [t.reference_samples(s, self.n_steps) for t, s in zip(self.tasks, starts, strict=True)]
@@ -151,11 +177,25 @@ class RolloutPlan:
         """Number of priority parameters (0 for a strict hierarchy)."""
         return self.profile.n_params if self.controller.uses_priorities else 0
 
-    def alpha(self, params: ArrayLike) -> Array:
-        """Task priorities α at the N control steps, shape (N, n_tasks)."""
-        return self.profile.alpha_from_basis(params, self._basis)
+    def alpha(self, params: ArrayLike, implementation: Implementation = "compiled") -> Array:
+        """Task priorities α at the N control steps, shape (N, n_tasks).
 
-    def weights(self, params: ArrayLike | None = None, alpha: ArrayLike | None = None) -> tuple[Array, Array]:
+        The compiled version (:func:`~softprio.rollout.kernel.alpha_kernel`) equals
+        :meth:`PriorityProfile.alpha_from_basis` (the ``"numpy"`` one) to rounding.
+        """
+        if implementation == "numpy":
+            return self.profile.alpha_from_basis(params, self._basis)
+        from softprio.rollout.kernel import alpha_kernel
+
+        p = self.profile.check_params(params)
+        out = np.empty((self.n_steps, self.profile.n_tasks))
+        alpha_kernel(self._basis, p, self.profile.n_tasks, self.profile.n_rbf, float(self.profile.scale),
+                     float(self.profile.shift), out)
+        return out
+
+    def weights(
+        self, params: ArrayLike | None = None, alpha: ArrayLike | None = None, implementation: Implementation = "compiled"
+    ) -> tuple[Array, Array]:
         """Hierarchy weights (N, n_h) and task priorities (N, n_tasks) from parameters or explicit priorities."""
         n_tasks = len(self.tasks)
         if not self.controller.uses_priorities:
@@ -170,7 +210,7 @@ class RolloutPlan:
         if (params is None) == (alpha is None):
             raise InputError(f"{type(self.controller).__name__} needs exactly one of params or alpha")
         if params is not None:
-            a = self.alpha(params)
+            a = self.alpha(params, implementation)
         else:
             assert alpha is not None
             a = check_simplex(alpha, self.n_steps, n_tasks)
@@ -189,7 +229,9 @@ class RolloutPlan:
             alpha: explicit priorities instead, shape (N, n_tasks), rows on the simplex.
             implementation: ``"compiled"`` (numba kernel) or ``"numpy"`` (the reference).
         """
-        w, a = self.weights(params, alpha)
+        if implementation not in ("compiled", "numpy"):
+            raise InputError(f"unknown implementation {implementation!r}; expected 'compiled' or 'numpy'")
+        w, a = self.weights(params, alpha, implementation)
         if implementation == "compiled":
             q, qdot, x, err = self._run_compiled(w)
         elif implementation == "numpy":
@@ -211,7 +253,7 @@ class RolloutPlan:
         rollout_kernel(
             self.q0, self.dt, n_steps, self.robot.joint_limits[:, 0].copy(), self.robot.joint_limits[:, 1].copy(),
             self._ch_fixed, self._ch_off_cos, self._ch_off_sin, self._ch_jidx, self._ch_len, self._ch_last_moves,
-            self._task_chain, self.references, self.feedforward, self.gains, self.tolerances, self.targets,
+            self._task_chain, self._task_prefix, self.references, self.feedforward, self.gains, self.tolerances, self.targets,
             self.structure.orders, self.structure.depths, np.ascontiguousarray(weights), self.form == "exact",
             self.damping, self.max_joint_speed, self.max_passes, out_q, out_qdot, out_x, out_err,
         )  # fmt: skip
