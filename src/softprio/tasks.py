@@ -10,7 +10,7 @@ samples, so that a point that follows ``v`` exactly stays on the samples) and th
 - :class:`TrackingTask` follows a sampled reference trajectory (e.g. a GMR reference learned from
   demonstrations).
 - :class:`ReachingTask` moves its point from wherever it starts to a target along a minimum-jerk reference over
-  the horizon (thesis §3.2.2). With a tolerance radius ``r`` the task fades out inside the sphere of radius ``r``
+  the horizon (thesis §3.2.2), or over its first fraction ``arrival`` and then holds the target (time to settle). With a tolerance radius ``r`` the task fades out inside the sphere of radius ``r``
   around the target: its Jacobian and desired velocity are scaled by an activation that is 1 at distances ≥ r and
   falls smoothly to 0 at distances ≤ (1 − TOLERANCE_BAND)·r, so inside the sphere the task asks for no motion and
   leaves its null space to the other tasks.
@@ -118,6 +118,8 @@ class ReachingTask:
         gain: feedback gain K [1/s].
         tolerance: radius r [m] of the acceptance sphere around the target; 0 for none.
         name: task name used in results (default: the point name).
+        arrival: fraction of the horizon at which the reference reaches the target, 0 < arrival ≤ 1; the
+            reference then holds the target.
     """
 
     point: str
@@ -125,6 +127,7 @@ class ReachingTask:
     gain: float = DEFAULT_GAIN
     tolerance: float = 0.0
     name: str = ""
+    arrival: float = 1.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "target", _check_point_vector(self.target, f"reaching task {self.point!r}: target"))
@@ -132,10 +135,16 @@ class ReachingTask:
         object.__setattr__(self, "gain", _check_gain(self.gain, self.name))
         if not np.isfinite(self.tolerance) or self.tolerance < 0:
             raise InputError(f"reaching task {self.name!r}: tolerance must be >= 0 [m], got {self.tolerance}")
+        if not 0.0 < self.arrival <= 1.0:
+            raise InputError(f"reaching task {self.name!r}: arrival must be in (0, 1], got {self.arrival}")
 
     def reference_samples(self, start: Array, n_steps: int) -> Array:
-        """Minimum-jerk reference from ``start`` (the point's initial position) to the target."""
-        return min_jerk(start, self.target, n_steps)
+        """Minimum-jerk reference from ``start`` (the point's initial position) to the target, then holding it."""
+        k_arrive = max(1, round(self.arrival * n_steps))
+        ref = np.empty((n_steps + 1, 3))
+        ref[: k_arrive + 1] = min_jerk(start, self.target, k_arrive)
+        ref[k_arrive + 1 :] = self.target
+        return ref
 
 
 Task = TrackingTask | ReachingTask

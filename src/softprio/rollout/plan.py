@@ -194,7 +194,10 @@ class RolloutPlan:
         return out
 
     def weights(
-        self, params: ArrayLike | None = None, alpha: ArrayLike | None = None, implementation: Implementation = "compiled"
+        self,
+        params: ArrayLike | None = None,
+        alpha: ArrayLike | None = None,
+        implementation: Implementation = "compiled",
     ) -> tuple[Array, Array]:
         """Hierarchy weights (N, n_h) and task priorities (N, n_tasks) from parameters or explicit priorities."""
         n_tasks = len(self.tasks)
@@ -253,7 +256,8 @@ class RolloutPlan:
         rollout_kernel(
             self.q0, self.dt, n_steps, self.robot.joint_limits[:, 0].copy(), self.robot.joint_limits[:, 1].copy(),
             self._ch_fixed, self._ch_off_cos, self._ch_off_sin, self._ch_jidx, self._ch_len, self._ch_last_moves,
-            self._task_chain, self._task_prefix, self.references, self.feedforward, self.gains, self.tolerances, self.targets,
+            self._task_chain, self._task_prefix, self.references, self.feedforward, self.gains, self.tolerances,
+            self.targets,
             self.structure.orders, self.structure.depths, np.ascontiguousarray(weights), self.form == "exact",
             self.damping, self.max_joint_speed, self.max_passes, out_q, out_qdot, out_x, out_err,
         )  # fmt: skip

@@ -1,0 +1,196 @@
+"""Lower bounds that no controller can beat, to judge learned results against.
+
+- **Reaching** (every costed and constrained task is a reaching task): the best *final configuration* within the
+  joint limits, found by direct constrained optimisation (SLSQP from many seeded starts and from the learned
+  final configuration). A controller ends in some configuration within the limits, so its cost is at least this.
+  ``sum``: min Σ w_i m_i(q); ``balanced``: min t s.t. w_i m_i(q) ≤ t; A-level tolerance and max-error constraints
+  are kept, pass-through constraints (which may hold at any earlier time) are dropped.
+- **Tracking**: per-step optima of the same cost. For ``sum``: Σ_k min_q Σ_i w_i e_i,k(q); for ``balanced``,
+  the Lagrangian dual bound max_λ Σ_k min_q Σ_i λ_i w_i e_i,k(q) over λ on the simplex (max_i E_i ≥ Σ λ_i E_i
+  for every λ). A-level constraints are dropped. Each step is optimised on its own, ignoring that consecutive
+  configurations must be joined by a motion: a loose bound for conflicting tasks.
+
+Only the costed tasks enter a bound; the others are free.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import minimize as scipy_minimize
+
+from softprio.scenarios.problem import Problem
+from softprio.tasks import ReachingTask
+
+Array = NDArray[np.float64]
+
+_EPS = 1e-12  # smoothing of the norm at zero [m]
+
+
+@dataclass(frozen=True)
+class LowerBound:
+    """A lower bound on the scenario's B-level cost.
+
+    Attributes:
+        cost: the bound (same units as the cost).
+        kind: ``"final-configuration"`` or ``"per-step"``.
+        errors: per costed task, the task's metric at the bounding solution (for reaching; per-step sums for
+            tracking at the best λ).
+    """
+
+    cost: float
+    kind: str
+    errors: dict[str, float]
+
+
+def _distances(problem: Problem, q: Array, idx: list[int], targets: Array) -> tuple[Array, Array]:
+    pos, jac = problem.plan.kinematics(q)
+    diff = pos[idx] - targets
+    d = np.sqrt(np.sum(diff**2, axis=1) + _EPS**2)
+    grad = np.einsum("ti,tij->tj", diff / d[:, None], jac[idx])
+    return d, grad
+
+
+def reaching_bound(problem: Problem, n_starts: int = 12, q_hint: Array | None = None) -> LowerBound:
+    """Best final configuration within the joint limits (see the module docstring)."""
+    sc = problem.scenario
+    names = problem.task_names
+    constrained = [c for c in sc.constraints if c.type in ("tolerance", "max_error")]
+    idx = sorted({*problem.cost_index.tolist(), *[names.index(str(c.task)) for c in constrained]})
+    tasks = [problem.tasks[i] for i in idx]
+    targets = np.stack([np.asarray(t.target) for t in tasks])
+    tol = np.array([t.tolerance for t in tasks])
+    slot = {i: k for k, i in enumerate(idx)}
+    cost_slots = [slot[i] for i in problem.cost_index]
+    w = problem.cost_weights
+    balanced = sc.cost.aggregate == "balanced"
+    lo, hi = problem.robot.joint_limits[:, 0], problem.robot.joint_limits[:, 1]
+    n = problem.robot.n_joints
+    n_x = n + (1 if balanced else 0)
+
+    def dist(q: Array) -> tuple[Array, Array]:
+        return _distances(problem, q, idx, targets)
+
+    def metric(q: Array) -> tuple[Array, Array]:
+        """B-level metrics max(0, d − tolerance) and their gradients."""
+        d, g = dist(q)
+        over = d - tol
+        return np.maximum(over, 0.0), np.where((over > 0)[:, None], g, 0.0)
+
+    # Inequalities c(x) >= 0 as (value, gradient) functions of x.
+    ineqs = []
+    for c in constrained:
+        k = slot[names.index(str(c.task))]
+        if c.type == "tolerance":
+            r = c.radius if c.radius is not None else float(tol[k])
+            ineqs.append(lambda x, k=k, r=r: (r - dist(x[:n])[0][k], -dist(x[:n])[1][k]))
+        else:
+            m_max = float(c.max or 0.0)
+            ineqs.append(lambda x, k=k, m_max=m_max: (m_max - metric(x[:n])[0][k], -metric(x[:n])[1][k]))
+    if balanced:
+        for j, k in enumerate(cost_slots):
+            ineqs.append(lambda x, j=j, k=k: (x[n] - w[j] * metric(x[:n])[0][k], -w[j] * metric(x[:n])[1][k]))
+
+    def pad(grad_q: Array, dt: float = 0.0) -> Array:
+        return np.r_[grad_q, dt] if balanced else grad_q
+
+    cons = []
+    for j, fn in enumerate(ineqs):
+        is_cost = balanced and j >= len(constrained)
+        cons.append({"type": "ineq", "fun": lambda x, fn=fn: float(fn(x)[0]),
+                     "jac": lambda x, fn=fn, is_cost=is_cost: pad(fn(x)[1], 1.0 if is_cost else 0.0)})
+
+    def objective(x: Array) -> tuple[float, Array]:
+        if balanced:
+            return float(x[n]), pad(np.zeros(n), 1.0)
+        m, g = metric(x[:n])
+        return float(sum(w[j] * m[k] for j, k in enumerate(cost_slots))), sum(
+            (w[j] * g[k] for j, k in enumerate(cost_slots)), np.zeros(n))
+
+    def cost_of(q: Array) -> float:
+        m, _ = metric(q)
+        vals = [w[j] * m[k] for j, k in enumerate(cost_slots)]
+        return float(max(vals) if balanced else sum(vals))
+
+    def feasible(q: Array) -> bool:
+        x = np.r_[q, cost_of(q)] if balanced else q
+        return all(fn(x)[0] >= -1e-9 for fn in ineqs)
+
+    rng = np.random.default_rng(sc.seed)
+    starts = [problem.q0, *([q_hint] if q_hint is not None else []), *rng.uniform(lo, hi, size=(n_starts, n))]
+    bnds = [(a, b) for a, b in zip(lo, hi, strict=True)] + ([(0.0, None)] if balanced else [])
+    best_val, best_q = np.inf, problem.q0
+    for q_start in starts:
+        x0 = np.r_[q_start, cost_of(q_start)] if balanced else np.asarray(q_start, dtype=float)
+        res = scipy_minimize(objective, x0, jac=True, bounds=bnds, constraints=cons, method="SLSQP",
+                             options={"maxiter": 300, "ftol": 1e-14})
+        q = np.clip(res.x[:n], lo, hi)
+        val = cost_of(q)
+        if feasible(q) and val < best_val:
+            best_val, best_q = val, q
+    m, _ = metric(best_q)
+    assert n_x >= n
+    return LowerBound(best_val, "final-configuration", {names[i]: float(m[slot[i]]) for i in problem.cost_index})
+
+
+def _per_step_sum(problem: Problem, lam: Array, q_seed: Array) -> tuple[float, Array]:
+    """Σ_k min_q Σ_i lam_i e_i,k(q) over the costed tasks, warm-started along the steps."""
+    idx = problem.cost_index.tolist()
+    refs = problem.plan.references[idx]  # (c, N+1, 3)
+    lo, hi = problem.robot.joint_limits[:, 0], problem.robot.joint_limits[:, 1]
+    bnds = list(zip(lo, hi, strict=True))
+    total = 0.0
+    per_task = np.zeros(len(idx))
+    q_prev = problem.q0.copy()
+    for k in range(1, refs.shape[1]):
+
+        def fun(q: Array, k: int = k) -> tuple[float, Array]:
+            d, g = _distances(problem, q, idx, refs[:, k])
+            return float(lam @ d), lam @ g
+
+        best = None
+        for start in (q_prev, q_seed[k]):
+            res = scipy_minimize(fun, start, jac=True, bounds=bnds, method="L-BFGS-B",
+                                 options={"maxiter": 200, "ftol": 1e-15, "gtol": 1e-12})
+            if best is None or res.fun < best.fun:
+                best = res
+        assert best is not None
+        q_prev = best.x
+        total += float(best.fun)
+        per_task += _distances(problem, best.x, idx, refs[:, k])[0]
+    return total, per_task
+
+
+def tracking_bound(problem: Problem, q_hint: Array) -> LowerBound:
+    """Per-step optima of the tracking cost (see the module docstring); ``q_hint`` (N+1, n) seeds each step."""
+    names = problem.task_names
+    w = problem.cost_weights
+    c = len(w)
+    if problem.scenario.cost.aggregate != "balanced" or c == 1:
+        val, per = _per_step_sum(problem, w, q_hint)
+        errors = {names[i]: float(p) for i, p in zip(problem.cost_index, per, strict=True)}
+        return LowerBound(val, "per-step", errors)
+    if c != 2:
+        grid = [np.full(c, 1.0 / c)]
+    else:
+        grid = [np.array([a, 1.0 - a]) for a in np.linspace(0.0, 1.0, 11)]
+    best_val, best_per = -np.inf, np.zeros(c)
+    for lam in grid:
+        val, per = _per_step_sum(problem, lam * w, q_hint)
+        if val > best_val:
+            best_val, best_per = val, per
+    errors = {names[i]: float(p) for i, p in zip(problem.cost_index, best_per, strict=True)}
+    return LowerBound(best_val, "per-step", errors)
+
+
+def lower_bound(problem: Problem, q_hint: Array) -> LowerBound:
+    """The scenario's lower bound; ``q_hint`` is a joint trajectory (N+1, n) of a rollout, used as extra starts."""
+    sc = problem.scenario
+    names = problem.task_names
+    involved = set(problem.cost_index.tolist()) | {names.index(str(c.task)) for c in sc.constraints
+                                                   if c.type in ("tolerance", "max_error")}
+    if all(isinstance(problem.tasks[i], ReachingTask) for i in involved):
+        return reaching_bound(problem, q_hint=q_hint[-1])
+    return tracking_bound(problem, q_hint)

@@ -1,0 +1,82 @@
+"""Built-in reference paths of the KUKA experiments (the thesis does not give its original trajectories).
+
+Both paths are the images of smooth joint-space motions, so each is trackable on its own by construction; they
+are chosen to conflict when tracked together. From the start configuration
+
+    KUKA_START = (0°, 40°, 0°, −80°, 0°, 40°, 0°)
+
+- ``kuka-ee``: the end effector follows the motion q(t) = KUKA_START + s(t) · (30°, −10°, 0°, 30°, 0°, 0°, 0°),
+  a sweep of about 0.45 m to the side and down;
+- ``kuka-elbow``: the elbow follows q(t) = KUKA_START + s(t) · (−30°, 10°, 0°, 0°, 0°, 0°, 0°), a turn the
+  other way;
+
+with the minimum-jerk time law s(t) = 10τ³ − 15τ⁴ + 6τ⁵, τ = t / T over the horizon T. The first motion turns the
+base one way, the second the other way: tracked alone each has a summed error of 0.02 m or less over 200 steps;
+as a strict hierarchy, the lower task's summed error is 3.0 m (end effector on top) or 4.4 m (elbow on top).
+
+The elbow point lies on a sphere of radius 0.4 m around the shoulder (the axis crossing of joints 1 and 2, at
+height 0.31 m): :data:`KUKA_ELBOW_SPHERE`. Kinesthetic demonstrations recorded at the elbow lie on it too.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from softprio.errors import ConfigError
+from softprio.robots.robot import Robot
+
+Array = NDArray[np.float64]
+
+KUKA_START_DEG = (0.0, 40.0, 0.0, -80.0, 0.0, 40.0, 0.0)
+KUKA_EE_MOTION_DEG = (30.0, -10.0, 0.0, 30.0, 0.0, 0.0, 0.0)
+KUKA_ELBOW_MOTION_DEG = (-30.0, 10.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+#: (centre [m], radius [m]) of the sphere the KUKA elbow lives on.
+KUKA_ELBOW_SPHERE = (np.array([0.0, 0.0, 0.31]), 0.4)
+
+
+def kuka_start() -> Array:
+    """The KUKA start configuration of the built-in scenarios [rad]."""
+    return np.deg2rad(KUKA_START_DEG)
+
+
+def _min_jerk_time_law(n_steps: int) -> Array:
+    tau = np.linspace(0.0, 1.0, n_steps + 1)
+    return 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+
+
+def joint_motion_path(robot: Robot, point: str, start: Array, motion: Array, n_steps: int) -> Array:
+    """Positions of ``point`` along q(t) = start + s(t)·motion, shape (n_steps + 1, 3) [m]."""
+    s = _min_jerk_time_law(n_steps)[:, None]
+    return np.array([robot.position(point, q) for q in start + s * motion])
+
+
+def _kuka_ee(robot: Robot, n_steps: int) -> Array:
+    return joint_motion_path(robot, "ee", kuka_start(), np.deg2rad(KUKA_EE_MOTION_DEG), n_steps)
+
+
+def _kuka_elbow(robot: Robot, n_steps: int) -> Array:
+    return joint_motion_path(robot, "elbow", kuka_start(), np.deg2rad(KUKA_ELBOW_MOTION_DEG), n_steps)
+
+
+BUILTIN_PATHS: dict[str, Callable[[Robot, int], Array]] = {"kuka-ee": _kuka_ee, "kuka-elbow": _kuka_elbow}
+
+
+def builtin_path(name: str, robot: Robot, n_steps: int) -> Array:
+    """A built-in reference path sampled at n_steps + 1 instants, shape (n_steps + 1, 3) [m]."""
+    try:
+        factory = BUILTIN_PATHS[name]
+    except KeyError:
+        raise ConfigError(f"unknown built-in path {name!r}; expected one of {list(BUILTIN_PATHS)} or a file") from None
+    if robot.name != "kuka_lwr4":
+        raise ConfigError(f"built-in path {name!r} is defined for robot 'kuka_lwr4', not {robot.name!r}")
+    return factory(robot, n_steps)
+
+
+def project_to_sphere(points: Array, center: Array, radius: float) -> Array:
+    """Radial projection of points (..., 3) onto the sphere of ``radius`` [m] around ``center``."""
+    d = points - center
+    return center + radius * d / np.linalg.norm(d, axis=-1, keepdims=True)

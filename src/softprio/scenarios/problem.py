@@ -1,0 +1,288 @@
+"""From a validated :class:`~softprio.scenarios.schema.Scenario` to a :class:`Problem` the learner can evaluate.
+
+Building a problem resolves every reference (built-in paths, files, waypoints, GMR of demonstrations), extracts
+feature points, compiles the rollout and fixes how a rollout is scored:
+
+- **task errors** (reported): tracking — Σ_{k=1..N} ‖x_d,k − x_k‖ [m], the thesis's "sum up error of each step";
+  reaching — the final distance ‖x_N − target‖ [m];
+- **B-level metrics** (costed): the task errors, except that a reaching task with a tolerance r counts only the
+  distance beyond it, max(0, d − r);
+- **cost**: ``sum`` — Σ_i w_i m_i; ``balanced`` — max_i w_i m_i (minimising the largest equalises the errors);
+- **A-level constraint values** g ≤ 0, see :class:`~softprio.scenarios.schema.ConstraintSpec`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from softprio.control import OTC, Controller, SoftWeighted, StrictHierarchy
+from softprio.demos import (
+    DemonstrationSet,
+    FeaturePoint,
+    Reference,
+    extract_feature_point,
+    fit_reference,
+    synthesize_demonstrations,
+)
+from softprio.demos import load as load_demos
+from softprio.errors import ConfigError
+from softprio.priorities import PriorityProfile
+from softprio.robots import BUILTIN_ROBOTS, Robot, nao_start_configuration
+from softprio.rollout import RolloutPlan
+from softprio.scenarios.paths import builtin_path, kuka_start, project_to_sphere
+from softprio.scenarios.schema import ConstraintSpec, Scenario, TaskSpec
+from softprio.tasks import ReachingTask, Task, TrackingTask, min_jerk
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Teaching:
+    """What was taught for one task: demonstrations, their GMR reference, and the path before teaching."""
+
+    nominal: Array
+    demos: DemonstrationSet
+    reference: Reference
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """The score of one rollout.
+
+    Attributes:
+        errors: task errors, shape (n_tasks,) [m] (see the module docstring).
+        metrics: B-level metrics, shape (n_tasks,) [m].
+        cost: the aggregated B-level cost.
+        g: A-level constraint values, shape (n_constraints,); feasible where all ≤ 0.
+    """
+
+    errors: Array
+    metrics: Array
+    cost: float
+    g: Array
+
+    @property
+    def feasible(self) -> bool:
+        return bool(np.all(self.g <= 0.0))
+
+
+@dataclass
+class Problem:
+    """A scenario compiled for learning: robot, tasks, rollout plan and the scoring of a rollout."""
+
+    scenario: Scenario
+    robot: Robot
+    q0: Array
+    tasks: list[Task]
+    plan: RolloutPlan
+    nominal: dict[str, Array]
+    teaching: dict[str, Teaching]
+    features: dict[int, FeaturePoint]
+    constraint_names: list[str]
+    cost_index: NDArray[np.int64]
+    cost_weights: Array
+    _centers: list[tuple[int, Array, float]] = field(default_factory=list)
+
+    @property
+    def task_names(self) -> list[str]:
+        return [t.name for t in self.tasks]
+
+    @property
+    def n_constraints(self) -> int:
+        return len(self.constraint_names)
+
+    def targets(self) -> Array:
+        return np.stack([np.asarray(t.target, dtype=float) for t in self.tasks])
+
+    def evaluate_outputs(self, q: Array, points: Array, errors: Array) -> Evaluation:
+        """Score a rollout from its joint trajectory (N+1, n), points (n_tasks, N+1, 3) and errors (N+1, n_tasks)."""
+        n_tasks = len(self.tasks)
+        err = np.empty(n_tasks)
+        met = np.empty(n_tasks)
+        for i, task in enumerate(self.tasks):
+            if isinstance(task, ReachingTask):
+                d = float(np.linalg.norm(points[i, -1] - task.target))
+                err[i] = d
+                met[i] = max(0.0, d - task.tolerance)
+            else:
+                err[i] = float(errors[1:, i].sum())
+                met[i] = err[i]
+        weighted = self.cost_weights * met[self.cost_index]
+        agg = self.scenario.cost.aggregate
+        cost = float(weighted.max() if agg == "balanced" else weighted.sum())
+        g = np.empty(self.n_constraints)
+        for j, spec in enumerate(self.scenario.constraints):
+            g[j] = self._constraint_value(j, spec, q, points, err)
+        return Evaluation(err, met, cost, g)
+
+    def _constraint_value(self, j: int, spec: ConstraintSpec, q: Array, points: Array, err: Array) -> float:
+        if spec.type == "joint_limits":
+            lo, hi = self.robot.joint_limits[:, 0], self.robot.joint_limits[:, 1]
+            return float(np.max(np.maximum(q - hi, lo - q)))
+        i = self.task_names.index(str(spec.task))
+        if spec.type in ("feature_point", "pass_through"):
+            _, center, radius = self._centers[[c[0] for c in self._centers].index(j)]
+            return float(np.min(np.linalg.norm(points[i] - center, axis=1)) - radius)
+        if spec.type == "tolerance":
+            task = self.tasks[i]
+            radius = spec.radius if spec.radius is not None else task.tolerance
+            return float(np.linalg.norm(points[i, -1] - task.target) - radius)
+        # max_error on the task's B-level metric
+        metric = err[i]
+        task = self.tasks[i]
+        if isinstance(task, ReachingTask):
+            metric = max(0.0, metric - task.tolerance)
+        return float(metric - float(spec.max or 0.0))
+
+    def evaluate(self, params: Array | None) -> Evaluation:
+        """Roll out with priority parameters ``params`` (None for a strict hierarchy) and score it."""
+        w, _ = self.plan.weights(params)
+        q, _, x, e = self.plan._run_compiled(w)
+        return self.evaluate_outputs(q, x, e)
+
+
+def _controller(scenario: Scenario, names: list[str]) -> Controller:
+    c = scenario.controller
+    if c.type == "otc":
+        return OTC(form=c.form, damping=c.damping, max_joint_speed=c.max_joint_speed)
+    if c.type == "soft":
+        return SoftWeighted(damping=c.damping, max_joint_speed=c.max_joint_speed)
+    order = tuple(names.index(t) for t in c.order) if c.order is not None else None
+    return StrictHierarchy(order=order, form=c.form, damping=c.damping, max_joint_speed=c.max_joint_speed)
+
+
+def load_path_file(path: Path, n_steps: int) -> Array:
+    """A sampled path from CSV (header with t, x, y, z; t optional) or NPZ (``positions``), resampled by phase."""
+    if not path.is_file():
+        raise ConfigError(f"reference file {str(path)!r} does not exist")
+    if path.suffix.lower() == ".npz":
+        with np.load(path) as data:
+            if "positions" not in data:
+                raise ConfigError(f"reference file {str(path)!r} has no 'positions' array")
+            pos = np.asarray(data["positions"], dtype=float)
+    else:
+        with path.open(encoding="utf-8") as fh:
+            header = [h.strip().lower() for h in fh.readline().split(",")]
+        missing = [c for c in ("x", "y", "z") if c not in header]
+        if missing:
+            raise ConfigError(f"reference file {str(path)!r}: missing columns {missing}; header is {header}")
+        table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        pos = table[:, [header.index(c) for c in ("x", "y", "z")]]
+    if pos.ndim != 2 or pos.shape[1] != 3 or pos.shape[0] < 2 or not np.all(np.isfinite(pos)):
+        raise ConfigError(f"reference file {str(path)!r}: need at least 2 finite rows of x, y, z, got {pos.shape}")
+    phase = np.linspace(0.0, 1.0, pos.shape[0])
+    grid = np.linspace(0.0, 1.0, n_steps + 1)
+    return np.stack([np.interp(grid, phase, pos[:, c]) for c in range(3)], axis=1)
+
+
+def waypoint_path(waypoints: list[list[float]], n_steps: int) -> Array:
+    """Minimum-jerk segments through the waypoints, equal time per segment, shape (n_steps + 1, 3)."""
+    pts = np.asarray(waypoints, dtype=float)
+    n_seg = pts.shape[0] - 1
+    bounds = np.round(np.linspace(0, n_steps, n_seg + 1)).astype(int)
+    out = np.empty((n_steps + 1, 3))
+    for s in range(n_seg):
+        k0, k1 = bounds[s], bounds[s + 1]
+        if k1 > k0:
+            out[k0 : k1 + 1] = min_jerk(pts[s], pts[s + 1], k1 - k0)
+    return out
+
+
+def _teach(spec: TaskSpec, nominal: Array, scenario: Scenario) -> Teaching:
+    t = spec.teaching
+    assert t is not None
+    seed = scenario.seed + t.seed_offset
+    if t.source == "synthetic":
+        demos = synthesize_demonstrations(
+            nominal, n_demos=t.n_demos, seed=seed, deviation=t.deviation, noise=t.noise,
+            duration=scenario.n_steps * scenario.dt, dt=scenario.dt, push=np.asarray(t.push),
+            push_phase=t.push_phase, push_width=t.push_width, bottleneck=t.bottleneck,
+        )  # fmt: skip
+        if t.sphere_center is not None and t.sphere_radius is not None:
+            center = np.asarray(t.sphere_center)
+            demos = DemonstrationSet.from_arrays(
+                [project_to_sphere(np.asarray(p), center, t.sphere_radius) for p in demos.positions],
+                times=[np.asarray(tt) for tt in demos.times],
+            )
+    else:
+        demos = load_demos(Path(scenario.base_dir) / t.source)
+    if demos.dim != 3:
+        raise ConfigError(f"task {spec.name!r}: teaching demonstrations must be 3-D, got {demos.dim}-D")
+    ref = fit_reference(demos, scenario.n_steps + 1, seed=seed)
+    return Teaching(nominal=nominal, demos=demos, reference=ref)
+
+
+def build_problem(scenario: Scenario) -> Problem:
+    """Resolve references, teach, extract feature points and compile the rollout of ``scenario``."""
+    robot = BUILTIN_ROBOTS[scenario.robot]()
+    if scenario.q0 is not None:
+        q0 = robot.check_q(scenario.q0)
+    else:
+        q0 = kuka_start() if scenario.robot == "kuka_lwr4" else nao_start_configuration(robot)
+    names = [t.name for t in scenario.tasks]
+    for t in scenario.tasks:
+        robot.chain(t.point)  # unknown point -> error naming the valid ones
+    tasks: list[Task] = []
+    nominal: dict[str, Array] = {}
+    teaching: dict[str, Teaching] = {}
+    n = scenario.n_steps
+    for spec in scenario.tasks:
+        if spec.type == "reaching":
+            assert spec.target is not None
+            task = ReachingTask(spec.point, np.asarray(spec.target), spec.gain, spec.tolerance, spec.name, spec.arrival)
+            tasks.append(task)
+            nominal[spec.name] = task.reference_samples(robot.position(spec.point, q0), n)
+            continue
+        if spec.waypoints is not None:
+            ref = waypoint_path(spec.waypoints, n)
+        else:
+            assert spec.reference is not None
+            path = Path(scenario.base_dir) / spec.reference
+            if spec.reference.lower().endswith((".csv", ".npz")) or path.is_file():
+                ref = load_path_file(path, n)
+            else:
+                ref = builtin_path(spec.reference, robot, n)
+        nominal[spec.name] = ref
+        if spec.teaching is not None:
+            taught = _teach(spec, ref, scenario)
+            teaching[spec.name] = taught
+            ref = taught.reference.mean
+        tasks.append(TrackingTask(spec.point, ref, spec.gain, spec.name))
+    p = scenario.priorities
+    profile = PriorityProfile(len(tasks), p.n_rbf, p.width, p.scale, p.shift, p.bound)
+    plan = RolloutPlan(robot, tasks, _controller(scenario, names), q0, scenario.dt, n, profile)
+
+    features: dict[int, FeaturePoint] = {}
+    centers: list[tuple[int, Array, float]] = []
+    cnames: list[str] = []
+    for j, c in enumerate(scenario.constraints):
+        if c.type == "feature_point":
+            fp = extract_feature_point(teaching[str(c.task)].demos, n_clusters=c.n_clusters, seed=scenario.seed,
+                                       radius=c.radius)
+            features[j] = fp
+            centers.append((j, np.asarray(fp.center, dtype=float), float(fp.radius)))
+            cnames.append(f"feature_point({c.task}, r={fp.radius:.4g})")
+        elif c.type == "pass_through":
+            assert c.center is not None and c.radius is not None
+            centers.append((j, np.asarray(c.center, dtype=float), float(c.radius)))
+            cnames.append(f"pass_through({c.task}, r={c.radius:.4g})")
+        elif c.type == "tolerance":
+            task = tasks[names.index(str(c.task))]
+            radius = c.radius if c.radius is not None else task.tolerance
+            cnames.append(f"tolerance({c.task}, r={radius:.4g})")
+        elif c.type == "max_error":
+            cnames.append(f"max_error({c.task} <= {c.max:.4g})")
+        else:
+            cnames.append("joint_limits")
+    weights = np.ones(len(scenario.cost.tasks)) if scenario.cost.weights is None else np.asarray(
+        scenario.cost.weights, dtype=float)
+    return Problem(
+        scenario=scenario, robot=robot, q0=q0, tasks=tasks, plan=plan, nominal=nominal, teaching=teaching,
+        features=features, constraint_names=cnames,
+        cost_index=np.array([names.index(t) for t in scenario.cost.tasks], dtype=np.int64), cost_weights=weights,
+        _centers=centers,
+    )  # fmt: skip

@@ -1,0 +1,266 @@
+"""The scenario file: a validated description of one learning problem.
+
+A scenario is a TOML file (or the same structure as a Python mapping) with these tables::
+
+    name = "kuka-ttc-elbow"           # identifier used in outputs
+    robot = "kuka_lwr4"               # built-in robot: "kuka_lwr4" or "nao_two_arms"
+    q0 = [0.0, 0.698, ...]            # start configuration [rad] (default: the robot's start configuration)
+    dt = 0.01                         # control period [s]
+    n_steps = 200                     # control steps
+    seed = 0                          # seed of every random choice (teacher, k-means, GMR, optimiser)
+
+    [controller]  type = "otc" | "strict" | "soft", form = "exact" | "thesis", damping, max_joint_speed, order
+    [priorities]  n_rbf, width, scale, shift, bound            (see softprio.priorities)
+    [[tasks]]     name, point, type = "tracking" | "reaching", gain, and
+                  tracking: reference = built-in path name | file (CSV t,x,y,z / NPZ) | waypoints = [[x,y,z], ...]
+                            optional [tasks.teaching]: demonstrations that replace the reference by their GMR
+                  reaching: target = [x, y, z], tolerance [m], arrival (fraction of the horizon, then hold)
+    [[constraints]]  A-level, must hold: type = "feature_point" | "pass_through" | "tolerance" | "max_error" |
+                     "joint_limits"
+    [cost]        B-level, minimised: tasks = [...], weights = [...], aggregate = "sum" | "balanced"
+    [optimizer]   max_evals, sigma0, x0
+    [thesis]      the thesis's reported errors, for the summary: errors = {task = value}
+
+Unknown keys are rejected with the closest valid name; every message names the offending field.
+"""
+
+from __future__ import annotations
+
+import difflib
+import tomllib
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from softprio.errors import ConfigError
+
+
+class _Strict(BaseModel):
+    """Base model: frozen, and unknown keys rejected with a suggestion."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _reject_unknown(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            valid = list(cls.model_fields)
+            for key in data:
+                if key not in valid:
+                    close = difflib.get_close_matches(str(key), valid, n=1)
+                    hint = f"; did you mean {close[0]!r}?" if close else f"; valid keys: {', '.join(valid)}"
+                    raise ValueError(f"unknown key {key!r}{hint}")
+        return data
+
+
+Vector3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+
+
+class ControllerSpec(_Strict):
+    type: Literal["otc", "strict", "soft"] = "otc"
+    form: Literal["exact", "thesis"] = "exact"
+    damping: PositiveFloat = 0.01
+    max_joint_speed: PositiveFloat = 2.0
+    order: list[str] | None = None  # strict: task names, highest priority first
+
+
+class PrioritySpec(_Strict):
+    n_rbf: Annotated[int, Field(ge=1, le=50)] = 5
+    width: PositiveFloat | None = None
+    scale: PositiveFloat = 1.0
+    shift: float = 0.0
+    bound: PositiveFloat = 10.0
+
+
+class TeachingSpec(_Strict):
+    """Demonstrations of a tracking task's point; their GMR replaces the task's reference.
+
+    ``source = "synthetic"`` asks the synthetic teacher for ``n_demos`` demonstrations of the task's nominal
+    reference pushed aside by ``push`` [m] around phase ``push_phase`` and pinched at ``bottleneck`` (phase);
+    any other source is a path (CSV file, directory of CSV files, or NPZ), relative to the scenario file.
+    """
+
+    source: str = "synthetic"
+    n_demos: Annotated[int, Field(ge=2, le=50)] = 3
+    push: Vector3 = Field(default_factory=lambda: [0.0, 0.0, 0.0])
+    push_phase: Annotated[float, Field(gt=0, lt=1)] = 0.5
+    push_width: Annotated[float, Field(gt=0, le=1)] = 0.25
+    bottleneck: Annotated[float, Field(gt=0, lt=1)] | None = 0.5
+    deviation: NonNegFloat = 0.01
+    noise: NonNegFloat = 0.0005
+    seed_offset: int = 0
+    sphere_center: Vector3 | None = None  # synthetic demos projected onto this sphere (a point's reachable set)
+    sphere_radius: PositiveFloat | None = None
+
+    @model_validator(mode="after")
+    def _check_sphere(self) -> TeachingSpec:
+        if (self.sphere_center is None) != (self.sphere_radius is None):
+            raise ValueError("give both 'sphere_center' and 'sphere_radius', or neither")
+        return self
+
+
+class TaskSpec(_Strict):
+    name: str
+    point: str
+    type: Literal["tracking", "reaching"]
+    gain: NonNegFloat = 10.0
+    # tracking
+    reference: str | None = None
+    waypoints: list[Vector3] | None = None
+    teaching: TeachingSpec | None = None
+    # reaching
+    target: Vector3 | None = None
+    tolerance: NonNegFloat = 0.0
+    arrival: Annotated[float, Field(gt=0, le=1)] = 1.0
+
+    @model_validator(mode="after")
+    def _check_kind(self) -> TaskSpec:
+        if self.type == "tracking":
+            if (self.reference is None) == (self.waypoints is None):
+                raise ValueError(f"tracking task {self.name!r} needs exactly one of 'reference' or 'waypoints'")
+            if self.target is not None or self.tolerance:
+                raise ValueError(f"tracking task {self.name!r}: 'target' and 'tolerance' are for reaching tasks")
+            if self.waypoints is not None and len(self.waypoints) < 2:
+                raise ValueError(f"tracking task {self.name!r}: 'waypoints' needs at least 2 points")
+        else:
+            if self.target is None:
+                raise ValueError(f"reaching task {self.name!r} needs a 'target' [x, y, z]")
+            if self.reference is not None or self.waypoints is not None or self.teaching is not None:
+                raise ValueError(f"reaching task {self.name!r}: 'reference', 'waypoints', 'teaching' are for "
+                                 "tracking tasks")
+        return self
+
+
+class ConstraintSpec(_Strict):
+    """An A-level constraint g ≤ 0.
+
+    - ``feature_point``: the task's point passes within ``radius`` of the feature point of its teaching
+      demonstrations (radius default: the demonstrations' own, see softprio.demos): g = min_t ‖p − c‖ − r.
+    - ``pass_through``: the same with an explicit ``center`` [m] and ``radius``.
+    - ``tolerance``: the task's final distance to its target is at most ``radius`` (default: the task's tolerance).
+    - ``max_error``: the task's B-level metric is at most ``max``.
+    - ``joint_limits``: no joint leaves its limits (max violation ≤ 0; the controller guarantees it).
+    """
+
+    type: Literal["feature_point", "pass_through", "tolerance", "max_error", "joint_limits"]
+    task: str | None = None
+    radius: PositiveFloat | None = None
+    center: Vector3 | None = None
+    max: NonNegFloat | None = None
+    n_clusters: Annotated[int, Field(ge=2, le=100)] = 10
+
+    @model_validator(mode="after")
+    def _check_kind(self) -> ConstraintSpec:
+        if self.type != "joint_limits" and self.task is None:
+            raise ValueError(f"a {self.type!r} constraint needs a 'task'")
+        if self.type == "pass_through" and (self.center is None or self.radius is None):
+            raise ValueError("a 'pass_through' constraint needs 'center' [x, y, z] and 'radius'")
+        if self.type == "max_error" and self.max is None:
+            raise ValueError("a 'max_error' constraint needs 'max'")
+        return self
+
+
+class CostSpec(_Strict):
+    tasks: Annotated[list[str], Field(min_length=1)]
+    weights: list[NonNegFloat] | None = None
+    aggregate: Literal["sum", "balanced"] = "sum"
+
+    @model_validator(mode="after")
+    def _check_weights(self) -> CostSpec:
+        if self.weights is not None and len(self.weights) != len(self.tasks):
+            raise ValueError(f"'weights' has {len(self.weights)} entries for {len(self.tasks)} tasks")
+        return self
+
+
+class OptimizerSpec(_Strict):
+    max_evals: Annotated[int, Field(ge=1)] = 1500
+    sigma0: PositiveFloat = 3.0
+    x0: list[float] | None = None
+
+
+class ThesisSpec(_Strict):
+    result: str = ""
+    errors: dict[str, float] = Field(default_factory=dict)
+
+
+class Scenario(_Strict):
+    name: str
+    description: str = ""
+    robot: Literal["kuka_lwr4", "nao_two_arms"]
+    q0: list[float] | None = None
+    dt: PositiveFloat = 0.01
+    n_steps: Annotated[int, Field(ge=1, le=100_000)] = 200
+    seed: int = 0
+    controller: ControllerSpec = Field(default_factory=ControllerSpec)
+    priorities: PrioritySpec = Field(default_factory=PrioritySpec)
+    tasks: Annotated[list[TaskSpec], Field(min_length=1)]
+    constraints: list[ConstraintSpec] = Field(default_factory=list)
+    cost: CostSpec
+    optimizer: OptimizerSpec = Field(default_factory=OptimizerSpec)
+    thesis: ThesisSpec = Field(default_factory=ThesisSpec)
+    base_dir: str = Field(default=".", exclude=True)
+
+    @model_validator(mode="after")
+    def _check_names(self) -> Scenario:
+        names = [t.name for t in self.tasks]
+        if len(set(names)) != len(names):
+            raise ValueError(f"task names must be distinct, got {names}")
+
+        def known(name: str, where: str) -> None:
+            if name not in names:
+                close = difflib.get_close_matches(name, names, n=1)
+                hint = f"; did you mean {close[0]!r}?" if close else ""
+                raise ValueError(f"{where}: unknown task {name!r}; tasks are {names}{hint}")
+
+        for t in self.cost.tasks:
+            known(t, "cost.tasks")
+        for i, c in enumerate(self.constraints):
+            if c.task is not None:
+                known(c.task, f"constraints[{i}].task")
+                task = next(t for t in self.tasks if t.name == c.task)
+                if c.type == "feature_point" and task.teaching is None:
+                    raise ValueError(f"constraints[{i}]: a feature_point needs task {c.task!r} to have 'teaching'")
+                if c.type == "tolerance" and task.type != "reaching":
+                    raise ValueError(f"constraints[{i}]: a tolerance constraint needs a reaching task")
+                if c.type == "tolerance" and c.radius is None and task.tolerance == 0:
+                    raise ValueError(f"constraints[{i}]: give 'radius' or a tolerance on task {c.task!r}")
+        if self.controller.order is not None:
+            for t in self.controller.order:
+                known(t, "controller.order")
+            if sorted(self.controller.order) != sorted(names):
+                raise ValueError(f"controller.order must list every task once, got {self.controller.order}")
+        return self
+
+
+def _format_validation_error(exc: ValidationError, source: str) -> str:
+    lines = []
+    for err in exc.errors():
+        loc = ".".join(str(p) for p in err["loc"]) or "(top level)"
+        msg = err["msg"].removeprefix("Value error, ")
+        if err["type"] == "missing":
+            msg = "missing required field"
+        lines.append(f"{loc}: {msg}")
+    return f"invalid scenario {source}: " + "; ".join(lines)
+
+
+def parse_scenario(data: dict[str, Any], source: str = "<mapping>", base_dir: str | Path = ".") -> Scenario:
+    """Validate a scenario mapping; :class:`ConfigError` names every wrong field."""
+    try:
+        return Scenario.model_validate({**data, "base_dir": str(base_dir)})
+    except ValidationError as exc:
+        raise ConfigError(_format_validation_error(exc, source)) from None
+
+
+def load_scenario_file(path: str | Path) -> Scenario:
+    """Read and validate a scenario TOML file."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"scenario file {str(p)!r} does not exist")
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"scenario file {str(p)!r} is not valid TOML: {exc}") from None
+    return parse_scenario(data, source=repr(str(p)), base_dir=p.parent)
