@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
+import json
 import os
 import sys
+from collections.abc import Callable
+from contextlib import ExitStack
+from pathlib import Path
+from typing import Any
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
@@ -46,6 +51,137 @@ def robots() -> None:
         for point in robot.point_names:
             p = robot.position(point, q0)
             console.print(f"  {point:<11} at q0: [{p[0]:+.4f}, {p[1]:+.4f}, {p[2]:+.4f}] m")
+
+
+@app.command("list")
+def list_scenarios() -> None:
+    """List the built-in scenarios (the thesis's chapter 3)."""
+    from softprio.scenarios import builtin_scenario, scenario_names
+
+    table = Table(title="built-in scenarios")
+    for col in ("name", "thesis", "robot", "description"):
+        table.add_column(col)
+    for name in scenario_names():
+        sc = builtin_scenario(name)
+        table.add_row(name, sc.thesis.result, sc.robot, sc.description)
+    console.print(table)
+
+
+def _progress_bar(quiet: bool, stack: ExitStack, what: str, total: int) -> Callable[[int, int, float], None] | None:
+    if quiet:
+        return None
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    bar = stack.enter_context(
+        Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                 TextColumn("best {task.fields[best]}"), console=console, transient=False)
+    )
+    task = bar.add_task(what, total=total, best="–")
+
+    def update(done: int, budget: int, best: float) -> None:
+        bar.update(task, completed=min(done, budget), total=budget,
+                   best=f"{best:.5g}" if np.isfinite(best) else "infeasible")
+
+    return update
+
+
+@app.command()
+def run(
+    scenario: str = typer.Argument(..., help="a built-in scenario name (see 'softprio list') or a scenario TOML file"),
+    out: Path = typer.Option(..., "--out", help="output directory"),
+    seed: int | None = typer.Option(None, "--seed", help="optimiser seed (default: the scenario's)"),
+    max_evals: int | None = typer.Option(None, "--max-evals", min=1, help="rollout budget of the learning"),
+    quiet: bool = typer.Option(False, "--quiet", help="no progress bar, only the result line"),
+    no_figures: bool = typer.Option(False, "--no-figures", help="skip the PNG figures and report.html"),
+) -> None:
+    """Learn the priorities of one scenario; write result.json, trajectory.npz, figures and report.html."""
+    from softprio.scenarios import load_scenario
+    from softprio.scenarios.runner import run_scenario
+
+    sc = load_scenario(scenario)
+    with ExitStack() as stack:
+        progress = _progress_bar(quiet, stack, sc.name, max_evals or sc.optimizer.max_evals)
+        record = run_scenario(sc, out, seed=seed, max_evals=max_evals, progress=progress, figures=not no_figures)
+    _print_record(record)
+
+
+def _print_record(record: dict[str, Any]) -> None:
+    errs = ", ".join(f"{k} {v:.5g}" for k, v in record["errors"].items())
+    status = "feasible" if record["feasible"] else "INFEASIBLE"
+    violated = [c["name"] for c in record["constraints"] if not c["satisfied"]]
+    extra = f" (violated: {', '.join(violated)})" if violated else ""
+    console.print(f"{record['scenario']}: errors {errs}; cost {record['cost']:.5g}; {status}{extra}; "
+                  f"{record['evaluations']} evaluations in {record['seconds']:.2f} s", highlight=False)
+
+
+@app.command()
+def reproduce(
+    out: Path = typer.Option(..., "--out", help="output directory: one folder per scenario, summary.json/.md"),
+    jobs: int | None = typer.Option(None, "--jobs", min=1, help="worker processes (default: CPUs)"),
+    seed: int | None = typer.Option(None, "--seed", help="optimiser seed for every scenario (default: each one's)"),
+    max_evals: int | None = typer.Option(None, "--max-evals", min=1, help="rollout budget per scenario"),
+    quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
+    no_figures: bool = typer.Option(False, "--no-figures", help="skip the PNG figures and report.html"),
+) -> None:
+    """Run the thesis's whole chapter 3 (eleven scenarios) and summarise it beside the thesis and the bounds."""
+    from softprio.scenarios import scenario_names
+    from softprio.scenarios.runner import reproduce as run_all
+
+    names = scenario_names()
+    with ExitStack() as stack:
+        update = _progress_bar(quiet, stack, "scenarios", len(names))
+        done = [0]
+
+        def on_done(record: dict[str, Any]) -> None:
+            done[0] += 1
+            if update is not None:
+                update(done[0], len(names), float("nan"))
+            if not quiet:
+                _print_record(record)
+
+        summary = run_all(out, jobs=jobs, seed=seed, max_evals=max_evals, figures=not no_figures, on_done=on_done)
+    console.print(f"{len(names)} scenarios in {summary['wall_seconds']:.1f} s; summary in {out / 'summary.md'}",
+                  highlight=False)
+
+
+bench_app = typer.Typer(help="Speed benchmarks (ratios against peer libraries measured in the same run).",
+                        invoke_without_command=True, no_args_is_help=False)
+app.add_typer(bench_app, name="bench")
+
+
+@bench_app.callback()
+def _bench_default(ctx: typer.Context) -> None:
+    """With no subcommand: the rollout benchmark."""
+    if ctx.invoked_subcommand is None:
+        bench_rollout(json_path=None, repeats=7)
+
+
+@bench_app.command("rollout")
+def bench_rollout(
+    json_path: Path | None = typer.Option(None, "--json", help="also write the rows as JSON"),
+    repeats: int = typer.Option(7, "--repeats", min=1, help="timing repeats (best is kept)"),
+) -> None:
+    """KUKA two-task OTC rollout, 200 steps: compiled kernel, numpy reference, Pinocchio and RTB loops."""
+    from softprio.bench.rollout import format_rollout_table, run_rollout_benchmark
+
+    rows = run_rollout_benchmark(repeats=repeats, progress=lambda msg: console.print(msg, highlight=False))
+    console.print(format_rollout_table(rows), highlight=False, soft_wrap=True)
+    if json_path is not None:
+        json_path.write_text(json.dumps({"rollout": rows}, indent=2) + "\n", encoding="utf-8")
+
+
+@bench_app.command("optim")
+def bench_optim(
+    json_path: Path | None = typer.Option(None, "--json", help="also write the rows as JSON"),
+    seeds: int = typer.Option(11, "--seeds", min=1, help="runs per problem and optimiser"),
+) -> None:
+    """The eight constrained problems: our (1+1)-CMA-ES against pycma's fmin_con2, same starts."""
+    from softprio.bench.optim import format_optim_table, run_optim_benchmark
+
+    rows = run_optim_benchmark(seeds=seeds, progress=lambda msg: console.print(msg, highlight=False))
+    console.print(format_optim_table(rows), highlight=False, soft_wrap=True)
+    if json_path is not None:
+        json_path.write_text(json.dumps({"optim": rows}, indent=2) + "\n", encoding="utf-8")
 
 
 def main() -> None:

@@ -10,7 +10,8 @@ samples, so that a point that follows ``v`` exactly stays on the samples) and th
 - :class:`TrackingTask` follows a sampled reference trajectory (e.g. a GMR reference learned from
   demonstrations).
 - :class:`ReachingTask` moves its point from wherever it starts to a target along a minimum-jerk reference over
-  the horizon (thesis §3.2.2), or over its first fraction ``arrival`` and then holds the target (time to settle). With a tolerance radius ``r`` the task fades out inside the sphere of radius ``r``
+  the horizon (thesis §3.2.2), or over its first fraction ``arrival`` and then holds the target (time to
+  settle). With a tolerance radius ``r`` the task fades out inside the sphere of radius ``r``
   around the target: its Jacobian and desired velocity are scaled by an activation that is 1 at distances ≥ r and
   falls smoothly to 0 at distances ≤ (1 − TOLERANCE_BAND)·r, so inside the sphere the task asks for no motion and
   leaves its null space to the other tasks.

@@ -270,7 +270,7 @@ class RolloutPlan:
         return points_and_jacobians(
             np.asarray(q, dtype=float), self._ch_fixed, self._ch_off_cos, self._ch_off_sin, self._ch_jidx,
             self._ch_len, self._ch_last_moves, self._task_chain,
-        )  # type: ignore[no-any-return]  # fmt: skip
+        )  # fmt: skip
 
     def errors_only(self, params: ArrayLike) -> Array:
         """Per-step task errors (N+1, n_tasks) from the compiled kernel: the learner's hot path."""

@@ -7,14 +7,17 @@
   are kept, pass-through constraints (which may hold at any earlier time) are dropped.
 - **Tracking**: per-step optima of the same cost. For ``sum``: Σ_k min_q Σ_i w_i e_i,k(q); for ``balanced``,
   the Lagrangian dual bound max_λ Σ_k min_q Σ_i λ_i w_i e_i,k(q) over λ on the simplex (max_i E_i ≥ Σ λ_i E_i
-  for every λ). A-level constraints are dropped. Each step is optimised on its own, ignoring that consecutive
-  configurations must be joined by a motion: a loose bound for conflicting tasks.
+  for every λ; the dual is concave in λ and maximised by golden-section search). A-level constraints are dropped.
+  Each step is optimised on its own (L-BFGS-B warm-started from the previous step's optimum), ignoring that
+  consecutive configurations must be joined by a motion: a loose bound for conflicting tasks, and a bound only as
+  far as the local optimiser finds each step's optimum.
 
 Only the costed tasks enter a bound; the others are free.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,7 +29,7 @@ from softprio.tasks import ReachingTask
 
 Array = NDArray[np.float64]
 
-_EPS = 1e-12  # smoothing of the norm at zero [m]
+_EPS = 1e-7  # smoothing of the norm at zero [m]: |d| <= sqrt(d² + ε²) <= |d| + ε
 
 
 @dataclass(frozen=True)
@@ -80,7 +83,7 @@ def reaching_bound(problem: Problem, n_starts: int = 12, q_hint: Array | None = 
         return np.maximum(over, 0.0), np.where((over > 0)[:, None], g, 0.0)
 
     # Inequalities c(x) >= 0 as (value, gradient) functions of x.
-    ineqs = []
+    ineqs: list[Callable[..., tuple[float, Array]]] = []
     for c in constrained:
         k = slot[names.index(str(c.task))]
         if c.type == "tolerance":
@@ -150,10 +153,11 @@ def _per_step_sum(problem: Problem, lam: Array, q_seed: Array) -> tuple[float, A
             d, g = _distances(problem, q, idx, refs[:, k])
             return float(lam @ d), lam @ g
 
+        starts = (q_prev, q_seed[k]) if k == 1 else (q_prev,)
         best = None
-        for start in (q_prev, q_seed[k]):
+        for start in starts:
             res = scipy_minimize(fun, start, jac=True, bounds=bnds, method="L-BFGS-B",
-                                 options={"maxiter": 200, "ftol": 1e-15, "gtol": 1e-12})
+                                 options={"maxiter": 100, "ftol": 1e-13, "gtol": 1e-10})
             if best is None or res.fun < best.fun:
                 best = res
         assert best is not None
@@ -173,14 +177,27 @@ def tracking_bound(problem: Problem, q_hint: Array) -> LowerBound:
         errors = {names[i]: float(p) for i, p in zip(problem.cost_index, per, strict=True)}
         return LowerBound(val, "per-step", errors)
     if c != 2:
-        grid = [np.full(c, 1.0 / c)]
+        lam = np.full(c, 1.0 / c)
+        best_val, best_per = _per_step_sum(problem, lam * w, q_hint)
     else:
-        grid = [np.array([a, 1.0 - a]) for a in np.linspace(0.0, 1.0, 11)]
-    best_val, best_per = -np.inf, np.zeros(c)
-    for lam in grid:
-        val, per = _per_step_sum(problem, lam * w, q_hint)
-        if val > best_val:
-            best_val, best_per = val, per
+        # The dual function λ ↦ Σ_k min_q (λ e_1 + (1 − λ) e_2) is concave: golden-section search for its maximum.
+        cache: dict[float, tuple[float, Array]] = {}
+
+        def dual(a: float) -> float:
+            if a not in cache:
+                cache[a] = _per_step_sum(problem, np.array([a, 1.0 - a]) * w, q_hint)
+            return cache[a][0]
+
+        ratio = (np.sqrt(5.0) - 1.0) / 2.0
+        lo_a, hi_a = 0.0, 1.0
+        a1, a2 = hi_a - ratio * (hi_a - lo_a), lo_a + ratio * (hi_a - lo_a)
+        for _ in range(6):
+            if dual(a1) < dual(a2):
+                lo_a, a1, a2 = a1, a2, a1 + ratio * (hi_a - a1)
+            else:
+                hi_a, a2, a1 = a2, a1, a2 - ratio * (a2 - lo_a)
+        best_a = max(cache, key=lambda a: cache[a][0])
+        best_val, best_per = cache[best_a]
     errors = {names[i]: float(p) for i, p in zip(problem.cost_index, best_per, strict=True)}
     return LowerBound(best_val, "per-step", errors)
 

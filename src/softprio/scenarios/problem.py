@@ -212,7 +212,7 @@ def _teach(spec: TaskSpec, nominal: Array, scenario: Scenario) -> Teaching:
         demos = load_demos(Path(scenario.base_dir) / t.source)
     if demos.dim != 3:
         raise ConfigError(f"task {spec.name!r}: teaching demonstrations must be 3-D, got {demos.dim}-D")
-    ref = fit_reference(demos, scenario.n_steps + 1, seed=seed)
+    ref = fit_reference(demos, scenario.n_steps + 1, seed=seed, max_components=t.max_components)
     return Teaching(nominal=nominal, demos=demos, reference=ref)
 
 
@@ -271,8 +271,7 @@ def build_problem(scenario: Scenario) -> Problem:
             centers.append((j, np.asarray(c.center, dtype=float), float(c.radius)))
             cnames.append(f"pass_through({c.task}, r={c.radius:.4g})")
         elif c.type == "tolerance":
-            task = tasks[names.index(str(c.task))]
-            radius = c.radius if c.radius is not None else task.tolerance
+            radius = c.radius if c.radius is not None else tasks[names.index(str(c.task))].tolerance
             cnames.append(f"tolerance({c.task}, r={radius:.4g})")
         elif c.type == "max_error":
             cnames.append(f"max_error({c.task} <= {c.max:.4g})")

@@ -92,6 +92,7 @@ class TeachingSpec(_Strict):
     deviation: NonNegFloat = 0.01
     noise: NonNegFloat = 0.0005
     seed_offset: int = 0
+    max_components: Annotated[int, Field(ge=1, le=50)] = 15  # GMR components, chosen by BIC up to this many
     sphere_center: Vector3 | None = None  # synthetic demos projected onto this sphere (a point's reachable set)
     sphere_radius: PositiveFloat | None = None
 
@@ -238,7 +239,7 @@ class Scenario(_Strict):
 def _format_validation_error(exc: ValidationError, source: str) -> str:
     lines = []
     for err in exc.errors():
-        loc = ".".join(str(p) for p in err["loc"]) or "(top level)"
+        loc = ".".join(str(p) for p in err["loc"]) or "scenario"
         msg = err["msg"].removeprefix("Value error, ")
         if err["type"] == "missing":
             msg = "missing required field"

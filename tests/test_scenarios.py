@@ -1,0 +1,217 @@
+"""Scenario files, the learner, the built-in scenarios' results and the command line."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from softprio import ConfigError
+from softprio.scenarios import (
+    build_problem,
+    builtin_scenario,
+    learn,
+    load_scenario_file,
+    parse_scenario,
+    scenario_names,
+    ttc_baseline,
+)
+from softprio.scenarios.runner import run_scenario
+
+DATA = Path(__file__).parent / "data"
+
+MINIMAL = {
+    "name": "tiny",
+    "robot": "nao_two_arms",
+    "n_steps": 50,
+    "tasks": [
+        {"name": "left", "point": "left_hand", "type": "reaching", "target": [0.2, 0.15, 0.15]},
+        {"name": "right", "point": "right_hand", "type": "reaching", "target": [0.2, -0.15, 0.15]},
+    ],
+    "cost": {"tasks": ["left", "right"], "aggregate": "balanced"},
+    "optimizer": {"max_evals": 60},
+}
+
+
+def with_changes(**changes: object) -> dict:
+    data = json.loads(json.dumps(MINIMAL))
+    data.update(changes)
+    return data
+
+
+def test_builtin_scenarios_have_the_fixed_names_and_validate() -> None:
+    assert scenario_names() == [
+        "kuka-ttc-elbow", "kuka-ttc-ee", "kuka-balanced-elbow-teach", "kuka-balanced-ee-teach",
+        "kuka-constrained-elbow", "kuka-constrained-ee", "nao-ttc-left", "nao-ttc-right", "nao-balanced",
+        "nao-tolerance-left", "nao-tolerance-right",
+    ]  # fmt: skip
+    for name in scenario_names():
+        sc = builtin_scenario(name)
+        assert sc.name == name and sc.thesis.errors
+
+
+@pytest.mark.parametrize(
+    ("data", "message"),
+    [
+        (with_changes(robto="kuka_lwr4"), r"scenario: unknown key 'robto'; did you mean 'robot'\?"),
+        (with_changes(cost={"tasks": ["left"], "agregate": "sum"}),
+         r"cost: unknown key 'agregate'; did you mean 'aggregate'"),
+        ({k: v for k, v in MINIMAL.items() if k != "cost"}, r"cost: missing required field"),
+        (with_changes(dt=-0.1), r"dt: Input should be greater than 0"),
+        (with_changes(robot="puma"), r"robot: Input should be 'kuka_lwr4' or 'nao_two_arms'"),
+        (with_changes(cost={"tasks": ["lefft"]}), r"cost\.tasks: unknown task 'lefft'.*did you mean 'left'\?"),
+        (with_changes(tasks=[{"name": "a", "point": "ee", "type": "tracking"}]),
+         r"tracking task 'a' needs exactly one of 'reference' or 'waypoints'"),
+        (with_changes(tasks=[{"name": "a", "point": "ee", "type": "reaching"}]),
+         r"reaching task 'a' needs a 'target'"),
+        (with_changes(constraints=[{"type": "tolerance", "task": "left"}]),
+         r"give 'radius' or a tolerance on task 'left'"),
+        (with_changes(constraints=[{"type": "feature_point", "task": "left"}]),
+         r"a feature_point needs task 'left' to have 'teaching'"),
+    ],
+)
+def test_invalid_scenarios_name_the_field(data: dict, message: str) -> None:
+    with pytest.raises(ConfigError, match=message):
+        parse_scenario(data)
+
+
+def test_scenario_file_errors(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_scenario_file(tmp_path / "missing.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("name = \n", encoding="utf-8")
+    with pytest.raises(ConfigError, match="is not valid TOML"):
+        load_scenario_file(bad)
+
+
+def test_unknown_point_in_a_scenario_is_reported() -> None:
+    data = with_changes(tasks=[{"name": "a", "point": "left_hnd", "type": "reaching", "target": [0, 0, 0.3]}],
+                        cost={"tasks": ["a"]})
+    with pytest.raises(Exception, match=r"unknown point 'left_hnd'.*did you mean 'left_hand'"):
+        build_problem(parse_scenario(data))
+
+
+def test_learning_is_seeded_and_improves_on_the_start() -> None:
+    problem = build_problem(parse_scenario(MINIMAL))
+    start = problem.evaluate(np.zeros(problem.plan.n_params)).cost
+    a, b = learn(problem, seed=5), learn(problem, seed=5)
+    assert np.array_equal(a.params, b.params) and a.evaluation.cost == b.evaluation.cost
+    assert a.evaluation.cost <= start
+    assert a.evaluations <= 60
+    assert a.history == sorted(a.history, key=lambda h: h[0])
+
+
+def test_tracking_tasks_from_waypoints_and_files(tmp_path: Path) -> None:
+    data = {
+        "name": "custom", "robot": "kuka_lwr4", "n_steps": 60,
+        "tasks": [
+            {"name": "ee", "point": "ee", "type": "tracking", "reference": str(DATA / "custom_tracking.csv")},
+            {"name": "elbow", "point": "elbow", "type": "tracking",
+             "waypoints": [[-0.257, 0.0, 0.616], [-0.25, -0.05, 0.62]]},
+        ],
+        "cost": {"tasks": ["ee", "elbow"]}, "optimizer": {"max_evals": 30},
+    }  # fmt: skip
+    problem = build_problem(parse_scenario(data))
+    ref = problem.plan.references
+    np.testing.assert_allclose(ref[0, 0], [-0.683, 0.0, 0.179])
+    np.testing.assert_allclose(ref[0, -1], [-0.60, 0.10, 0.16])
+    np.testing.assert_allclose(ref[1, -1], [-0.25, -0.05, 0.62])
+    record = run_scenario(parse_scenario(data), tmp_path / "custom", figures=False, bound=False)
+    assert set(record["errors"]) == {"ee", "elbow"}
+
+
+def test_contradicting_constraints_end_infeasible_within_budget(tmp_path: Path) -> None:
+    out = tmp_path / "contra"
+    proc = subprocess.run(
+        [sys.executable, "-m", "softprio.cli", "run", str(DATA / "contradicting.toml"), "--out", str(out), "--quiet",
+         "--no-figures"],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert "Traceback" not in proc.stderr + proc.stdout
+    assert "INFEASIBLE" in proc.stdout
+    result = json.loads((out / "result.json").read_text())
+    assert result["feasible"] is False
+    assert result["evaluations"] <= 200
+    violated = {c["name"] for c in result["constraints"] if not c["satisfied"]}
+    assert any(name.startswith("pass_through(left") for name in violated)
+    assert all(c["value"] > 0 for c in result["constraints"] if not c["satisfied"])
+
+
+def test_cli_reports_bad_input_in_one_line(tmp_path: Path) -> None:
+    proc = subprocess.run([sys.executable, "-m", "softprio.cli", "run", "kuka-ttc-elbw", "--out", str(tmp_path)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert "unknown scenario 'kuka-ttc-elbw'" in proc.stderr and "did you mean 'kuka-ttc-elbow'" in proc.stderr
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\nrobot = "nao_two_arms"\n', encoding="utf-8")
+    proc = subprocess.run([sys.executable, "-m", "softprio.cli", "run", str(bad), "--out", str(tmp_path)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and "tasks: missing required field" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) <= 3
+
+
+def test_ttc_baseline_is_the_best_strict_order() -> None:
+    problem = build_problem(parse_scenario(MINIMAL))
+    base = ttc_baseline(problem)
+    assert set(base.order) == {"left", "right"}
+    assert base.evaluation.feasible
+
+
+# -- the built-in scenarios' results, as result.json reports them --------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict]:
+    out = tmp_path_factory.mktemp("reproduce")
+    return {name: run_scenario(builtin_scenario(name), out / name, figures=False, bound=False)
+            for name in scenario_names()}
+
+
+@pytest.mark.parametrize(
+    ("name", "costed", "other"), [("kuka-ttc-elbow", "elbow", "ee"), ("kuka-ttc-ee", "ee", "elbow")]
+)
+def test_kuka_ttc_costed_error_is_at_most_5_percent_of_the_other(results, name: str, costed: str, other: str) -> None:
+    errors = results[name]["errors"]
+    assert errors[costed] <= 0.05 * errors[other]
+
+
+@pytest.mark.parametrize(("name", "costed"), [("nao-ttc-left", "left"), ("nao-ttc-right", "right")])
+def test_nao_ttc_costed_hand_within_5_mm(results, name: str, costed: str) -> None:
+    assert results[name]["errors"][costed] <= 0.005
+
+
+@pytest.mark.parametrize("name", ["kuka-balanced-elbow-teach", "kuka-balanced-ee-teach", "nao-balanced"])
+def test_balanced_errors_are_equal_within_5_percent(results, name: str) -> None:
+    a, b = results[name]["errors"].values()
+    assert abs(a - b) <= 0.05 * max(a, b) or max(a, b) < 1e-3
+
+
+@pytest.mark.parametrize(
+    ("name", "b_task", "ttc_other"),
+    [
+        ("kuka-constrained-elbow", "ee", "kuka-ttc-elbow"),
+        ("kuka-constrained-ee", "elbow", "kuka-ttc-ee"),
+        ("nao-tolerance-left", "right", "nao-ttc-left"),
+        ("nao-tolerance-right", "left", "nao-ttc-right"),
+    ],
+)
+def test_constrained_scenarios_are_feasible_and_beat_the_other_ttc(results, name: str, b_task: str,
+                                                                  ttc_other: str) -> None:
+    r = results[name]
+    assert r["feasible"] and r["constraints"] and all(c["satisfied"] for c in r["constraints"])
+    assert r["errors"][b_task] < results[ttc_other]["errors"][b_task]
+
+
+def test_result_json_schema(results) -> None:
+    for r in results.values():
+        assert isinstance(r["scenario"], str) and isinstance(r["cost"], float)
+        assert isinstance(r["feasible"], bool) and isinstance(r["evaluations"], int) and isinstance(r["seed"], int)
+        assert all(isinstance(v, float) for v in r["errors"].values())
+        for c in r["constraints"]:
+            assert set(c) == {"name", "value", "satisfied"}
