@@ -45,8 +45,14 @@ def _softprio_run(problem: Problem, seed: int, max_evals: int) -> int | None:
     """Objective evaluations until the target, or None if the run ended without reaching it."""
     target = problem.f_target(REL_TOL)
     result = minimize(
-        problem.f, problem.x0, problem.sigma0, constraints=problem.g, bounds=problem.bounds,
-        max_evals=max_evals, seed=seed, f_target=target,
+        problem.f,
+        problem.x0,
+        problem.sigma0,
+        constraints=problem.g,
+        bounds=problem.bounds,
+        max_evals=max_evals,
+        seed=seed,
+        f_target=target,
     )
     if not (result.feasible and result.f <= target and problem.is_feasible(result.x)):
         return None
@@ -77,7 +83,10 @@ def _pycma_run(problem: Problem, seed: int, max_evals: int) -> int | None:
         return [float(v) for v in problem.g(np.asarray(x, dtype=np.float64))]
 
     options: dict[str, Any] = {
-        "seed": seed, "maxfevals": max_evals, "verbose": -9, "CMA_stds": [float(s) for s in problem.sigma0],
+        "seed": seed,
+        "maxfevals": max_evals,
+        "verbose": -9,
+        "CMA_stds": [float(s) for s in problem.sigma0],
     }
     if np.any(np.isfinite(problem.lower)) or np.any(np.isfinite(problem.upper)):
         options["bounds"] = [[float(v) for v in problem.lower], [float(v) for v in problem.upper]]
