@@ -142,20 +142,25 @@ class GaussianMixtureRegression:
             n_inputs = n_distinct_inputs if n_distinct_inputs is not None else len(np.unique(x, axis=0))
             k_max = max(1, min(int(self.max_components), n_inputs // _STEPS_PER_COMPONENT))
             candidates = list(range(min(2, k_max), k_max + 1))
+        from threadpoolctl import threadpool_limits
+
         best: Any = None
         self.bic_: dict[int, float] = {}
-        for k in candidates:
-            gmm = GaussianMixture(
-                n_components=k,
-                covariance_type="full",
-                reg_covar=self.reg_covar,
-                n_init=self.n_init,
-                max_iter=self.max_iter,
-                random_state=self.seed,
-            ).fit(data)
-            self.bic_[k] = float(gmm.bic(data))
-            if best is None or self.bic_[k] < self.bic_[best.n_components]:
-                best = gmm
+        # One BLAS thread: the EM works on tiny matrices, where a multi-threaded BLAS spends its time synchronising
+        # (measured: about 19 s instead of 0.3 s for one KUKA reference on two busy cores).
+        with threadpool_limits(limits=1):
+            for k in candidates:
+                gmm = GaussianMixture(
+                    n_components=k,
+                    covariance_type="full",
+                    reg_covar=self.reg_covar,
+                    n_init=self.n_init,
+                    max_iter=self.max_iter,
+                    random_state=self.seed,
+                ).fit(data)
+                self.bic_[k] = float(gmm.bic(data))
+                if best is None or self.bic_[k] < self.bic_[best.n_components]:
+                    best = gmm
         self.gmm_ = best
         self.n_components_ = int(best.n_components)
         self.n_inputs_ = x.shape[1]
