@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -215,3 +216,32 @@ def test_result_json_schema(results) -> None:
         assert all(isinstance(v, float) for v in r["errors"].values())
         for c in r["constraints"]:
             assert set(c) == {"name", "value", "satisfied"}
+
+
+def test_reproduce_writes_a_summary_beside_the_thesis_and_the_bounds(tmp_path: Path) -> None:
+    from softprio.scenarios.runner import reproduce
+
+    seen: list[str] = []
+    summary = reproduce(tmp_path, names=["nao-ttc-left", "nao-balanced"], jobs=1, max_evals=100, figures=False,
+                        on_done=lambda r: seen.append(r["scenario"]))
+    assert seen == ["nao-ttc-left", "nao-balanced"]
+    rows = {r["scenario"]: r for r in summary["scenarios"]}
+    assert set(rows) == {"nao-ttc-left", "nao-balanced"}
+    for r in rows.values():
+        assert r["lower_bound"]["cost"] <= r["cost"] + 1e-9
+        assert r["thesis_errors"] and r["baseline_errors"]
+    on_disk = json.loads((tmp_path / "summary.json").read_text())
+    assert [r["scenario"] for r in on_disk["scenarios"]] == ["nao-ttc-left", "nao-balanced"]
+    table = (tmp_path / "summary.md").read_text()
+    assert "| nao-balanced | Result 9 |" in table and "left 0.1218, right 0.1218" in table
+    assert (tmp_path / "nao-balanced" / "result.json").is_file()
+    with np.load(tmp_path / "nao-balanced" / "trajectory.npz") as traj:
+        assert traj["q"].shape == (251, 10) and traj["alpha"].shape == (250, 2)
+
+
+def test_cli_lists_scenarios_and_robots() -> None:
+    for args, expected in ((["list"], "kuka-constrained-elbow"), (["robots"], "LElbowRoll")):
+        proc = subprocess.run([sys.executable, "-m", "softprio.cli", *args], capture_output=True, text=True,
+                              timeout=120, env={**os.environ, "COLUMNS": "200"})
+        assert proc.returncode == 0, proc.stderr
+        assert expected in proc.stdout
