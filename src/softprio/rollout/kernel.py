@@ -24,8 +24,8 @@ jit = njit(cache=True, nogil=True, fastmath=_FASTMATH, error_model="numpy", inli
 
 
 @jit
-def _chain_fk(q_cos, q_sin, ch_fixed, ch_off_cos, ch_off_sin, ch_jidx, ch, nk, last_moves, n, xs, jacs, t, tmp, zs,
-              os_):
+def _chain_fk(q_cos, q_sin, ch_fixed, ch_dh, ch_off_cos, ch_off_sin, ch_jidx, ch, nk, last_moves, n, xs, jacs, t,
+              tmp, zs, os_):
     """Position xs[t] (3,) and position Jacobian jacs[t] (3, n) of chain ``ch`` for task ``t``.
 
     ``tmp`` (3, 4) holds the running transform; ``zs[t]`` and ``os_[t]`` (max_k + 1, 3) receive the joint axes
@@ -49,6 +49,35 @@ def _chain_fk(q_cos, q_sin, ch_fixed, ch_off_cos, ch_off_sin, ch_jidx, ch, nk, l
         c = q_cos[j] * oc - q_sin[j] * osn
         s = q_sin[j] * oc + q_cos[j] * osn
         # T <- T Rz F_{i+1}
+        if ch_dh[ch, i + 1]:
+            # F = [[1, 0, 0, a], [0, cα, −sα, 0], [0, sα, cα, d]]: the form of every inner DH link transform
+            ca = ch_fixed[ch, i + 1, 1, 1]
+            sa = ch_fixed[ch, i + 1, 2, 1]
+            fa = ch_fixed[ch, i + 1, 0, 3]
+            fd = ch_fixed[ch, i + 1, 2, 3]
+            for r in range(3):
+                a0 = tmp[r, 0]
+                a1 = tmp[r, 1]
+                t0 = c * a0 + s * a1
+                t1 = -s * a0 + c * a1
+                t2 = tmp[r, 2]
+                tmp[r, 0] = t0
+                tmp[r, 1] = ca * t1 + sa * t2
+                tmp[r, 2] = ca * t2 - sa * t1
+                tmp[r, 3] = fa * t0 + fd * t2 + tmp[r, 3]
+            continue
+        f00 = ch_fixed[ch, i + 1, 0, 0]
+        f01 = ch_fixed[ch, i + 1, 0, 1]
+        f02 = ch_fixed[ch, i + 1, 0, 2]
+        f03 = ch_fixed[ch, i + 1, 0, 3]
+        f10 = ch_fixed[ch, i + 1, 1, 0]
+        f11 = ch_fixed[ch, i + 1, 1, 1]
+        f12 = ch_fixed[ch, i + 1, 1, 2]
+        f13 = ch_fixed[ch, i + 1, 1, 3]
+        f20 = ch_fixed[ch, i + 1, 2, 0]
+        f21 = ch_fixed[ch, i + 1, 2, 1]
+        f22 = ch_fixed[ch, i + 1, 2, 2]
+        f23 = ch_fixed[ch, i + 1, 2, 3]
         for r in range(3):
             a0 = tmp[r, 0]
             a1 = tmp[r, 1]
@@ -56,11 +85,10 @@ def _chain_fk(q_cos, q_sin, ch_fixed, ch_off_cos, ch_off_sin, ch_jidx, ch, nk, l
             t1 = -s * a0 + c * a1
             t2 = tmp[r, 2]
             t3 = tmp[r, 3]
-            tmp[r, 0] = t0 * ch_fixed[ch, i + 1, 0, 0] + t1 * ch_fixed[ch, i + 1, 1, 0] + t2 * ch_fixed[ch, i + 1, 2, 0]
-            tmp[r, 1] = t0 * ch_fixed[ch, i + 1, 0, 1] + t1 * ch_fixed[ch, i + 1, 1, 1] + t2 * ch_fixed[ch, i + 1, 2, 1]
-            tmp[r, 2] = t0 * ch_fixed[ch, i + 1, 0, 2] + t1 * ch_fixed[ch, i + 1, 1, 2] + t2 * ch_fixed[ch, i + 1, 2, 2]
-            tmp[r, 3] = (t0 * ch_fixed[ch, i + 1, 0, 3] + t1 * ch_fixed[ch, i + 1, 1, 3]
-                         + t2 * ch_fixed[ch, i + 1, 2, 3] + t3)
+            tmp[r, 0] = t0 * f00 + t1 * f10 + t2 * f20
+            tmp[r, 1] = t0 * f01 + t1 * f11 + t2 * f21
+            tmp[r, 2] = t0 * f02 + t1 * f12 + t2 * f22
+            tmp[r, 3] = t0 * f03 + t1 * f13 + t2 * f23 + t3
     for r in range(3):
         zs[t, nk, r] = tmp[r, 2]
         os_[t, nk, r] = tmp[r, 3]
@@ -462,6 +490,7 @@ def rollout_kernel(
     lower,
     upper,
     ch_fixed,
+    ch_dh,
     ch_off_cos,
     ch_off_sin,
     ch_jidx,
@@ -523,8 +552,8 @@ def rollout_kernel(
         for t in range(n_tasks):
             if task_prefix[t] < 0:
                 ch = task_chain[t]
-                _chain_fk(q_cos, q_sin, ch_fixed, ch_off_cos, ch_off_sin, ch_jidx, ch, ch_len[ch], ch_last_moves[ch],
-                          n, xs, jacs, t, tmp, zs, os_)
+                _chain_fk(q_cos, q_sin, ch_fixed, ch_dh, ch_off_cos, ch_off_sin, ch_jidx, ch, ch_len[ch],
+                          ch_last_moves[ch], n, xs, jacs, t, tmp, zs, os_)
         for t in range(n_tasks):
             if task_prefix[t] >= 0:
                 ch = task_chain[t]
@@ -588,7 +617,7 @@ def rollout_kernel(
 
 
 @njit(cache=True, nogil=True, fastmath=_FASTMATH, error_model="numpy")
-def points_and_jacobians(q, ch_fixed, ch_off_cos, ch_off_sin, ch_jidx, ch_len, ch_last_moves, task_chain):
+def points_and_jacobians(q, ch_fixed, ch_dh, ch_off_cos, ch_off_sin, ch_jidx, ch_len, ch_last_moves, task_chain):
     """Task point positions (n_tasks, 3) and position Jacobians (n_tasks, 3, n) at one configuration q."""
     n = q.shape[0]
     n_tasks = task_chain.shape[0]
@@ -601,8 +630,8 @@ def points_and_jacobians(q, ch_fixed, ch_off_cos, ch_off_sin, ch_jidx, ch_len, c
     os_ = np.zeros((n_tasks, ch_fixed.shape[1], 3))
     for t in range(n_tasks):
         ch = task_chain[t]
-        _chain_fk(q_cos, q_sin, ch_fixed, ch_off_cos, ch_off_sin, ch_jidx, ch, ch_len[ch], ch_last_moves[ch], n, pos,
-                  jac, t, tmp, zs, os_)
+        _chain_fk(q_cos, q_sin, ch_fixed, ch_dh, ch_off_cos, ch_off_sin, ch_jidx, ch, ch_len[ch], ch_last_moves[ch], n,
+                  pos, jac, t, tmp, zs, os_)
     return pos, jac
 
 

@@ -67,6 +67,14 @@ def _check_q0(robot: Robot, q0: ArrayLike) -> Array:
     return q
 
 
+def _is_dh_form(f: Array) -> bool:
+    """Whether a fixed transform is [[1, 0, 0, a], [0, cα, −sα, 0], [0, sα, cα, d]] (inner DH links, both kinds)."""
+    return bool(
+        f[0, 0] == 1.0 and f[0, 1] == 0.0 and f[0, 2] == 0.0 and f[1, 0] == 0.0 and f[2, 0] == 0.0
+        and f[1, 3] == 0.0 and f[1, 1] == f[2, 2] and f[2, 1] == -f[1, 2]
+    )
+
+
 def _is_prefix(short: SerialChain, long: SerialChain) -> bool:
     """Whether the point of ``short`` is frame k of ``long`` (k = short's joints) for every configuration."""
     k = short.n_chain_joints
@@ -137,6 +145,8 @@ class RolloutPlan:
         self.damping = float(controller.damping)
         self.max_joint_speed = float(controller.max_joint_speed)
         self.max_passes = MAX_LIMIT_PASSES
+        self._lower = np.ascontiguousarray(robot.joint_limits[:, 0])
+        self._upper = np.ascontiguousarray(robot.joint_limits[:, 1])
         self.structure: Structure = controller.structure(n_tasks)
         self._basis = self.profile.basis(self.times[:-1], self.horizon)
 
@@ -150,12 +160,14 @@ class RolloutPlan:
         self._ch_jidx = np.zeros((len(chains), max_k), dtype=np.int64)
         self._ch_len = np.array([c.n_chain_joints for c in chains], dtype=np.int64)
         self._ch_last_moves = np.array([c.last_joint_moves_point for c in chains], dtype=np.bool_)
+        self._ch_dh = np.zeros((len(chains), max_k + 1), dtype=np.bool_)
         for i, c in enumerate(chains):
             k = c.n_chain_joints
             self._ch_fixed[i, : k + 1] = c.fixed
             self._ch_off_cos[i, :k] = np.cos(c.offsets)
             self._ch_off_sin[i, :k] = np.sin(c.offsets)
             self._ch_jidx[i, :k] = c.joint_indices
+            self._ch_dh[i, : k + 1] = [_is_dh_form(f) for f in c.fixed]
 
         # Tasks.
         self.task_names = tuple(t.name for t in self.tasks)
@@ -254,10 +266,10 @@ class RolloutPlan:
         out_x = np.empty((n_tasks, n_steps + 1, 3))
         out_err = np.empty((n_steps + 1, n_tasks))
         rollout_kernel(
-            self.q0, self.dt, n_steps, self.robot.joint_limits[:, 0].copy(), self.robot.joint_limits[:, 1].copy(),
-            self._ch_fixed, self._ch_off_cos, self._ch_off_sin, self._ch_jidx, self._ch_len, self._ch_last_moves,
-            self._task_chain, self._task_prefix, self.references, self.feedforward, self.gains, self.tolerances,
-            self.targets,
+            self.q0, self.dt, n_steps, self._lower, self._upper,
+            self._ch_fixed, self._ch_dh, self._ch_off_cos, self._ch_off_sin, self._ch_jidx, self._ch_len,
+            self._ch_last_moves, self._task_chain, self._task_prefix, self.references, self.feedforward, self.gains,
+            self.tolerances, self.targets,
             self.structure.orders, self.structure.depths, np.ascontiguousarray(weights), self.form == "exact",
             self.damping, self.max_joint_speed, self.max_passes, out_q, out_qdot, out_x, out_err,
         )  # fmt: skip
@@ -268,7 +280,7 @@ class RolloutPlan:
         from softprio.rollout.kernel import points_and_jacobians
 
         return points_and_jacobians(
-            np.asarray(q, dtype=float), self._ch_fixed, self._ch_off_cos, self._ch_off_sin, self._ch_jidx,
+            np.asarray(q, dtype=float), self._ch_fixed, self._ch_dh, self._ch_off_cos, self._ch_off_sin, self._ch_jidx,
             self._ch_len, self._ch_last_moves, self._task_chain,
         )  # fmt: skip
 
