@@ -316,3 +316,14 @@ def test_profile_bounds_give_near_strict_priorities_and_constant_weights() -> No
 def test_bad_input_raises_package_error(make, message: str) -> None:
     with pytest.raises(InputError, match=message):
         make()
+
+
+def test_compiled_kinematics_equal_the_robot_models() -> None:
+    rng = np.random.default_rng(13)
+    for robot, q0, tasks in ((KUKA, Q0_KUKA, kuka_tasks()), (NAO, nao_start_configuration(NAO), nao_tasks())):
+        plan = RolloutPlan(robot, tasks, OTC(), q0, DT, N)
+        for q in rng.uniform(robot.joint_limits[:, 0], robot.joint_limits[:, 1], size=(5, robot.n_joints)):
+            pos, jac = plan.kinematics(q)
+            for i, task in enumerate(tasks):
+                np.testing.assert_allclose(pos[i], robot.position(task.point, q), atol=1e-14)
+                np.testing.assert_allclose(jac[i], robot.jacobian(task.point, q), atol=1e-14)
