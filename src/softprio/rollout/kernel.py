@@ -20,7 +20,10 @@ _BAND = 0.2  # keep equal to softprio.tasks.TOLERANCE_BAND (a test checks it)
 _RANK_TOL = 1e-12  # keep equal to softprio.control.solve.RANK_TOL (a test checks it)
 _RANK_ABS_TOL = 1e-18  # keep equal to softprio.control.solve.RANK_ABS_TOL
 
+# Helpers are inlined at the Numba level (a call would add reference counting on every array argument), except
+# the rarely taken Jacobi path, which works on scalars only.
 jit = njit(cache=True, nogil=True, fastmath=_FASTMATH, error_model="numpy", inline="always")
+jit_call = njit(cache=True, nogil=True, fastmath=_FASTMATH, error_model="numpy")
 
 
 @jit
@@ -227,54 +230,45 @@ def _rank2_w(m00, m01, m02, m11, m12, m22):
 
 
 @jit
-def _jacobi_w(m00, m01, m02, m11, m12, m22, m, vec):
-    """Truncated pseudo-inverse of a symmetric PSD 3×3 M by cyclic Jacobi rotations (work buffers m, vec)."""
-    m[0, 0] = m00
-    m[0, 1] = m01
-    m[0, 2] = m02
-    m[1, 0] = m01
-    m[1, 1] = m11
-    m[1, 2] = m12
-    m[2, 0] = m02
-    m[2, 1] = m12
-    m[2, 2] = m22
-    for r in range(3):
-        for c in range(3):
-            vec[r, c] = 1.0 if r == c else 0.0
+def _jacobi_rotation(app, aqq, apq, apr, aqr, v0p, v1p, v2p, v0q, v1q, v2q):
+    """One Jacobi rotation zeroing a_pq of a symmetric 3×3 matrix (r: the third index), and the eigenvector update."""
+    if apq == 0.0:
+        return app, aqq, apr, aqr, v0p, v1p, v2p, v0q, v1q, v2q
+    theta = (aqq - app) / (2.0 * apq)
+    tn = 1.0 / (abs(theta) + np.sqrt(theta * theta + 1.0))
+    if theta < 0.0:
+        tn = -tn
+    cs = 1.0 / np.sqrt(tn * tn + 1.0)
+    sn = tn * cs
+    return (app - tn * apq, aqq + tn * apq, cs * apr - sn * aqr, sn * apr + cs * aqr,
+            cs * v0p - sn * v0q, cs * v1p - sn * v1q, cs * v2p - sn * v2q,
+            sn * v0p + cs * v0q, sn * v1p + cs * v1q, sn * v2p + cs * v2q)
+
+
+@jit_call
+def _jacobi_w(m00, m01, m02, m11, m12, m22):
+    """Truncated pseudo-inverse of a symmetric PSD 3×3 M by cyclic Jacobi rotations, as its six entries."""
+    a00, a01, a02, a11, a12, a22 = m00, m01, m02, m11, m12, m22
+    v00, v01, v02 = 1.0, 0.0, 0.0  # v_rc: row r of eigenvector column c
+    v10, v11, v12 = 0.0, 1.0, 0.0
+    v20, v21, v22 = 0.0, 0.0, 1.0
     for _sweep in range(12):
-        off = abs(m[0, 1]) + abs(m[0, 2]) + abs(m[1, 2])
-        if off <= 1e-17 * (abs(m[0, 0]) + abs(m[1, 1]) + abs(m[2, 2])) or off == 0.0:
+        off = abs(a01) + abs(a02) + abs(a12)
+        if off <= 1e-17 * (abs(a00) + abs(a11) + abs(a22)) or off == 0.0:
             break
-        for pair in range(3):  # rotations in the planes (0, 1), (0, 2), (1, 2)
-            p = 0 if pair < 2 else 1
-            q = 1 if pair == 0 else 2
-            apq = m[p, q]
-            if apq == 0.0:
-                continue
-            theta = (m[q, q] - m[p, p]) / (2.0 * apq)
-            tn = 1.0 / (abs(theta) + np.sqrt(theta * theta + 1.0))
-            if theta < 0.0:
-                tn = -tn
-            cs = 1.0 / np.sqrt(tn * tn + 1.0)
-            sn = tn * cs
-            for k in range(3):  # M <- M G (columns p, q)
-                mkp = m[k, p]
-                mkq = m[k, q]
-                m[k, p] = cs * mkp - sn * mkq
-                m[k, q] = sn * mkp + cs * mkq
-            for k in range(3):  # M <- Gᵀ M (rows p, q)
-                mpk = m[p, k]
-                mqk = m[q, k]
-                m[p, k] = cs * mpk - sn * mqk
-                m[q, k] = sn * mpk + cs * mqk
-            m[p, q] = 0.0
-            m[q, p] = 0.0
-            for k in range(3):
-                vkp = vec[k, p]
-                vkq = vec[k, q]
-                vec[k, p] = cs * vkp - sn * vkq
-                vec[k, q] = sn * vkp + cs * vkq
-    keep = max(_RANK_TOL * max(m[0, 0], m[1, 1], m[2, 2]), _RANK_ABS_TOL)
+        # plane (0, 1), third index 2
+        a00, a11, a02, a12, v00, v10, v20, v01, v11, v21 = _jacobi_rotation(
+            a00, a11, a01, a02, a12, v00, v10, v20, v01, v11, v21)
+        a01 = 0.0
+        # plane (0, 2), third index 1
+        a00, a22, a01, a12, v00, v10, v20, v02, v12, v22 = _jacobi_rotation(
+            a00, a22, a02, a01, a12, v00, v10, v20, v02, v12, v22)
+        a02 = 0.0
+        # plane (1, 2), third index 0
+        a11, a22, a01, a02, v01, v11, v21, v02, v12, v22 = _jacobi_rotation(
+            a11, a22, a12, a01, a02, v01, v11, v21, v02, v12, v22)
+        a12 = 0.0
+    keep = max(_RANK_TOL * max(a00, a11, a22), _RANK_ABS_TOL)
     w00 = 0.0
     w01 = 0.0
     w02 = 0.0
@@ -282,12 +276,14 @@ def _jacobi_w(m00, m01, m02, m11, m12, m22, m, vec):
     w12 = 0.0
     w22 = 0.0
     for i in range(3):
-        mu = m[i, i]
+        if i == 0:
+            mu, u0, u1, u2 = a00, v00, v10, v20
+        elif i == 1:
+            mu, u0, u1, u2 = a11, v01, v11, v21
+        else:
+            mu, u0, u1, u2 = a22, v02, v12, v22
         if mu > keep:
             inv_mu = 1.0 / mu
-            u0 = vec[0, i]
-            u1 = vec[1, i]
-            u2 = vec[2, i]
             w00 += u0 * u0 * inv_mu
             w01 += u0 * u1 * inv_mu
             w02 += u0 * u2 * inv_mu
@@ -298,28 +294,28 @@ def _jacobi_w(m00, m01, m02, m11, m12, m22, m, vec):
 
 
 @jit
-def _task_inverses(a, t, lam2, n, pinvs, tpinvs, m, vec):
+def _task_inverses(a, t, lam2, n, pinvs, tpinvs):
     """pinvs[t] = a[t]# (damped) and tpinvs[t] = a[t]⁺ (truncated) from one Gram matrix."""
     m00, m01, m02, m11, m12, m22 = _gram(a, t, n)
     i00, i01, i02, i11, i12, i22, _ = _sym_inverse(m00 + lam2, m01, m02, m11 + lam2, m12, m22 + lam2)
     _apply_w(a, t, n, (i00, i01, i02, i11, i12, i22), pinvs, t)
-    _truncated_from_gram(a, t, n, tpinvs, t, m, vec, m00, m01, m02, m11, m12, m22)
+    _truncated_from_gram(a, t, n, tpinvs, t, m00, m01, m02, m11, m12, m22)
 
 
 @jit
-def _truncated_pinv3(a, t, n, out, to, m, vec):
-    """out[to] (n, 3) = truncated pseudo-inverse of a[t] (3, n); ``m`` and ``vec`` are (3, 3) work buffers.
+def _truncated_pinv3(a, t, n, out, to):
+    """out[to] (n, 3) = truncated pseudo-inverse of a[t] (3, n).
 
     Gram matrix M = a aᵀ. When M is well conditioned (det M > 1e-6 (tr M / 3)³) its adjugate inverse is exact to
     rounding; when it has clear rank 2, a closed form; otherwise M is diagonalised by cyclic Jacobi rotations and
     eigenvalues μ ≤ max(RANK_TOL · max μ, RANK_ABS_TOL) are dropped, as in softprio.control.solve.truncated_pinv.
     """
     m00, m01, m02, m11, m12, m22 = _gram(a, t, n)
-    _truncated_from_gram(a, t, n, out, to, m, vec, m00, m01, m02, m11, m12, m22)
+    _truncated_from_gram(a, t, n, out, to, m00, m01, m02, m11, m12, m22)
 
 
 @jit
-def _truncated_from_gram(a, t, n, out, to, m, vec, m00, m01, m02, m11, m12, m22):
+def _truncated_from_gram(a, t, n, out, to, m00, m01, m02, m11, m12, m22):
     """out[to] = a[t]⁺ given the Gram matrix entries of a[t] (see :func:`_truncated_pinv3`)."""
     tr3 = (m00 + m11 + m22) / 3.0
     i00, i01, i02, i11, i12, i22, det = _sym_inverse(m00, m01, m02, m11, m12, m22)
@@ -330,7 +326,7 @@ def _truncated_from_gram(a, t, n, out, to, m, vec, m00, m01, m02, m11, m12, m22)
         if ok:
             w = (r00, r01, r02, r11, r12, r22)
         else:
-            w = _jacobi_w(m00, m01, m02, m11, m12, m22, m, vec)
+            w = _jacobi_w(m00, m01, m02, m11, m12, m22)
     _apply_w(a, t, n, w, out, to)
 
 
@@ -350,8 +346,7 @@ def _add_scaled(h, dlt, n, vmax):
 
 
 @jit
-def _hierarchy(jacs, vels, acts, pinvs, tpinvs, orders, hh, depth, exact, lam2, vmax, n, h, dlt, null, jp, jpinv,
-               m3, vec3):
+def _hierarchy(jacs, vels, acts, pinvs, tpinvs, orders, hh, depth, exact, lam2, vmax, n, h, dlt, null, jp, jpinv):
     """Joint velocity h (n,) of stack ``orders[hh]``; see softprio.control.solve.hierarchy_velocity.
 
     ``pinvs`` and ``tpinvs`` (n_tasks, n, 3) hold every task's damped inverse J_i# and truncated pseudo-inverse
@@ -441,7 +436,7 @@ def _hierarchy(jacs, vels, acts, pinvs, tpinvs, orders, hh, depth, exact, lam2, 
                     dlt[k] += null[k, c] * u
         _add_scaled(h, dlt, n, vmax)
         if level < depth - 1:
-            _truncated_pinv3(jp, 0, n, jpinv, 0, m3, vec3)
+            _truncated_pinv3(jp, 0, n, jpinv, 0)
             if level == 1:
                 # null = I - a_1 J_1⁺ J_1 - a jp⁺ jp (both products symmetric)
                 for r in range(n):
@@ -466,18 +461,18 @@ def _hierarchy(jacs, vels, acts, pinvs, tpinvs, orders, hh, depth, exact, lam2, 
 
 @jit
 def _solve_step(src, vels, acts, pinvs, tpinvs, orders, depths, weights, k, exact, lam2, max_speed, n, n_tasks, n_h,
-                h, dlt, null, jp, jpinv, m3, vec3, qdot):
+                h, dlt, null, jp, jpinv, qdot):
     """qdot = Σ_h w_k,h · hierarchy_h for the task Jacobians ``src`` (n_tasks, 3, n)."""
     for c in range(n):
         qdot[c] = 0.0
     for t in range(n_tasks):
-        _task_inverses(src, t, lam2, n, pinvs, tpinvs, m3, vec3)
+        _task_inverses(src, t, lam2, n, pinvs, tpinvs)
     for hh in range(n_h):
         w = weights[k, hh]
         if w == 0.0:
             continue
         _hierarchy(src, vels, acts, pinvs, tpinvs, orders, hh, depths[hh], exact, lam2, max_speed, n, h, dlt, null,
-                   jp, jpinv, m3, vec3)
+                   jp, jpinv)
         for c in range(n):
             qdot[c] += w * h[c]
 
@@ -538,8 +533,6 @@ def rollout_kernel(
     null = np.zeros((n, n))
     jp = np.zeros((1, 3, n))
     jpinv = np.zeros((1, n, 3))
-    m3 = np.zeros((3, 3))
-    vec3 = np.zeros((3, 3))
     pinvs = np.zeros((n_tasks, n, 3))
     tpinvs = np.zeros((n_tasks, n, 3))
     locked = np.zeros(n, dtype=np.bool_)
@@ -586,7 +579,7 @@ def rollout_kernel(
             break
         # First solve with every joint free; re-solve with the joints that would leave their limits locked.
         _solve_step(jacs, vels, acts, pinvs, tpinvs, orders, depths, weights, k, exact, lam2, max_speed, n, n_tasks,
-                    n_h, h, dlt, null, jp, jpinv, m3, vec3, qdot)
+                    n_h, h, dlt, null, jp, jpinv, qdot)
         for c in range(n):
             locked[c] = False
         for _ in range(max_passes - 1):
@@ -604,7 +597,7 @@ def rollout_kernel(
                     for c in range(n):
                         jacs_work[t, r3, c] = 0.0 if locked[c] else jacs[t, r3, c]
             _solve_step(jacs_work, vels, acts, pinvs, tpinvs, orders, depths, weights, k, exact, lam2, max_speed, n,
-                        n_tasks, n_h, h, dlt, null, jp, jpinv, m3, vec3, qdot)
+                        n_tasks, n_h, h, dlt, null, jp, jpinv, qdot)
         for c in range(n):
             qn = q[c] + dt * qdot[c]
             if qn > upper[c]:
