@@ -327,3 +327,22 @@ def test_compiled_kinematics_equal_the_robot_models() -> None:
             for i, task in enumerate(tasks):
                 np.testing.assert_allclose(pos[i], robot.position(task.point, q), atol=1e-14)
                 np.testing.assert_allclose(jac[i], robot.jacobian(task.point, q), atol=1e-14)
+
+
+@pytest.mark.parametrize("rank", [0, 1, 2, 3])
+def test_compiled_truncated_inverse_equals_the_reference_at_every_rank(rank: int) -> None:
+    from softprio.control.solve import truncated_pinv
+    from softprio.rollout.kernel import _truncated_pinv3
+
+    rng = np.random.default_rng(14 + rank)
+    for _ in range(20):
+        left, right = rng.normal(size=(3, rank)), rng.normal(size=(rank, 7))
+        jac = (left @ right)[None] * rng.uniform(0.01, 2.0)
+        out = np.zeros((1, 7, 3))
+        _truncated_pinv3.py_func(jac, 0, 7, out, 0)  # the helper is inlined in the kernel: test its Python body
+        np.testing.assert_allclose(out[0], truncated_pinv(jac[0]), atol=1e-9)
+    # and compiled, through a rollout that visits rank-1 Jacobians: the stretched KUKA (elbow on joint 1's axis)
+    tasks = kuka_tasks(n_steps=20)
+    res = rollout(KUKA, tasks, OTC(), np.zeros(7), DT, 20, params=np.zeros(10))
+    slow = rollout(KUKA, tasks, OTC(), np.zeros(7), DT, 20, params=np.zeros(10), implementation="numpy")
+    np.testing.assert_allclose(res.q, slow.q, atol=1e-9)
