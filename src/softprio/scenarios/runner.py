@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from softprio.scenarios.bounds import lower_bound
 from softprio.scenarios.learn import learn, ttc_baseline
@@ -51,6 +52,24 @@ def run_scenario(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
+    # All the linear algebra here is on tiny matrices: one BLAS thread is fastest, and leaves the other cores to
+    # the other scenarios of a reproduction (multi-threaded BLAS made a bound computation 7x slower there).
+    with threadpool_limits(limits=1):
+        record = _run(scenario, out, seed, max_evals, progress, figures, bound)
+    record["wall_seconds"] = float(time.perf_counter() - t0)
+    (out / "result.json").write_text(json.dumps(record, indent=2, default=_json_default) + "\n", encoding="utf-8")
+    return record
+
+
+def _run(
+    scenario: Scenario,
+    out: Path,
+    seed: int | None,
+    max_evals: int | None,
+    progress: Progress | None,
+    figures: bool,
+    bound: bool,
+) -> dict[str, Any]:
     problem = build_problem(scenario)
     result = learn(problem, seed=seed, max_evals=max_evals, progress=progress)
     baseline = ttc_baseline(problem)
@@ -95,8 +114,6 @@ def run_scenario(
         record["figures"] = [p.name for p in write_figures(out, problem, result, baseline)]
         write_html_report(out / "report.html", problem, result, baseline, summary=None)
         record["report"] = "report.html"
-    record["wall_seconds"] = float(time.perf_counter() - t0)
-    (out / "result.json").write_text(json.dumps(record, indent=2, default=_json_default) + "\n", encoding="utf-8")
     return record
 
 
@@ -111,6 +128,13 @@ def _json_default(obj: Any) -> Any:
 def _run_named(name: str, out_dir: str, seed: int | None, max_evals: int | None, figures: bool) -> dict[str, Any]:
     os.environ.setdefault("MPLBACKEND", "Agg")
     return run_scenario(load_scenario(name), Path(out_dir) / name, seed=seed, max_evals=max_evals, figures=figures)
+
+
+def _expected_cost(name: str) -> int:
+    """Rough relative run time, to start the slow scenarios first (balanced tracking bounds take longest)."""
+    sc = load_scenario(name)
+    tracking = any(t.type == "tracking" for t in sc.tasks)
+    return 4 if tracking and sc.cost.aggregate == "balanced" and len(sc.cost.tasks) > 1 else 1
 
 
 def reproduce(
@@ -146,7 +170,8 @@ def reproduce(
                 on_done(records[name])
     else:
         with ProcessPoolExecutor(max_workers=n_jobs) as pool:
-            futures = {pool.submit(_run_named, name, str(out), seed, max_evals, figures): name for name in todo}
+            slow_first = sorted(todo, key=_expected_cost, reverse=True)
+            futures = {pool.submit(_run_named, name, str(out), seed, max_evals, figures): name for name in slow_first}
             for fut in as_completed(futures):
                 rec = fut.result()
                 records[futures[fut]] = rec
