@@ -71,7 +71,6 @@ def reaching_bound(problem: Problem, n_starts: int = 12, q_hint: Array | None = 
     balanced = sc.cost.aggregate == "balanced"
     lo, hi = problem.robot.joint_limits[:, 0], problem.robot.joint_limits[:, 1]
     n = problem.robot.n_joints
-    n_x = n + (1 if balanced else 0)
 
     def dist(q: Array) -> tuple[Array, Array]:
         return _distances(problem, q, idx, targets)
@@ -134,7 +133,6 @@ def reaching_bound(problem: Problem, n_starts: int = 12, q_hint: Array | None = 
         if feasible(q) and val < best_val:
             best_val, best_q = val, q
     m, _ = metric(best_q)
-    assert n_x >= n
     return LowerBound(best_val, "final-configuration", {names[i]: float(m[slot[i]]) for i in problem.cost_index})
 
 
