@@ -33,7 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 from softprio.control.solve import speed_scale, truncated_pinv
 from softprio.errors import InputError
 from softprio.robots.builtin import KUKA_LWR4_DH
-from softprio.tasks import tolerance_activation
+from softprio.rollout.reference import rollout_reference
 
 Array = NDArray[np.float64]
 
@@ -258,55 +258,19 @@ def peer_rollout(
 
 
 def _loop(plan: Any, weights: Array, kin: Kinematics) -> tuple[Array, Array, Array, Array]:
-    """The closed loop of :func:`peer_rollout` for hierarchy ``weights`` (N, n_h) and kinematics ``kin``."""
-    n_steps, dt, n = plan.n_steps, plan.dt, plan.robot.n_joints
-    n_tasks = len(plan.tasks)
-    lower, upper = plan.robot.joint_limits[:, 0], plan.robot.joint_limits[:, 1]
-    refs, ff, gains = plan.references, plan.feedforward, plan.gains[:, None]
-    tols, targets = plan.tolerances, plan.targets
+    """The closed loop of :func:`peer_rollout`: the reference loop with the peer's kinematics and a batched numpy
+    controller (the same maths as :mod:`softprio.control.solve`, with each task's inverses computed once)."""
     orders, depths = plan.structure.orders, plan.structure.depths
-    n_h = depths.shape[0]
-    exact, lam2, max_passes = plan.form == "exact", plan.damping**2, plan.max_passes
-    vmax = float(plan.max_joint_speed)
-    eye = np.eye(n)
-    q = plan.q0.copy()
-    out_q = np.zeros((n_steps + 1, n))
-    out_qdot = np.zeros((n_steps, n))
-    out_x = np.zeros((n_tasks, n_steps + 1, 3))
-    out_err = np.zeros((n_steps + 1, n_tasks))
-    out_q[0] = q
-    for k in range(n_steps + 1):
-        x, jacs = kin(q)
-        e = refs[:, k] - x
-        out_x[:, k] = x
-        out_err[k] = np.sqrt(np.einsum("ij,ij->i", e, e))
-        if k == n_steps:
-            break
-        vels = ff[:, k] + gains * e
-        acts = np.ones(n_tasks)
-        for i in range(n_tasks):
-            if tols[i] > 0.0:
-                acts[i] = tolerance_activation(float(np.linalg.norm(x[i] - targets[i])), float(tols[i]))
-        locked = np.zeros(n, dtype=bool)
-        src = jacs
-        for _ in range(max_passes):
-            damped, truncated = _task_inverses(src, lam2)
-            qdot = np.zeros(n)
-            for hh in range(n_h):
-                w = weights[k, hh]
-                if w != 0.0:
-                    h = _hierarchy(
-                        src, vels, acts, damped, truncated, orders[hh], int(depths[hh]), exact, lam2, vmax, eye
-                    )
-                    qdot += w * h
-            q_next = q + dt * qdot
-            newly = ~locked & ((q_next > upper) | (q_next < lower))
-            if not newly.any():
-                break
-            locked |= newly
-            src = np.where(locked[None, None, :], 0.0, jacs)
-        q_next = np.clip(q + dt * qdot, lower, upper)
-        out_qdot[k] = (q_next - q) / dt
-        q = q_next
-        out_q[k + 1] = q
-    return out_q, out_qdot, out_x, out_err
+    exact, lam2, vmax = plan.form == "exact", plan.damping**2, float(plan.max_joint_speed)
+    eye = np.eye(plan.robot.n_joints)
+
+    def step(jacs: Array, vels: Array, acts: Array, w: Array) -> Array:
+        damped, truncated = _task_inverses(jacs, lam2)
+        qdot = np.zeros(eye.shape[0])
+        for hh in range(depths.shape[0]):
+            if w[hh] != 0.0:
+                qdot += w[hh] * _hierarchy(jacs, vels, acts, damped, truncated, orders[hh], int(depths[hh]), exact,
+                                           lam2, vmax, eye)
+        return qdot
+
+    return rollout_reference(plan, weights, kinematics=kin, step_controller=step)

@@ -15,20 +15,53 @@ One control step k (t_k = k·dt), for every task i with point position x_i and J
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 import numpy as np
+from numpy.typing import NDArray
 
 from softprio.control.solve import controller_velocity
 from softprio.tasks import tolerance_activation
 
+Array = NDArray[np.float64]
 
-def rollout_reference(plan, weights):  # type: ignore[no-untyped-def]
+
+Kinematics = Callable[[Array], tuple[Array, Array]]
+StepController = Callable[[Array, Array, Array, Array], Array]
+
+
+def rollout_reference(
+    plan: Any,
+    weights: Array,
+    kinematics: Kinematics | None = None,
+    step_controller: StepController | None = None,
+) -> tuple[Array, Array, Array, Array]:
     """Simulate ``plan`` (a :class:`~softprio.rollout.plan.RolloutPlan`) with hierarchy ``weights`` (N, n_h).
+
+    Args:
+        kinematics: ``q -> (positions (n_tasks, 3), Jacobians (n_tasks, 3, n))``; default the robot's own
+            :meth:`Robot.position` and :meth:`Robot.jacobian` (the benchmarks pass a peer library's).
+        step_controller: ``(jacobians, velocities, activations, weights_k) -> q̇ (n,)``; default
+            :func:`softprio.control.solve.controller_velocity` with the plan's structure and options.
 
     Returns ``(q, qdot, x, err)`` with shapes (N+1, n), (N, n), (n_tasks, N+1, 3), (N+1, n_tasks).
     """
     robot, n_steps, dt = plan.robot, plan.n_steps, plan.dt
     n, n_tasks = robot.n_joints, len(plan.tasks)
     lower, upper = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
+    if kinematics is None:
+
+        def kinematics(q: Array) -> tuple[Array, Array]:
+            return (np.stack([robot.position(t.point, q) for t in plan.tasks]),
+                    np.stack([robot.jacobian(t.point, q) for t in plan.tasks]))
+
+    if step_controller is None:
+
+        def step_controller(jacs: Array, vels: Array, acts: Array, w: Array) -> Array:
+            return controller_velocity(jacs, vels, plan.structure.orders, plan.structure.depths, w, plan.form,
+                                       plan.damping, acts, plan.max_joint_speed)
+
     q = plan.q0.copy()
     out_q = np.zeros((n_steps + 1, n))
     out_qdot = np.zeros((n_steps, n))
@@ -36,26 +69,17 @@ def rollout_reference(plan, weights):  # type: ignore[no-untyped-def]
     out_err = np.zeros((n_steps + 1, n_tasks))
     out_q[0] = q
     for k in range(n_steps + 1):
-        jacs = np.zeros((n_tasks, 3, n))
-        vels = np.zeros((n_tasks, 3))
-        acts = np.ones(n_tasks)
-        for i, task in enumerate(plan.tasks):
-            x = robot.position(task.point, q)
-            out_x[i, k] = x
-            out_err[k, i] = np.linalg.norm(plan.references[i, k] - x)
-            if k < n_steps:
-                acts[i] = tolerance_activation(float(np.linalg.norm(x - plan.targets[i])), plan.tolerances[i])
-                vels[i] = plan.feedforward[i, k] + plan.gains[i] * (plan.references[i, k] - x)
-                jacs[i] = robot.jacobian(task.point, q)
+        x, jacs = kinematics(q)
+        out_x[:, k] = x
+        out_err[k] = np.linalg.norm(plan.references[:, k] - x, axis=1)
         if k == n_steps:
             break
+        acts = np.array([tolerance_activation(float(np.linalg.norm(x[i] - plan.targets[i])), plan.tolerances[i])
+                         for i in range(n_tasks)])
+        vels = plan.feedforward[:, k] + plan.gains[:, None] * (plan.references[:, k] - x)
         locked = np.zeros(n, dtype=bool)
         for _ in range(plan.max_passes):
-            solve_jacs = np.where(locked[None, None, :], 0.0, jacs)
-            qdot = controller_velocity(
-                solve_jacs, vels, plan.structure.orders, plan.structure.depths, weights[k], plan.form, plan.damping,
-                acts, plan.max_joint_speed,
-            )
+            qdot = step_controller(np.where(locked[None, None, :], 0.0, jacs), vels, acts, weights[k])
             q_next = q + dt * qdot
             newly = ~locked & ((q_next > upper) | (q_next < lower))
             if not newly.any():
