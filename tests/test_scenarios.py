@@ -245,3 +245,48 @@ def test_cli_lists_scenarios_and_robots() -> None:
                               timeout=120, env={**os.environ, "COLUMNS": "200"})
         assert proc.returncode == 0, proc.stderr
         assert expected in proc.stdout
+
+
+def test_teaching_from_recorded_demonstration_files(tmp_path: Path) -> None:
+    from softprio.demos import save, synthesize_demonstrations
+    from softprio.robots import kuka_lwr4
+    from softprio.scenarios.paths import builtin_path
+
+    nominal = builtin_path("kuka-ee", kuka_lwr4(), 100)
+    demos = synthesize_demonstrations(nominal, n_demos=3, seed=4, push=np.array([0.0, -0.04, 0.04]), bottleneck=0.5)
+    save(demos, tmp_path / "demos.csv")
+    (tmp_path / "taught.toml").write_text(
+        """
+name = "taught-from-file"
+robot = "kuka_lwr4"
+n_steps = 100
+[optimizer]
+max_evals = 150
+[[tasks]]
+name = "ee"
+point = "ee"
+type = "tracking"
+reference = "kuka-ee"
+[tasks.teaching]
+source = "demos.csv"
+[[tasks]]
+name = "elbow"
+point = "elbow"
+type = "tracking"
+reference = "kuka-elbow"
+[[constraints]]
+type = "feature_point"
+task = "ee"
+radius = 0.01
+[cost]
+tasks = ["elbow"]
+""",
+        encoding="utf-8",
+    )
+    scenario = load_scenario_file(tmp_path / "taught.toml")
+    problem = build_problem(scenario)
+    assert len(problem.teaching["ee"].demos) == 3
+    np.testing.assert_allclose(problem.plan.references[0], problem.teaching["ee"].reference.mean)
+    record = run_scenario(scenario, tmp_path / "out", figures=False, bound=False)
+    assert record["constraints"][0]["name"].startswith("feature_point(ee")
+    assert record["feasible"]
