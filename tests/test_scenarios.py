@@ -73,6 +73,14 @@ def test_builtin_scenarios_have_the_fixed_names_and_validate() -> None:
          r"give 'radius' or a tolerance on task 'left'"),
         (with_changes(constraints=[{"type": "feature_point", "task": "left"}]),
          r"a feature_point needs task 'left' to have 'teaching'"),
+        (with_changes(controller={"type": "otc", "order": ["left", "right"]}), r"'order' is for a strict hierarchy"),
+        (with_changes(controller={"type": "soft", "form": "thesis"}), r"the soft weighted sum has no projection"),
+        (with_changes(constraints=[{"type": "tolerance", "task": "left", "radius": 0.1, "center": [0, 0, 0]}]),
+         r"a 'tolerance' constraint does not use \['center'\]"),
+        (with_changes(thesis={"errors": {"lft": 0.1}}), r"thesis\.errors: unknown task 'lft'"),
+        (with_changes(priorities={"shift": float("nan")}), r"priorities\.shift: Input should be a finite number"),
+        (with_changes(tasks=[{"name": "a", "point": "ee", "type": "tracking", "waypoints": [[0, 0, 0], [1, 0, 0]],
+                              "arrival": 0.5}], cost={"tasks": ["a"]}), r"'arrival' is for reaching tasks"),
     ],
 )
 def test_invalid_scenarios_name_the_field(data: dict, message: str) -> None:
@@ -290,3 +298,47 @@ tasks = ["elbow"]
     record = run_scenario(scenario, tmp_path / "out", figures=False, bound=False)
     assert record["constraints"][0]["name"].startswith("feature_point(ee")
     assert record["feasible"]
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        ("t,x,y,z\n", r"need at least 2 finite rows"),
+        ("t,x,y,z\n0,1,2,abc\n1,1,2,3\n", r"cannot be read"),
+        ("t,x,y\n0,1,2\n1,1,2\n", r"missing columns \['z'\]"),
+        ("t,x,y,z\n0,1,2,3\n0,1,2,3\n", r"times must be finite and strictly increasing"),
+    ],
+)
+def test_bad_reference_files_raise_config_errors(tmp_path: Path, content: str, message: str) -> None:
+    from softprio.scenarios.problem import load_path_file
+
+    path = tmp_path / "ref.csv"
+    path.write_text(content, encoding="utf-8")
+    with pytest.raises(ConfigError, match=message):
+        load_path_file(path, 10)
+
+
+def test_reference_files_are_resampled_by_time(tmp_path: Path) -> None:
+    from softprio.scenarios.problem import load_path_file
+
+    path = tmp_path / "ref.csv"
+    path.write_text("t,x,y,z\n0,0,0,0\n3,3,0,0\n4,4,0,0\n", encoding="utf-8")
+    np.testing.assert_allclose(load_path_file(path, 4)[:, 0], [0, 1, 2, 3, 4])
+
+
+def test_a_numerically_failed_rollout_scores_as_the_worst(tmp_path: Path) -> None:
+    problem = build_problem(parse_scenario(MINIMAL))
+    run = problem.plan.run(np.zeros(problem.plan.n_params))
+    points = run.points.copy()
+    points[0, -1] = np.nan
+    ev = problem.evaluate_outputs(run.q, points, run.errors)
+    assert ev.cost == np.inf and not ev.feasible
+
+
+def test_cli_refuses_an_output_path_that_is_a_file(tmp_path: Path) -> None:
+    target = tmp_path / "afile"
+    target.write_text("x", encoding="utf-8")
+    proc = subprocess.run([sys.executable, "-m", "softprio.cli", "run", "nao-ttc-left", "--out", str(target),
+                           "--max-evals", "5", "--quiet"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert "cannot use" in proc.stderr and "as output directory" in proc.stderr

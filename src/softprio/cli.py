@@ -35,8 +35,8 @@ def _root() -> None:
 
 @app.command()
 def robots() -> None:
-    """List the built-in robots, their joints, limits and points at the start configuration."""
-    from softprio.robots import BUILTIN_ROBOTS
+    """List the built-in robots: joints, limits, the scenarios' start configuration and the points there."""
+    from softprio.robots import BUILTIN_ROBOTS, start_configuration
 
     for name, factory in BUILTIN_ROBOTS.items():
         robot = factory()
@@ -44,10 +44,11 @@ def robots() -> None:
         table.add_column("joint")
         table.add_column("lower \\[rad]", justify="right")
         table.add_column("upper \\[rad]", justify="right")
-        for jname, (lo, hi) in zip(robot.joint_names, robot.joint_limits, strict=True):
-            table.add_row(jname, f"{lo:+.5f}", f"{hi:+.5f}")
+        table.add_column("start q0 \\[rad]", justify="right")
+        q0 = start_configuration(robot)
+        for jname, (lo, hi), qj in zip(robot.joint_names, robot.joint_limits, q0, strict=True):
+            table.add_row(jname, f"{lo:+.5f}", f"{hi:+.5f}", f"{qj:+.5f}")
         console.print(table)
-        q0 = np.clip(np.zeros(robot.n_joints), robot.joint_limits[:, 0], robot.joint_limits[:, 1])
         for point in robot.point_names:
             p = robot.position(point, q0)
             console.print(f"  {point:<11} at q0: [{p[0]:+.4f}, {p[1]:+.4f}, {p[2]:+.4f}] m")

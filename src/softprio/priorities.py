@@ -7,10 +7,11 @@ For task ``i`` with parameters ``π_i = (π_i1 … π_iK)``:
     α_i(t) = α̃_i(t) / Σ_j α̃_j(t)                  (on the simplex: α ≥ 0, Σ α = 1)
 
 Defaults: ``n_rbf = 5`` centres ``μ_k`` evenly spaced over the horizon [0, T] (first at 0, last at T), a common
-width ``σ = T / (2 (n_rbf − 1))`` (neighbouring bumps cross at about 0.88 of their peak, so the normalised mixture is
-smooth), sigmoid scale ``s = 1`` and shift ``u_0 = 0``. Parameters live in ``[−10, 10]``: at the bounds S is within
-5e-5 of 0 or 1, so a corner of the box gives a priority that is one-hot to 1e-4, i.e. a strict hierarchy,
-and the interior blends smoothly. The parameter vector is flat, task-major: ``params[i * n_rbf + k] = π_ik``.
+width ``σ = T / (2 (n_rbf − 1))``, half the spacing of the centres (neighbouring bumps cross at exp(−½) ≈ 0.61 of
+their peak, so the normalised mixture is smooth), sigmoid scale ``s = 1`` and shift ``u_0 = 0``. Parameters live
+in ``[−10, 10]``: at the bounds S is within 5e-5 of 0 or 1, so a corner of the box gives a priority that is one-hot
+to 1e-4, i.e. a strict hierarchy, and the interior blends smoothly. The parameter vector is flat, task-major:
+``params[i * n_rbf + k] = π_ik``.
 """
 
 from __future__ import annotations
@@ -56,6 +57,8 @@ class PriorityProfile:
             raise InputError(f"RBF width must be > 0 [s], got {self.width}")
         if not (np.isfinite(self.scale) and self.scale > 0):
             raise InputError(f"sigmoid scale must be > 0, got {self.scale}")
+        if not np.isfinite(self.shift):
+            raise InputError(f"sigmoid shift must be finite, got {self.shift}")
         if not (np.isfinite(self.bound) and self.bound > 0):
             raise InputError(f"parameter bound must be > 0, got {self.bound}")
 

@@ -64,10 +64,6 @@ class Structure:
     orders: NDArray[np.int64]
     depths: NDArray[np.int64]
 
-    @property
-    def n_hierarchies(self) -> int:
-        return int(self.depths.shape[0])
-
 
 def _check_form(form: str) -> None:
     if form not in FORMS:
@@ -175,7 +171,8 @@ class SoftWeighted:
 
     damping: float = DEFAULT_DAMPING
     max_joint_speed: float = DEFAULT_MAX_JOINT_SPEED
-    form: Form = "exact"
+    # One-level stacks have no projection, so both forms coincide; kept so that every controller has a form.
+    form: Form = field(default="exact", init=False)
     uses_priorities: bool = field(default=True, init=False)
 
     def __post_init__(self) -> None:

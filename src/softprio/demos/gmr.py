@@ -16,8 +16,9 @@ so ``reg_covar`` is relative to the data's scale rather than to metres.
 
 The number of components is chosen by the Bayesian information criterion over K = 2 .. K_max with
 K_max = min(max_components, n_steps // 5) (default max_components = 10, i.e. K = 2..10 for n_steps >= 50): at
-least five phase steps per component, and never more than 10, where a demonstration path of a few seconds has no
-more structure to model. The lowest BIC wins (ties: the smaller K).
+least five phase steps per component, and by default no more than 10. The lowest BIC wins (ties: the smaller K).
+The built-in scenarios allow up to 15: with 10, the GMR reference of a KUKA elbow demonstration set missed the
+demonstrations' feature point by 2.8 mm, with 15 by 0.6 mm.
 """
 
 from __future__ import annotations

@@ -1,6 +1,12 @@
 """Robot models: serial chains from DH tables, robots with named points, the built-in KUKA and NAO."""
 
-from softprio.robots.builtin import BUILTIN_ROBOTS, kuka_lwr4, nao_start_configuration, nao_two_arms
+from softprio.robots.builtin import (
+    BUILTIN_ROBOTS,
+    kuka_lwr4,
+    nao_start_configuration,
+    nao_two_arms,
+    start_configuration,
+)
 from softprio.robots.chain import DHLink, SerialChain
 from softprio.robots.robot import Robot
 
@@ -12,4 +18,5 @@ __all__ = [
     "kuka_lwr4",
     "nao_start_configuration",
     "nao_two_arms",
+    "start_configuration",
 ]

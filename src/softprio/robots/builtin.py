@@ -141,6 +141,20 @@ def nao_start_configuration(robot: Robot) -> np.ndarray:
     NAO's elbow-roll range excludes 0, so the thesis's zero position is 2° outside it; we start at the nearest
     configuration inside the limits. The hands then start within 2 mm of the thesis's start points.
     """
+    return start_configuration(robot)
+
+
+#: KUKA start configuration of the built-in scenarios [deg]: elbow bent, end effector in front of the robot.
+KUKA_START_DEG = (0.0, 40.0, 0.0, -80.0, 0.0, 40.0, 0.0)
+
+
+def start_configuration(robot: Robot) -> np.ndarray:
+    """The start configuration the built-in scenarios use [rad].
+
+    KUKA: :data:`KUKA_START_DEG`; NAO: :func:`nao_start_configuration`; any other robot: zero moved into its limits.
+    """
+    if robot.name == "kuka_lwr4":
+        return np.deg2rad(KUKA_START_DEG)
     return np.clip(np.zeros(robot.n_joints), robot.joint_limits[:, 0], robot.joint_limits[:, 1])
 
 

@@ -249,12 +249,10 @@ class RolloutPlan:
         w, a = self.weights(params, alpha, implementation)
         if implementation == "compiled":
             q, qdot, x, err = self._run_compiled(w)
-        elif implementation == "numpy":
+        else:
             from softprio.rollout.reference import rollout_reference
 
             q, qdot, x, err = rollout_reference(self, w)
-        else:
-            raise InputError(f"unknown implementation {implementation!r}; expected 'compiled' or 'numpy'")
         return RolloutResult(self.times, q, qdot, x, self.references, err, a, w, self.task_names)
 
     def _run_compiled(self, weights: Array) -> tuple[Array, Array, Array, Array]:
@@ -284,10 +282,6 @@ class RolloutPlan:
             self._ch_len, self._ch_last_moves, self._task_chain,
         )  # fmt: skip
 
-    def errors_only(self, params: ArrayLike) -> Array:
-        """Per-step task errors (N+1, n_tasks) from the compiled kernel: the learner's hot path."""
-        w, _ = self.weights(params)
-        return self._run_compiled(w)[3]
 
 
 def rollout(

@@ -12,7 +12,9 @@
   consecutive configurations must be joined by a motion: a loose bound for conflicting tasks, and a bound only as
   far as the local optimiser finds each step's optimum.
 
-Only the costed tasks enter a bound; the others are free.
+Only the costed tasks enter a bound; the others are free. A cost mixing reaching and tracking tasks gets no bound.
+Both bounds come from local optimisers started from many points: they bound what a controller can reach as far as
+those optimisers find the optimum.
 """
 
 from __future__ import annotations
@@ -200,12 +202,18 @@ def tracking_bound(problem: Problem, q_hint: Array) -> LowerBound:
     return LowerBound(best_val, "per-step", errors)
 
 
-def lower_bound(problem: Problem, q_hint: Array) -> LowerBound:
-    """The scenario's lower bound; ``q_hint`` is a joint trajectory (N+1, n) of a rollout, used as extra starts."""
+def lower_bound(problem: Problem, q_hint: Array) -> LowerBound | None:
+    """The scenario's lower bound, or None when the costed tasks mix reaching and tracking (no bound computed).
+
+    ``q_hint`` is a joint trajectory (N+1, n) of a rollout, used as extra starts.
+    """
     sc = problem.scenario
     names = problem.task_names
     involved = set(problem.cost_index.tolist()) | {names.index(str(c.task)) for c in sc.constraints
                                                    if c.type in ("tolerance", "max_error")}
-    if all(isinstance(problem.tasks[i], ReachingTask) for i in involved):
+    reaching = [isinstance(problem.tasks[i], ReachingTask) for i in involved]
+    if all(reaching):
         return reaching_bound(problem, q_hint=q_hint[-1])
+    if any(isinstance(problem.tasks[i], ReachingTask) for i in problem.cost_index):
+        return None
     return tracking_bound(problem, q_hint)

@@ -143,10 +143,8 @@ def learn(
         for e, f in res.history:
             if not history or f < history[-1][1]:
                 history.append((offset + int(e), float(f)))
-        if best_res is None or (res.feasible and not best_res.feasible) or (
-            res.feasible == best_res.feasible and (res.f < best_res.f if res.feasible else
-                                                   float(np.sum(res.violations)) < float(np.sum(best_res.violations)))
-        ):
+        if best_res is None or _better(res.feasible, res.f, float(np.sum(res.violations)), best_res.feasible,
+                                       best_res.f, float(np.sum(best_res.violations))):
             best_res = res
         restart += 1
         if "max_evals" in res.stop or res.evaluations == 0:
@@ -159,6 +157,18 @@ def learn(
     stop = {"restarts": restart, "runs": stops}
     return LearnResult(sc.name, params, rollout, ev, problem.constraint_names, problem.task_names, used, seconds,
                        seed, history, stop)
+
+
+def _better(feasible: bool, cost: float, violation: float, other_feasible: bool, other_cost: float,
+            other_violation: float) -> bool:
+    """Feasible beats infeasible; then the lower cost (feasible) or the lower total violation (infeasible)."""
+    if feasible != other_feasible:
+        return feasible
+    return cost < other_cost if feasible else violation < other_violation
+
+
+def _violation(ev: Evaluation) -> float:
+    return float(np.sum(np.maximum(ev.g, 0.0)))
 
 
 @dataclass(frozen=True)
@@ -181,9 +191,8 @@ def ttc_baseline(problem: Problem) -> Baseline:
         rollout = plan.run()
         ev = problem.evaluate_outputs(rollout.q, rollout.points, rollout.errors)
         cand = Baseline(tuple(problem.task_names[i] for i in order), rollout, ev)
-        if best is None or (not best.evaluation.feasible and ev.feasible) or (
-            best.evaluation.feasible == ev.feasible and ev.cost < best.evaluation.cost
-        ):
+        if best is None or _better(ev.feasible, ev.cost, _violation(ev), best.evaluation.feasible,
+                                   best.evaluation.cost, _violation(best.evaluation)):
             best = cand
     assert best is not None
     return best

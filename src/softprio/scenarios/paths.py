@@ -12,7 +12,8 @@ are chosen to conflict when tracked together. From the start configuration
 
 with the minimum-jerk time law s(t) = 10τ³ − 15τ⁴ + 6τ⁵, τ = t / T over the horizon T. The first motion turns the
 base one way, the second the other way: tracked alone each has a summed error of 0.02 m or less over 200 steps;
-as a strict hierarchy, the lower task's summed error is 3.0 m (end effector on top) or 4.4 m (elbow on top).
+as a strict hierarchy (exact form, 2 rad/s), the lower task's summed error is 3.1 m (end effector on top) or
+5.7 m (elbow on top).
 
 The elbow point lies on a sphere of radius 0.4 m around the shoulder (the axis crossing of joints 1 and 2, at
 height 0.31 m): :data:`KUKA_ELBOW_SPHERE`. Kinesthetic demonstrations recorded at the elbow lie on it too.
@@ -26,11 +27,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from softprio.errors import ConfigError
+from softprio.robots.builtin import KUKA_START_DEG
 from softprio.robots.robot import Robot
 
 Array = NDArray[np.float64]
 
-KUKA_START_DEG = (0.0, 40.0, 0.0, -80.0, 0.0, 40.0, 0.0)
 KUKA_EE_MOTION_DEG = (30.0, -10.0, 0.0, 30.0, 0.0, 0.0, 0.0)
 KUKA_ELBOW_MOTION_DEG = (-30.0, 10.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
@@ -39,7 +40,7 @@ KUKA_ELBOW_SPHERE = (np.array([0.0, 0.0, 0.31]), 0.4)
 
 
 def kuka_start() -> Array:
-    """The KUKA start configuration of the built-in scenarios [rad]."""
+    """The KUKA start configuration of the built-in scenarios [rad] (:data:`softprio.robots.builtin.KUKA_START_DEG`)."""
     return np.deg2rad(KUKA_START_DEG)
 
 

@@ -13,6 +13,7 @@ feature points, compiles the rollout and fixes how a rollout is scored:
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -31,9 +32,9 @@ from softprio.demos import (
 from softprio.demos import load as load_demos
 from softprio.errors import ConfigError
 from softprio.priorities import PriorityProfile
-from softprio.robots import BUILTIN_ROBOTS, Robot, nao_start_configuration
+from softprio.robots import BUILTIN_ROBOTS, Robot, start_configuration
 from softprio.rollout import RolloutPlan
-from softprio.scenarios.paths import builtin_path, kuka_start, project_to_sphere
+from softprio.scenarios.paths import builtin_path, project_to_sphere
 from softprio.scenarios.schema import ConstraintSpec, Scenario, TaskSpec
 from softprio.tasks import ReachingTask, Task, TrackingTask, min_jerk
 
@@ -67,7 +68,8 @@ class Evaluation:
 
     @property
     def feasible(self) -> bool:
-        return bool(np.all(self.g <= 0.0))
+        """All A-level constraints hold and the rollout was numerically sound (finite cost)."""
+        return bool(np.all(self.g <= 0.0) and np.isfinite(self.cost))
 
 
 @dataclass
@@ -107,19 +109,22 @@ class Problem:
             if isinstance(task, ReachingTask):
                 d = float(np.linalg.norm(points[i, -1] - task.target))
                 err[i] = d
-                met[i] = max(0.0, d - task.tolerance)
+                met[i] = d - task.tolerance if d > task.tolerance else 0.0
             else:
                 err[i] = float(errors[1:, i].sum())
                 met[i] = err[i]
+        # A rollout that failed numerically scores as the worst possible, never as the best.
+        met[~np.isfinite(err)] = np.inf
         weighted = self.cost_weights * met[self.cost_index]
         agg = self.scenario.cost.aggregate
         cost = float(weighted.max() if agg == "balanced" else weighted.sum())
         g = np.empty(self.n_constraints)
         for j, spec in enumerate(self.scenario.constraints):
-            g[j] = self._constraint_value(j, spec, q, points, err)
+            g[j] = self._constraint_value(j, spec, q, points, met)
+        g[~np.isfinite(g)] = np.inf
         return Evaluation(err, met, cost, g)
 
-    def _constraint_value(self, j: int, spec: ConstraintSpec, q: Array, points: Array, err: Array) -> float:
+    def _constraint_value(self, j: int, spec: ConstraintSpec, q: Array, points: Array, met: Array) -> float:
         if spec.type == "joint_limits":
             lo, hi = self.robot.joint_limits[:, 0], self.robot.joint_limits[:, 1]
             return float(np.max(np.maximum(q - hi, lo - q)))
@@ -132,11 +137,7 @@ class Problem:
             radius = spec.radius if spec.radius is not None else task.tolerance
             return float(np.linalg.norm(points[i, -1] - task.target) - radius)
         # max_error on the task's B-level metric
-        metric = err[i]
-        task = self.tasks[i]
-        if isinstance(task, ReachingTask):
-            metric = max(0.0, metric - task.tolerance)
-        return float(metric - float(spec.max or 0.0))
+        return float(met[i] - float(spec.max or 0.0))
 
     def evaluate(self, params: Array | None) -> Evaluation:
         """Roll out with priority parameters ``params`` (None for a strict hierarchy) and score it."""
@@ -156,25 +157,44 @@ def _controller(scenario: Scenario, names: list[str]) -> Controller:
 
 
 def load_path_file(path: Path, n_steps: int) -> Array:
-    """A sampled path from CSV (header with t, x, y, z; t optional) or NPZ (``positions``), resampled by phase."""
+    """A sampled path from CSV (header with x, y, z and optionally t) or NPZ (``positions``, optional ``times``),
+    resampled onto the n_steps + 1 grid: by time when times are given, else by sample index.
+    """
+    where = f"reference file {str(path)!r}"
     if not path.is_file():
-        raise ConfigError(f"reference file {str(path)!r} does not exist")
-    if path.suffix.lower() == ".npz":
-        with np.load(path) as data:
-            if "positions" not in data:
-                raise ConfigError(f"reference file {str(path)!r} has no 'positions' array")
-            pos = np.asarray(data["positions"], dtype=float)
-    else:
-        with path.open(encoding="utf-8") as fh:
-            header = [h.strip().lower() for h in fh.readline().split(",")]
-        missing = [c for c in ("x", "y", "z") if c not in header]
-        if missing:
-            raise ConfigError(f"reference file {str(path)!r}: missing columns {missing}; header is {header}")
-        table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-        pos = table[:, [header.index(c) for c in ("x", "y", "z")]]
+        raise ConfigError(f"{where} does not exist")
+    times: Array | None = None
+    try:
+        if path.suffix.lower() == ".npz":
+            with np.load(path, allow_pickle=False) as data:
+                if "positions" not in data:
+                    raise ConfigError(f"{where} has no 'positions' array (has {sorted(data.files)})")
+                pos = np.asarray(data["positions"], dtype=float)
+                if "times" in data:
+                    times = np.asarray(data["times"], dtype=float)
+        else:
+            with path.open(encoding="utf-8") as fh:
+                header = [h.strip().lower() for h in fh.readline().split(",")]
+            missing = [c for c in ("x", "y", "z") if c not in header]
+            if missing:
+                raise ConfigError(f"{where}: missing columns {missing}; header is {header}")
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)  # an empty file: reported below
+                table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+            if table.shape[0] < 2:
+                raise ConfigError(f"{where}: need at least 2 finite rows of x, y, z, got {table.shape[0]}")
+            pos = table[:, [header.index(c) for c in ("x", "y", "z")]]
+            if "t" in header:
+                times = table[:, header.index("t")]
+    except (ValueError, IndexError, OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{where} cannot be read: {exc}") from None
     if pos.ndim != 2 or pos.shape[1] != 3 or pos.shape[0] < 2 or not np.all(np.isfinite(pos)):
-        raise ConfigError(f"reference file {str(path)!r}: need at least 2 finite rows of x, y, z, got {pos.shape}")
-    phase = np.linspace(0.0, 1.0, pos.shape[0])
+        raise ConfigError(f"{where}: need at least 2 finite rows of x, y, z, got shape {pos.shape}")
+    if times is None:
+        times = np.arange(pos.shape[0], dtype=float)
+    if times.shape != (pos.shape[0],) or not np.all(np.isfinite(times)) or np.any(np.diff(times) <= 0):
+        raise ConfigError(f"{where}: times must be finite and strictly increasing, one per row")
+    phase = (times - times[0]) / (times[-1] - times[0])
     grid = np.linspace(0.0, 1.0, n_steps + 1)
     return np.stack([np.interp(grid, phase, pos[:, c]) for c in range(3)], axis=1)
 
@@ -222,7 +242,7 @@ def build_problem(scenario: Scenario) -> Problem:
     if scenario.q0 is not None:
         q0 = robot.check_q(scenario.q0)
     else:
-        q0 = kuka_start() if scenario.robot == "kuka_lwr4" else nao_start_configuration(robot)
+        q0 = start_configuration(robot)
     names = [t.name for t in scenario.tasks]
     for t in scenario.tasks:
         robot.chain(t.point)  # unknown point -> error naming the valid ones

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from softprio.errors import ConfigError
 from softprio.scenarios.bounds import lower_bound
 from softprio.scenarios.learn import learn, ttc_baseline
 from softprio.scenarios.library import load_scenario, scenario_names
@@ -49,8 +50,7 @@ def run_scenario(
 
     Returns the content of ``result.json``.
     """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = _output_dir(out_dir)
     t0 = time.perf_counter()
     # All the linear algebra here is on tiny matrices: one BLAS thread is fastest, and leaves the other cores to
     # the other scenarios of a reproduction (multi-threaded BLAS made a bound computation 7x slower there).
@@ -99,8 +99,8 @@ def _run(
         "thesis": {"result": scenario.thesis.result, "errors": _floats(scenario.thesis.errors)},
         "trajectory_file": "trajectory.npz",
     }
-    if bound:
-        lb = lower_bound(problem, result.rollout.q)
+    lb = lower_bound(problem, result.rollout.q) if bound else None
+    if lb is not None:
         record["lower_bound"] = {"cost": float(lb.cost), "kind": lb.kind, "errors": _floats(lb.errors)}
     r = result.rollout
     np.savez_compressed(
@@ -115,6 +115,15 @@ def _run(
         write_html_report(out / "report.html", problem, result, baseline, summary=None)
         record["report"] = "report.html"
     return record
+
+
+def _output_dir(path: str | Path) -> Path:
+    out = Path(path)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"cannot use {str(out)!r} as output directory: {exc.strerror or exc}") from None
+    return out
 
 
 def _json_default(obj: Any) -> Any:
@@ -155,8 +164,7 @@ def reproduce(
     """
     from softprio.scenarios.summary import write_summary
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = _output_dir(out_dir)
     todo = list(names) if names is not None else scenario_names()
     for name in todo:
         load_scenario(name)  # fail fast, before any work, on a bad name

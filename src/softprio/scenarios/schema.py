@@ -66,12 +66,20 @@ class ControllerSpec(_Strict):
     max_joint_speed: PositiveFloat = 2.0
     order: list[str] | None = None  # strict: task names, highest priority first
 
+    @model_validator(mode="after")
+    def _check_kind(self) -> ControllerSpec:
+        if self.order is not None and self.type != "strict":
+            raise ValueError(f"'order' is for a strict hierarchy; a {self.type!r} controller learns its priorities")
+        if self.type == "soft" and "form" in self.model_fields_set:
+            raise ValueError("'form' is for the hierarchies (otc, strict); the soft weighted sum has no projection")
+        return self
+
 
 class PrioritySpec(_Strict):
     n_rbf: Annotated[int, Field(ge=1, le=50)] = 5
-    width: PositiveFloat | None = None
+    width: Annotated[float, Field(ge=1e-6, allow_inf_nan=False)] | None = None
     scale: PositiveFloat = 1.0
-    shift: float = 0.0
+    shift: Annotated[float, Field(allow_inf_nan=False)] = 0.0
     bound: PositiveFloat = 10.0
 
 
@@ -126,6 +134,8 @@ class TaskSpec(_Strict):
                 raise ValueError(f"tracking task {self.name!r}: 'target' and 'tolerance' are for reaching tasks")
             if self.waypoints is not None and len(self.waypoints) < 2:
                 raise ValueError(f"tracking task {self.name!r}: 'waypoints' needs at least 2 points")
+            if "arrival" in self.model_fields_set:
+                raise ValueError(f"tracking task {self.name!r}: 'arrival' is for reaching tasks")
         else:
             if self.target is None:
                 raise ValueError(f"reaching task {self.name!r} needs a 'target' [x, y, z]")
@@ -161,6 +171,11 @@ class ConstraintSpec(_Strict):
             raise ValueError("a 'pass_through' constraint needs 'center' [x, y, z] and 'radius'")
         if self.type == "max_error" and self.max is None:
             raise ValueError("a 'max_error' constraint needs 'max'")
+        used = {"feature_point": {"task", "radius", "n_clusters"}, "pass_through": {"task", "center", "radius"},
+                "tolerance": {"task", "radius"}, "max_error": {"task", "max"}, "joint_limits": set()}[self.type]
+        unused = sorted(self.model_fields_set - used - {"type"})
+        if unused:
+            raise ValueError(f"a {self.type!r} constraint does not use {unused}; it takes {sorted(used) or 'nothing'}")
         return self
 
 
@@ -192,7 +207,7 @@ class Scenario(_Strict):
     description: str = ""
     robot: Literal["kuka_lwr4", "nao_two_arms"]
     q0: list[float] | None = None
-    dt: PositiveFloat = 0.01
+    dt: Annotated[float, Field(gt=0, le=10.0, allow_inf_nan=False)] = 0.01
     n_steps: Annotated[int, Field(ge=1, le=100_000)] = 200
     seed: int = 0
     controller: ControllerSpec = Field(default_factory=ControllerSpec)
@@ -218,6 +233,8 @@ class Scenario(_Strict):
 
         for t in self.cost.tasks:
             known(t, "cost.tasks")
+        for t in self.thesis.errors:
+            known(t, "thesis.errors")
         for i, c in enumerate(self.constraints):
             if c.task is not None:
                 known(c.task, f"constraints[{i}].task")
@@ -262,6 +279,6 @@ def load_scenario_file(path: str | Path) -> Scenario:
         raise ConfigError(f"scenario file {str(p)!r} does not exist")
     try:
         data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError(f"scenario file {str(p)!r} is not valid TOML: {exc}") from None
     return parse_scenario(data, source=repr(str(p)), base_dir=p.parent)
