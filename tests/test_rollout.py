@@ -346,3 +346,15 @@ def test_compiled_truncated_inverse_equals_the_reference_at_every_rank(rank: int
     res = rollout(KUKA, tasks, OTC(), np.zeros(7), DT, 20, params=np.zeros(10))
     slow = rollout(KUKA, tasks, OTC(), np.zeros(7), DT, 20, params=np.zeros(10), implementation="numpy")
     np.testing.assert_allclose(res.q, slow.q, atol=1e-9)
+
+
+def test_long_rollouts_do_not_drift_from_the_reference() -> None:
+    # The kernel advances each joint's sine and cosine by angle addition between exact refreshes.
+    n_steps = 600
+    tau = np.linspace(0, 1, n_steps + 1)[:, None]
+    ee0 = KUKA.position("ee", Q0_KUKA)
+    circle = ee0 + 0.1 * np.c_[np.cos(6 * np.pi * tau) - 1, np.sin(6 * np.pi * tau), 0 * tau]
+    plan = RolloutPlan(KUKA, [TrackingTask("ee", circle)], StrictHierarchy(), Q0_KUKA, DT, n_steps)
+    fast, slow = plan.run(), plan.run(implementation="numpy")
+    np.testing.assert_allclose(fast.q, slow.q, rtol=0, atol=1e-9)
+    assert np.abs(fast.qdot).max() * DT > 0.005, "joints should move by several mrad per step"

@@ -460,6 +460,28 @@ def _hierarchy(jacs, vels, acts, pinvs, tpinvs, orders, hh, depth, exact, lam2, 
 
 
 @jit
+def _advance_trig(q_cos, q_sin, c, q_old, q_new, k):
+    """cos and sin of joint c at q_new from their values at q_old by the angle-addition formulas.
+
+    For a step |δ| ≤ 0.05 rad, sin δ and cos δ come from their Taylor polynomials (truncation below 1e-16, i.e.
+    rounding level); larger steps, and every 32nd step to stop rounding from accumulating, use the library
+    functions.
+    """
+    d = q_new - q_old
+    if abs(d) > 0.05 or (k & 31) == 31:
+        q_cos[c] = np.cos(q_new)
+        q_sin[c] = np.sin(q_new)
+        return
+    d2 = d * d
+    sd = d * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 * (1.0 / 5040.0))))
+    cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0 - d2 * (1.0 / 40320.0))))
+    co = q_cos[c]
+    so = q_sin[c]
+    q_cos[c] = co * cd - so * sd
+    q_sin[c] = so * cd + co * sd
+
+
+@jit
 def _solve_step(src, vels, acts, pinvs, tpinvs, orders, depths, weights, k, exact, lam2, max_speed, n, n_tasks, n_h,
                 h, dlt, null, jp, jpinv, qdot):
     """qdot = Σ_h w_k,h · hierarchy_h for the task Jacobians ``src`` (n_tasks, 3, n)."""
@@ -538,10 +560,10 @@ def rollout_kernel(
     locked = np.zeros(n, dtype=np.bool_)
     for c in range(n):
         out_q[0, c] = q[c]
+    for c in range(n):
+        q_cos[c] = np.cos(q[c])
+        q_sin[c] = np.sin(q[c])
     for k in range(n_steps + 1):
-        for c in range(n):
-            q_cos[c] = np.cos(q[c])
-            q_sin[c] = np.sin(q[c])
         for t in range(n_tasks):
             if task_prefix[t] < 0:
                 ch = task_chain[t]
@@ -605,6 +627,7 @@ def rollout_kernel(
             elif qn < lower[c]:
                 qn = lower[c]
             out_qdot[k, c] = (qn - q[c]) / dt
+            _advance_trig(q_cos, q_sin, c, q[c], qn, k)
             q[c] = qn
             out_q[k + 1, c] = qn
 
