@@ -3,9 +3,9 @@
 It sees only arrays: per chain its fixed transforms, offsets and joint indices; per task its chain, reference,
 feed-forward velocity, gain, tolerance and target; per step the hierarchy weights. Work buffers are allocated once
 per rollout, none per step. Small matrices are handled with explicit loops: the damped inverse needs only a 3×3
-symmetric inverse (adjugate formula), and the trigonometry is done once per joint and step. Helpers take whole
-arrays and indices rather than slices: a slice is a new array object with reference counting, which costs more
-than the arithmetic on these small matrices.
+symmetric inverse (adjugate formula), and the trigonometry is done once per joint and step (by angle addition).
+Helpers take whole arrays and indices rather than slices: a slice is a new array object with reference counting,
+which costs more than the arithmetic on these small matrices.
 Compiled code is cached on disk (``cache=True``), so a second process starts without recompiling.
 """
 
