@@ -157,6 +157,17 @@ def _bench_default(ctx: typer.Context) -> None:
         bench_rollout(json_path=None, repeats=7)
 
 
+def _say(message: str) -> None:
+    console.print(message, highlight=False)
+
+
+def _report_rows(key: str, rows: list[dict[str, Any]], table: str, json_path: Path | None) -> None:
+    """Print a benchmark's table; with ``--json``, also write ``{key: rows}``."""
+    console.print(table, highlight=False, soft_wrap=True)
+    if json_path is not None:
+        json_path.write_text(json.dumps({key: rows}, indent=2) + "\n", encoding="utf-8")
+
+
 @bench_app.command("rollout")
 def bench_rollout(
     json_path: Path | None = typer.Option(None, "--json", help="also write the rows as JSON"),
@@ -165,10 +176,8 @@ def bench_rollout(
     """KUKA two-task OTC rollout, 200 steps: compiled kernel, numpy reference, Pinocchio and RTB loops."""
     from softprio.bench.rollout import format_rollout_table, run_rollout_benchmark
 
-    rows = run_rollout_benchmark(repeats=repeats, progress=lambda msg: console.print(msg, highlight=False))
-    console.print(format_rollout_table(rows), highlight=False, soft_wrap=True)
-    if json_path is not None:
-        json_path.write_text(json.dumps({"rollout": rows}, indent=2) + "\n", encoding="utf-8")
+    rows = run_rollout_benchmark(repeats=repeats, progress=_say)
+    _report_rows("rollout", rows, format_rollout_table(rows), json_path)
 
 
 @bench_app.command("optim")
@@ -179,10 +188,8 @@ def bench_optim(
     """The eight constrained problems: our (1+1)-CMA-ES against pycma's fmin_con2, same starts."""
     from softprio.bench.optim import format_optim_table, run_optim_benchmark
 
-    rows = run_optim_benchmark(seeds=seeds, progress=lambda msg: console.print(msg, highlight=False))
-    console.print(format_optim_table(rows), highlight=False, soft_wrap=True)
-    if json_path is not None:
-        json_path.write_text(json.dumps({"optim": rows}, indent=2) + "\n", encoding="utf-8")
+    rows = run_optim_benchmark(seeds=seeds, progress=_say)
+    _report_rows("optim", rows, format_optim_table(rows), json_path)
 
 
 def main() -> None:

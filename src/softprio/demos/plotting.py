@@ -80,15 +80,7 @@ def plot_demonstrations(
             *c, marker="*", s=160, color=FEATURE_COLOR, edgecolors="k", linewidths=0.5, zorder=5, label="feature point"
         )
         if d == 3:
-            u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 24), np.linspace(0, np.pi, 12))
-            ax.plot_wireframe(
-                c[0] + r * np.cos(u) * np.sin(v),
-                c[1] + r * np.sin(u) * np.sin(v),
-                c[2] + r * np.cos(v),
-                color=FEATURE_COLOR,
-                linewidth=0.5,
-                alpha=0.6,
-            )
+            draw_wireframe_sphere(ax, c, r, FEATURE_COLOR)
         else:
             from matplotlib.patches import Circle
 
@@ -105,3 +97,16 @@ def plot_demonstrations(
     if path is not None:
         fig.savefig(Path(path), dpi=dpi)
     return fig
+
+
+def draw_wireframe_sphere(ax: Any, center: np.ndarray, radius: float, color: str) -> None:
+    """A wireframe sphere on a 3-D axis: the acceptance region of a feature point or a tolerance [m]."""
+    u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 24), np.linspace(0, np.pi, 12))
+    ax.plot_wireframe(
+        center[0] + radius * np.cos(u) * np.sin(v),
+        center[1] + radius * np.sin(u) * np.sin(v),
+        center[2] + radius * np.cos(v),
+        color=color,
+        linewidth=0.5,
+        alpha=0.6,
+    )

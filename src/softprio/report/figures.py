@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from softprio.demos.plotting import draw_wireframe_sphere
 from softprio.report.scene import Marker, no_curve_reason, task_colors, task_scene
 from softprio.tasks import ReachingTask
 
@@ -56,23 +57,10 @@ def _new_figure(size: tuple[float, float] = (6.4, 4.2)) -> Figure:
     return Figure(figsize=size, layout="constrained")
 
 
-def _sphere(ax: Any, center: np.ndarray, radius: float, color: str) -> None:
-    """A wireframe sphere, as :func:`softprio.demos.plot_demonstrations` draws the acceptance region."""
-    u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 24), np.linspace(0, np.pi, 12))
-    ax.plot_wireframe(
-        center[0] + radius * np.cos(u) * np.sin(v),
-        center[1] + radius * np.sin(u) * np.sin(v),
-        center[2] + radius * np.cos(v),
-        color=color,
-        linewidth=0.5,
-        alpha=0.6,
-    )
-
-
 def _marker(ax: Any, m: Marker) -> None:
     ax.scatter(*m.center, marker="*", s=160, color=m.color, edgecolors="k", linewidths=0.5, zorder=5, label=m.label)
     if m.radius > 0:
-        _sphere(ax, m.center, m.radius, m.color)
+        draw_wireframe_sphere(ax, m.center, m.radius, m.color)
 
 
 def _equal_axes(ax: Any, points: np.ndarray, floor: float = 0.4) -> None:

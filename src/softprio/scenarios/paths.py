@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from softprio.errors import ConfigError
-from softprio.robots.builtin import KUKA_START_DEG
+from softprio.robots.builtin import start_configuration
 from softprio.robots.robot import Robot
 
 Array = NDArray[np.float64]
@@ -37,11 +37,6 @@ KUKA_ELBOW_MOTION_DEG = (-30.0, 10.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 #: (centre [m], radius [m]) of the sphere the KUKA elbow lives on.
 KUKA_ELBOW_SPHERE = (np.array([0.0, 0.0, 0.31]), 0.4)
-
-
-def kuka_start() -> Array:
-    """The KUKA start configuration of the built-in scenarios [rad] (:data:`softprio.robots.builtin.KUKA_START_DEG`)."""
-    return np.deg2rad(KUKA_START_DEG)
 
 
 def _min_jerk_time_law(n_steps: int) -> Array:
@@ -56,11 +51,11 @@ def joint_motion_path(robot: Robot, point: str, start: Array, motion: Array, n_s
 
 
 def _kuka_ee(robot: Robot, n_steps: int) -> Array:
-    return joint_motion_path(robot, "ee", kuka_start(), np.deg2rad(KUKA_EE_MOTION_DEG), n_steps)
+    return joint_motion_path(robot, "ee", start_configuration(robot), np.deg2rad(KUKA_EE_MOTION_DEG), n_steps)
 
 
 def _kuka_elbow(robot: Robot, n_steps: int) -> Array:
-    return joint_motion_path(robot, "elbow", kuka_start(), np.deg2rad(KUKA_ELBOW_MOTION_DEG), n_steps)
+    return joint_motion_path(robot, "elbow", start_configuration(robot), np.deg2rad(KUKA_ELBOW_MOTION_DEG), n_steps)
 
 
 BUILTIN_PATHS: dict[str, Callable[[Robot, int], Array]] = {"kuka-ee": _kuka_ee, "kuka-elbow": _kuka_elbow}

@@ -87,7 +87,7 @@ class Problem:
     constraint_names: list[str]
     cost_index: NDArray[np.int64]
     cost_weights: Array
-    _centers: list[tuple[int, Array, float]] = field(default_factory=list)
+    _centers: dict[int, tuple[Array, float]] = field(default_factory=dict)
 
     @property
     def task_names(self) -> list[str]:
@@ -130,7 +130,7 @@ class Problem:
             return float(np.max(np.maximum(q - hi, lo - q)))
         i = self.task_names.index(str(spec.task))
         if spec.type in ("feature_point", "pass_through"):
-            _, center, radius = self._centers[[c[0] for c in self._centers].index(j)]
+            center, radius = self._centers[j]
             return float(np.min(np.linalg.norm(points[i] - center, axis=1)) - radius)
         if spec.type == "tolerance":
             task = self.tasks[i]
@@ -277,18 +277,18 @@ def build_problem(scenario: Scenario) -> Problem:
     plan = RolloutPlan(robot, tasks, _controller(scenario, names), q0, scenario.dt, n, profile)
 
     features: dict[int, FeaturePoint] = {}
-    centers: list[tuple[int, Array, float]] = []
+    centers: dict[int, tuple[Array, float]] = {}
     cnames: list[str] = []
     for j, c in enumerate(scenario.constraints):
         if c.type == "feature_point":
             fp = extract_feature_point(teaching[str(c.task)].demos, n_clusters=c.n_clusters, seed=scenario.seed,
                                        radius=c.radius)
             features[j] = fp
-            centers.append((j, np.asarray(fp.center, dtype=float), float(fp.radius)))
+            centers[j] = (np.asarray(fp.center, dtype=float), float(fp.radius))
             cnames.append(f"feature_point({c.task}, r={fp.radius:.4g})")
         elif c.type == "pass_through":
             assert c.center is not None and c.radius is not None
-            centers.append((j, np.asarray(c.center, dtype=float), float(c.radius)))
+            centers[j] = (np.asarray(c.center, dtype=float), float(c.radius))
             cnames.append(f"pass_through({c.task}, r={c.radius:.4g})")
         elif c.type == "tolerance":
             radius = c.radius if c.radius is not None else tasks[names.index(str(c.task))].tolerance
