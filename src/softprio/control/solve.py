@@ -17,7 +17,7 @@ continuously and, at a = 0, leaves its whole null space to the tasks below.
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 Array = NDArray[np.float64]
 
@@ -43,17 +43,48 @@ def truncated_pinv(jac: Array) -> Array:
     return jac.T @ (u * inv_mu) @ u.T
 
 
-def speed_scale(h: Array, delta: Array, max_speed: float) -> float:
+def speed_weights(bounds: ArrayLike) -> tuple[float, Array]:
+    """Per-joint speed bounds b (n,) as one bound on scaled speeds: (v, w) with v = min_c b_c, w_c = v / b_c.
+
+    |q̇_c| ≤ b_c for every joint is |w_c q̇_c| ≤ v; an unbounded joint (b_c = inf) gets w_c = 0. Equal bounds give
+    w = 1 exactly, so the scaled formula is then the unscaled one to the last bit. All unbounded: (inf, ones).
+    """
+    b = np.asarray(bounds, dtype=float)
+    v = float(b.min(initial=np.inf))
+    if not np.isfinite(v):
+        return np.inf, np.ones(b.shape)
+    return v, np.where(np.isfinite(b), v / b, 0.0)
+
+
+def joint_speed_bounds(max_joint_speed: float, velocity_limits: ArrayLike) -> Array:
+    """The speed bound of each joint: the smaller of the controller's ``max_joint_speed`` and the robot's own
+    velocity limit, shape (n,) [rad/s, m/s for prismatic joints]."""
+    return np.minimum(float(max_joint_speed), np.asarray(velocity_limits, dtype=float))
+
+
+def speed_scale(h: Array, delta: Array, max_speed: float | ArrayLike) -> float:
     """Speed factor of a level: s = min(1, max(0, (v_max − ‖h‖∞) / ‖δ‖∞)).
 
     It guarantees ‖h + s δ‖∞ ≤ v_max whenever ‖h‖∞ ≤ v_max, and it is a continuous function of h and δ (a
     per-joint exact scaling is not: it jumps when a joint sits at the bound and δ_j changes sign), so nearby
     rollouts stay nearby and the compiled kernel and this reference agree to rounding.
+
+    ``max_speed`` is one bound for every joint, or per-joint bounds b (n,): then the norms are of the scaled
+    speeds W h and W δ, W = diag(w), with (v_max, w) from :func:`speed_weights`, so that |h_c| ≤ b_c holds per
+    joint (mixed units, rad/s and m/s, are fine: each joint is measured against its own bound).
     """
-    top = float(np.max(np.abs(delta))) if delta.size else 0.0
-    if top == 0.0 or not np.isfinite(max_speed):
+    if np.ndim(max_speed) == 0:
+        top = float(np.max(np.abs(delta))) if delta.size else 0.0
+        vmax = float(max_speed)  # type: ignore[arg-type]
+        if top == 0.0 or not np.isfinite(vmax):
+            return 1.0
+        room = vmax - float(np.max(np.abs(h)))
+        return min(1.0, max(0.0, room / top))
+    vmax, w = speed_weights(max_speed)
+    top = float(np.max(np.abs(delta) * w)) if delta.size else 0.0
+    if top == 0.0 or not np.isfinite(vmax):
         return 1.0
-    room = max_speed - float(np.max(np.abs(h)))
+    room = vmax - float(np.max(np.abs(h) * w))
     return min(1.0, max(0.0, room / top))
 
 
@@ -65,7 +96,7 @@ def hierarchy_velocity(
     form: str,
     damping: float,
     activations: Array | None = None,
-    max_speed: float = np.inf,
+    max_speed: float | Array = np.inf,
 ) -> Array:
     """Joint velocity of one task stack, shape (n,).
 
@@ -85,7 +116,8 @@ def hierarchy_velocity(
         form: ``"exact"`` or ``"thesis"`` (see :mod:`softprio.control.controllers`).
         damping: λ [m/rad].
         activations: task activations, shape (n_tasks,) (default all 1).
-        max_speed: joint speed bound [rad/s] (default none).
+        max_speed: joint speed bound [rad/s] (default none), or per-joint bounds, shape (n,), see
+            :func:`speed_scale`.
     """
     n = jacobians.shape[2]
     act = np.ones(jacobians.shape[0]) if activations is None else activations
@@ -113,7 +145,7 @@ def controller_velocity(
     form: str,
     damping: float,
     activations: Array | None = None,
-    max_speed: float = np.inf,
+    max_speed: float | Array = np.inf,
 ) -> Array:
     """q̇ = Σ_h w_h · hierarchy_h for one control step; ``weights`` shape (n_h,) on the simplex."""
     qdot = np.zeros(jacobians.shape[2])

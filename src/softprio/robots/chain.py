@@ -1,13 +1,18 @@
 """Serial kinematic chains in one joint representation.
 
-Every revolute joint, whatever table it came from, is written as *fixed transform, rotation about z, fixed
+Every joint, whatever description it came from, is written as *fixed transform, motion along or about z, fixed
 transform*. Folding neighbouring fixed transforms together, a chain of ``k`` joints is
 
-    T(q) = F_0 · Rz(q_{j_1} + o_1) · F_1 · Rz(q_{j_2} + o_2) · … · Rz(q_{j_k} + o_k) · F_k
+    T(q) = F_0 · M_1(q_{j_1} + o_1) · F_1 · M_2(q_{j_2} + o_2) · … · M_k(q_{j_k} + o_k) · F_k
 
-with ``F_0`` holding the base transform, ``F_k`` the tool transform, ``o_i`` the joint offsets and ``j_i`` the
-index of the robot joint that drives chain joint ``i``. Standard DH links are Rz(q + offset)·Tz(d)·Tx(a)·Rx(alpha);
-modified (Craig) links are Rx(alpha)·Tx(a)·Rz(q + offset)·Tz(d). Both fit this form, and so would URDF joints.
+with M_i = Rz (a revolute joint, [rad]) or Tz (a prismatic joint, [m]), ``F_0`` holding the base transform,
+``F_k`` the tool transform, ``o_i`` the joint offsets and ``j_i`` the index of the robot joint that drives chain
+joint ``i``. Standard DH links are Rz(q + offset)·Tz(d)·Tx(a)·Rx(alpha); modified (Craig) links are
+Rx(alpha)·Tx(a)·Rz(q + offset)·Tz(d). A URDF joint with axis u is A·M(q)·Aᵀ for a rotation A that takes z onto u,
+so A and Aᵀ fold into the neighbouring fixed transforms (see :mod:`softprio.robots.urdf`).
+
+The Jacobian column of chain joint i, with z_i and p_i its axis and origin in the base frame and p the point, is
+[z_i × (p − p_i); z_i] for a revolute joint and [z_i; 0] for a prismatic one.
 """
 
 from __future__ import annotations
@@ -77,15 +82,19 @@ def _parse_link(row: DHLink | Sequence[float] | ArrayLike, index: int) -> DHLink
 
 
 class SerialChain:
-    """A serial chain of revolute joints from the base to one point of a robot.
+    """A serial chain of revolute and prismatic joints from the base to one point of a robot.
 
     Args:
         fixed: the ``k + 1`` fixed transforms ``F_0 … F_k``, shape (k+1, 4, 4).
-        offsets: joint offsets ``o_i`` [rad], shape (k,).
+        offsets: joint offsets ``o_i`` [rad, or m for a prismatic joint], shape (k,).
         joint_indices: robot joint driving each chain joint, shape (k,), distinct non-negative integers.
+        prismatic: per chain joint, whether it slides along z instead of turning about it, shape (k,)
+            (default: all revolute).
     """
 
-    def __init__(self, fixed: ArrayLike, offsets: ArrayLike, joint_indices: ArrayLike) -> None:
+    def __init__(
+        self, fixed: ArrayLike, offsets: ArrayLike, joint_indices: ArrayLike, prismatic: ArrayLike | None = None
+    ) -> None:
         f = np.asarray(fixed, dtype=float)
         o = np.asarray(offsets, dtype=float).ravel()
         idx = np.asarray(joint_indices).ravel()
@@ -104,13 +113,17 @@ class SerialChain:
             _as_transform(f[i], f"fixed transform {i}")
         if not np.all(np.isfinite(o)):
             raise ModelError("joint offsets contain non-finite values")
+        pri = np.zeros(k, dtype=bool) if prismatic is None else np.asarray(prismatic, dtype=bool).ravel()
+        if pri.shape != (k,):
+            raise ModelError(f"prismatic must have {k} flags for a chain of {k} joints, got shape {pri.shape}")
         self.fixed: Array = f
         self.offsets: Array = o
         self.joint_indices: NDArray[np.int64] = idx.astype(np.int64)
-        # The last joint cannot move the point when the point lies on its axis (the final fixed transform has
-        # no x-y translation), as for the KUKA elbow; its Jacobian column is then exactly zero.
-        self.last_joint_moves_point: bool = bool(np.hypot(f[k, 0, 3], f[k, 1, 3]) > 1e-12)
-        for a in (self.fixed, self.offsets, self.joint_indices):
+        self.prismatic: NDArray[np.bool_] = pri.copy()
+        # A revolute last joint cannot move the point when the point lies on its axis (the final fixed transform
+        # has no x-y translation), as for the KUKA elbow; its linear Jacobian column is then exactly zero.
+        self.last_joint_moves_point: bool = bool(pri[-1] or np.hypot(f[k, 0, 3], f[k, 1, 3]) > 1e-12)
+        for a in (self.fixed, self.offsets, self.joint_indices, self.prismatic):
             a.setflags(write=False)
 
     @property
@@ -172,16 +185,18 @@ class SerialChain:
         """Joint axes and origins in the base frame, and the point's pose.
 
         Args:
-            q_chain: joint angles of this chain's joints, shape (k,) [rad].
+            q_chain: joint values of this chain's joints, shape (k,) [rad, or m for prismatic joints].
 
         Returns:
             ``(axes_origins, pose)``: ``axes_origins`` shape (k, 2, 3) with the z axis (unit) and origin [m]
-            of each joint frame before its rotation; ``pose`` the 4×4 point pose.
+            of each joint frame before its motion; ``pose`` the 4×4 point pose.
         """
         t = self.fixed[0].copy()
         out = np.empty((self.n_chain_joints, 2, 3))
         for i in range(self.n_chain_joints):
             out[i, 0] = t[:3, 2]
             out[i, 1] = t[:3, 3]
-            t = t @ rot_z(q_chain[i] + self.offsets[i]) @ self.fixed[i + 1]
+            value = q_chain[i] + self.offsets[i]
+            motion = trans(z=value) if self.prismatic[i] else rot_z(value)
+            t = t @ motion @ self.fixed[i + 1]
         return out, t

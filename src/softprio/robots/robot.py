@@ -1,14 +1,17 @@
 """Robots: joints, named points and their kinematics.
 
-A :class:`Robot` has ``n`` revolute joints and named *points* (end effector, elbow, hands). Each point is a
-:class:`~softprio.robots.chain.SerialChain` whose joints map onto robot joint indices, so two arms can share
-torso joints. All quantities are in the robot's base frame, metres and radians.
+A :class:`Robot` has ``n`` revolute or prismatic joints and named *points* (end effector, elbow, hands). Each point
+is a :class:`~softprio.robots.chain.SerialChain` whose joints map onto robot joint indices, so two arms can share
+torso joints. All quantities are in the robot's base frame, metres and radians (joint values of prismatic joints
+in metres, their speeds in m/s).
 """
 
 from __future__ import annotations
 
 import difflib
 from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -17,6 +20,7 @@ from softprio.errors import InputError, ModelError
 from softprio.robots.chain import Convention, DHTable, SerialChain
 
 Array = NDArray[np.float64]
+JointType = Literal["revolute", "prismatic"]
 
 
 def closest_name_hint(name: str, valid: Sequence[str]) -> str:
@@ -25,15 +29,32 @@ def closest_name_hint(name: str, valid: Sequence[str]) -> str:
     return f"; did you mean {match[0]!r}?" if match else ""
 
 
+def _per_joint_bound(values: ArrayLike | None, n: int, what: str) -> Array:
+    """A per-joint positive bound, shape (n,), ``inf`` where unknown."""
+    if values is None:
+        return np.full(n, np.inf)
+    arr = np.array(values, dtype=float).ravel()
+    if arr.shape != (n,):
+        raise ModelError(f"{what} must have {n} entries (one per joint), got shape {arr.shape}")
+    if np.any(np.isnan(arr)) or np.any(arr <= 0):
+        bad = [i for i in range(n) if not arr[i] > 0]
+        raise ModelError(f"{what} must be > 0 (inf for none); violated at joints {bad}")
+    return arr
+
+
 class Robot:
-    """A robot with revolute joints and named points.
+    """A robot with revolute and prismatic joints and named points.
 
     Args:
         name: a short identifier, e.g. ``"kuka_lwr4"``.
         points: point name → chain. Chain joint indices refer to robot joints ``0 … n-1``.
-        joint_limits: shape (n, 2), ``[lower, upper]`` per joint [rad]; default ±inf.
+        joint_limits: shape (n, 2), ``[lower, upper]`` per joint [rad, m for prismatic joints]; default ±inf.
         joint_names: one name per joint (default ``q0 … q{n-1}``).
         n_joints: number of joints; default one more than the largest index used by any point.
+        velocity_limits: joint speed limits, shape (n,) [rad/s, m/s for prismatic joints]; default inf (none).
+            The controllers bound each joint's speed by the smaller of this and their own ``max_joint_speed``.
+        effort_limits: joint torque/force limits, shape (n,) [N·m, N]; default inf (unknown).
+        source: where the model came from (a file path), for messages.
     """
 
     def __init__(
@@ -43,6 +64,9 @@ class Robot:
         joint_limits: ArrayLike | None = None,
         joint_names: Sequence[str] | None = None,
         n_joints: int | None = None,
+        velocity_limits: ArrayLike | None = None,
+        effort_limits: ArrayLike | None = None,
+        source: str | None = None,
     ) -> None:
         if not points:
             raise ModelError("a robot needs at least one point")
@@ -62,15 +86,32 @@ class Robot:
             if np.any(np.isnan(limits)) or np.any(limits[:, 0] >= limits[:, 1]):
                 bad = [i for i in range(n) if not limits[i, 0] < limits[i, 1]]
                 raise ModelError(f"joint_limits need lower < upper; violated at joints {bad}")
-        names = [f"q{i}" for i in range(n)] if joint_names is None else list(joint_names)
+        names = [f"q{i}" for i in range(n)] if joint_names is None else [str(j) for j in joint_names]
         if len(names) != n:
             raise ModelError(f"joint_names has {len(names)} names for {n} joints")
+        if len(set(names)) != n:
+            dup = sorted({j for j in names if names.count(j) > 1})
+            raise ModelError(f"joint_names must be distinct; repeated: {dup}")
+        kinds: list[JointType | None] = [None] * n
+        for pname, chain in points.items():
+            for j, pri in zip(chain.joint_indices, chain.prismatic, strict=True):
+                kind: JointType = "prismatic" if pri else "revolute"
+                if kinds[j] is not None and kinds[j] != kind:
+                    raise ModelError(f"joint {names[j]!r} is {kinds[j]} in one chain and {kind} in point {pname!r}'s")
+                kinds[j] = kind
         self.name = name
         self.n_joints = n
         self.points: dict[str, SerialChain] = dict(points)
         self.joint_limits: Array = limits
         self.joint_limits.setflags(write=False)
         self.joint_names: list[str] = names
+        #: "revolute" or "prismatic" per joint (joints no point uses count as revolute).
+        self.joint_types: list[JointType] = [k or "revolute" for k in kinds]
+        self.velocity_limits: Array = _per_joint_bound(velocity_limits, n, "velocity_limits")
+        self.effort_limits: Array = _per_joint_bound(effort_limits, n, "effort_limits")
+        for a in (self.velocity_limits, self.effort_limits):
+            a.setflags(write=False)
+        self.source = source
 
     def __repr__(self) -> str:
         return f"Robot({self.name!r}, n_joints={self.n_joints}, points={self.point_names})"
@@ -91,8 +132,10 @@ class Robot:
         name: str = "custom",
         point: str = "ee",
         extra_points: Mapping[str, int | tuple[int, ArrayLike]] | None = None,
+        joint_names: Sequence[str] | None = None,
+        velocity_limits: ArrayLike | None = None,
     ) -> Robot:
-        """A single-chain robot from a user's DH table.
+        """A single-chain robot of revolute joints from a user's DH table.
 
         Args:
             table: rows ``(d, a, alpha[, offset])`` [m, rad] or :class:`DHLink` objects.
@@ -102,6 +145,8 @@ class Robot:
             point: name of the point at the end of the chain (after ``tool``).
             extra_points: further points on the same chain: name → number of leading rows ``k``, or
                 ``(k, tool_k)`` with a tool transform of their own; e.g. ``{"elbow": 3}``.
+            joint_names: one name per row (default ``q0 …``).
+            velocity_limits: joint speed limits, shape (n,) [rad/s] (default none).
         """
         rows = list(table)
         points = {point: SerialChain.from_dh(rows, convention, base, tool)}
@@ -110,7 +155,32 @@ class Robot:
             if not 1 <= k <= len(rows):
                 raise ModelError(f"extra point {pname!r} uses {k} rows; the table has {len(rows)}")
             points[pname] = SerialChain.from_dh(rows[:k], convention, base, ptool)
-        return cls(name, points, joint_limits=joint_limits, n_joints=len(rows))
+        return cls(name, points, joint_limits=joint_limits, n_joints=len(rows), joint_names=joint_names,
+                   velocity_limits=velocity_limits)
+
+    @classmethod
+    def from_urdf(
+        cls,
+        source: str | Path,
+        points: Mapping[str, str | tuple[str, ArrayLike]],
+        *,
+        root: str | None = None,
+        name: str | None = None,
+        packages: Mapping[str, str | Path] | None = None,
+    ) -> Robot:
+        """A robot from a URDF file, a xacro file, or URDF text; see :func:`softprio.robots.urdf.robot_from_urdf`.
+
+        Args:
+            source: path of a ``.urdf`` or ``.xacro`` file, or the URDF XML text itself.
+            points: point name → link name, or ``(link, offset)`` with an offset in that link's frame: a
+                translation, shape (3,) [m], or a 4×4 transform; e.g. ``{"ee": "panda_link8", "elbow": "panda_link4"}``.
+            root: the link the chains start from (default: the tree's root link).
+            name: the robot's name (default: the URDF's ``name`` attribute).
+            packages: package name → folder, for ``$(find pkg)`` and ``package://`` in xacro files.
+        """
+        from softprio.robots.urdf import robot_from_urdf
+
+        return robot_from_urdf(source, points, root=root, name=name, packages=packages)
 
     # -- input checks -----------------------------------------------------------------------------------------
 
@@ -157,9 +227,9 @@ class Robot:
         """Geometric Jacobian of ``point`` in the base frame, shape (6, n).
 
         Rows 0–2 map joint rates to linear velocity [m/s], rows 3–5 to angular velocity [rad/s]. For chain joint
-        ``i`` with axis ``z_i`` and origin ``o_i`` the column is ``[z_i × (p − o_i); z_i]``; columns of robot
-        joints that are not in the chain are exactly zero, and so is the linear part of the last joint's column
-        when the point lies on that joint's axis.
+        ``i`` with axis ``z_i`` and origin ``o_i`` the column is ``[z_i × (p − o_i); z_i]`` for a revolute joint
+        and ``[z_i; 0]`` for a prismatic one; columns of robot joints that are not in the chain are exactly zero,
+        and so is the linear part of a revolute last joint's column when the point lies on that joint's axis.
         """
         chain = self.chain(point)
         arr = self.check_q(q)
@@ -168,6 +238,9 @@ class Robot:
         jac = np.zeros((6, self.n_joints))
         for i, j in enumerate(chain.joint_indices):
             z, o = axes[i, 0], axes[i, 1]
+            if chain.prismatic[i]:
+                jac[:3, j] = z
+                continue
             jac[:3, j] = np.cross(z, p - o)
             jac[3:, j] = z
         if not chain.last_joint_moves_point:

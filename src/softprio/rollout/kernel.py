@@ -27,12 +27,13 @@ jit_call = njit(cache=True, nogil=True, fastmath=_FASTMATH, error_model="numpy")
 
 
 @jit
-def _chain_fk(q_cos, q_sin, ch_fixed, ch_dh, ch_off_cos, ch_off_sin, ch_jidx, ch, nk, last_moves, n, xs, jacs, t,
-              tmp, zs, os_):
+def _chain_fk(q, q_cos, q_sin, ch_fixed, ch_dh, ch_prism, ch_off, ch_off_cos, ch_off_sin, ch_jidx, ch, nk,
+              last_moves, n, xs, jacs, t, tmp, zs, os_):
     """Position xs[t] (3,) and position Jacobian jacs[t] (3, n) of chain ``ch`` for task ``t``.
 
     ``tmp`` (3, 4) holds the running transform; ``zs[t]`` and ``os_[t]`` (max_k + 1, 3) receive the joint axes
     and origins (row nk: the point's frame), which :func:`_prefix_point` reuses for points on a prefix chain.
+    A prismatic joint translates the running frame along its z axis by q_j + offset and does not rotate it.
     """
     for r in range(3):
         for c in range(4):
@@ -46,11 +47,19 @@ def _chain_fk(q_cos, q_sin, ch_fixed, ch_dh, ch_off_cos, ch_off_sin, ch_jidx, ch
         for r in range(3):
             zs[t, i, r] = tmp[r, 2]
             os_[t, i, r] = tmp[r, 3]
-        # cos/sin of q_j + offset_i from the per-joint values
-        oc = ch_off_cos[ch, i]
-        osn = ch_off_sin[ch, i]
-        c = q_cos[j] * oc - q_sin[j] * osn
-        s = q_sin[j] * oc + q_cos[j] * osn
+        if ch_prism[ch, i]:
+            # T <- T Tz(q_j + offset_i): then the same product with F as a revolute joint at angle 0
+            dz = q[j] + ch_off[ch, i]
+            for r in range(3):
+                tmp[r, 3] += dz * tmp[r, 2]
+            c = 1.0
+            s = 0.0
+        else:
+            # cos/sin of q_j + offset_i from the per-joint values
+            oc = ch_off_cos[ch, i]
+            osn = ch_off_sin[ch, i]
+            c = q_cos[j] * oc - q_sin[j] * osn
+            s = q_sin[j] * oc + q_cos[j] * osn
         # T <- T Rz F_{i+1}
         if ch_dh[ch, i + 1]:
             # F = [[1, 0, 0, a], [0, cα, −sα, 0], [0, sα, cα, d]]: the form of every inner DH link transform
@@ -95,13 +104,14 @@ def _chain_fk(q_cos, q_sin, ch_fixed, ch_dh, ch_off_cos, ch_off_sin, ch_jidx, ch
     for r in range(3):
         zs[t, nk, r] = tmp[r, 2]
         os_[t, nk, r] = tmp[r, 3]
-    _prefix_point(ch_jidx, ch, nk, last_moves, n, xs, jacs, t, zs, os_, t)
+    _prefix_point(ch_jidx, ch_prism, ch, nk, last_moves, n, xs, jacs, t, zs, os_, t)
 
 
 @jit
-def _prefix_point(ch_jidx, ch, nk, last_moves, n, xs, jacs, t, zs, os_, src):
+def _prefix_point(ch_jidx, ch_prism, ch, nk, last_moves, n, xs, jacs, t, zs, os_, src):
     """Position and Jacobian of task ``t`` whose point is frame ``nk`` of the chain already computed for task
-    ``src`` (its own chain ``ch`` being the first ``nk`` joints of that one): no forward kinematics needed."""
+    ``src`` (its own chain ``ch`` being the first ``nk`` joints of that one): no forward kinematics needed.
+    Columns: z_i × (p − o_i) for a revolute joint, z_i for a prismatic one."""
     px = os_[src, nk, 0]
     py = os_[src, nk, 1]
     pz = os_[src, nk, 2]
@@ -117,6 +127,11 @@ def _prefix_point(ch_jidx, ch, nk, last_moves, n, xs, jacs, t, zs, os_, src):
         if i == nk - 1 and not last_moves:
             continue
         j = ch_jidx[ch, i]
+        if ch_prism[ch, i]:
+            jacs[t, 0, j] = zs[src, i, 0]
+            jacs[t, 1, j] = zs[src, i, 1]
+            jacs[t, 2, j] = zs[src, i, 2]
+            continue
         dx = px - os_[src, i, 0]
         dy = py - os_[src, i, 1]
         dz = pz - os_[src, i, 2]
@@ -331,13 +346,14 @@ def _truncated_from_gram(a, t, n, out, to, m00, m01, m02, m11, m12, m22):
 
 
 @jit
-def _add_scaled(h, dlt, n, vmax):
-    """h += s·dlt, s = min(1, max(0, (vmax − ‖h‖∞) / ‖dlt‖∞)) (softprio.control.solve.speed_scale)."""
+def _add_scaled(h, dlt, n, vmax, vscale):
+    """h += s·dlt, s = min(1, max(0, (vmax − ‖W h‖∞) / ‖W dlt‖∞)), W = diag(vscale)
+    (softprio.control.solve.speed_scale)."""
     top = 0.0
     hmax = 0.0
     for c in range(n):
-        top = max(top, abs(dlt[c]))
-        hmax = max(hmax, abs(h[c]))
+        top = max(top, abs(dlt[c]) * vscale[c])
+        hmax = max(hmax, abs(h[c]) * vscale[c])
     s = 1.0
     if top > 0.0 and vmax < np.inf:
         s = min(1.0, max(0.0, (vmax - hmax) / top))
@@ -346,7 +362,8 @@ def _add_scaled(h, dlt, n, vmax):
 
 
 @jit
-def _hierarchy(jacs, vels, acts, pinvs, tpinvs, orders, hh, depth, exact, lam2, vmax, n, h, dlt, null, jp, jpinv):
+def _hierarchy(jacs, vels, acts, pinvs, tpinvs, orders, hh, depth, exact, lam2, vmax, vscale, n, h, dlt, null, jp,
+               jpinv):
     """Joint velocity h (n,) of stack ``orders[hh]``; see softprio.control.solve.hierarchy_velocity.
 
     ``pinvs`` and ``tpinvs`` (n_tasks, n, 3) hold every task's damped inverse J_i# and truncated pseudo-inverse
@@ -362,7 +379,7 @@ def _hierarchy(jacs, vels, acts, pinvs, tpinvs, orders, hh, depth, exact, lam2, 
     for c in range(n):
         h[c] = 0.0
         dlt[c] = a1 * (pinvs[top, c, 0] * v10 + pinvs[top, c, 1] * v11 + pinvs[top, c, 2] * v12)
-    _add_scaled(h, dlt, n, vmax)
+    _add_scaled(h, dlt, n, vmax, vscale)
     for level in range(1, depth):
         t = orders[hh, level]
         a = acts[t]
@@ -434,7 +451,7 @@ def _hierarchy(jacs, vels, acts, pinvs, tpinvs, orders, hh, depth, exact, lam2, 
                 u = a * (pinvs[t, c, 0] * v0 + pinvs[t, c, 1] * v1 + pinvs[t, c, 2] * v2)
                 for k in range(n):
                     dlt[k] += null[k, c] * u
-        _add_scaled(h, dlt, n, vmax)
+        _add_scaled(h, dlt, n, vmax, vscale)
         if level < depth - 1:
             _truncated_pinv3(jp, 0, n, jpinv, 0)
             if level == 1:
@@ -482,8 +499,8 @@ def _advance_trig(q_cos, q_sin, c, q_old, q_new, k):
 
 
 @jit
-def _solve_step(src, vels, acts, pinvs, tpinvs, orders, depths, weights, k, exact, lam2, max_speed, n, n_tasks, n_h,
-                h, dlt, null, jp, jpinv, qdot):
+def _solve_step(src, vels, acts, pinvs, tpinvs, orders, depths, weights, k, exact, lam2, max_speed, vscale, n, n_tasks,
+                n_h, h, dlt, null, jp, jpinv, qdot):
     """qdot = Σ_h w_k,h · hierarchy_h for the task Jacobians ``src`` (n_tasks, 3, n)."""
     for c in range(n):
         qdot[c] = 0.0
@@ -493,8 +510,8 @@ def _solve_step(src, vels, acts, pinvs, tpinvs, orders, depths, weights, k, exac
         w = weights[k, hh]
         if w == 0.0:
             continue
-        _hierarchy(src, vels, acts, pinvs, tpinvs, orders, hh, depths[hh], exact, lam2, max_speed, n, h, dlt, null,
-                   jp, jpinv)
+        _hierarchy(src, vels, acts, pinvs, tpinvs, orders, hh, depths[hh], exact, lam2, max_speed, vscale, n, h, dlt,
+                   null, jp, jpinv)
         for c in range(n):
             qdot[c] += w * h[c]
 
@@ -508,6 +525,8 @@ def rollout_kernel(
     upper,
     ch_fixed,
     ch_dh,
+    ch_prism,
+    ch_off,
     ch_off_cos,
     ch_off_sin,
     ch_jidx,
@@ -526,13 +545,19 @@ def rollout_kernel(
     exact,
     damping,
     max_speed,
+    speed_scale,
     max_passes,
     out_q,
     out_qdot,
     out_x,
     out_err,
 ):
-    """Simulate ``n_steps`` control steps; fills out_q (N+1, n), out_qdot (N, n), out_x (T, N+1, 3), out_err."""
+    """Simulate ``n_steps`` control steps; fills out_q (N+1, n), out_qdot (N, n), out_x (T, N+1, 3), out_err.
+
+    The joint speed bound is ``max_speed`` on the scaled speeds speed_scale_c · |q̇_c| (speed_scale (n,): the
+    smallest per-joint bound over each joint's own, 0 for an unbounded joint), see speed_scale in
+    softprio.control.solve.
+    """
     n = q0.shape[0]
     n_tasks = task_chain.shape[0]
     n_h = depths.shape[0]
@@ -567,12 +592,13 @@ def rollout_kernel(
         for t in range(n_tasks):
             if task_prefix[t] < 0:
                 ch = task_chain[t]
-                _chain_fk(q_cos, q_sin, ch_fixed, ch_dh, ch_off_cos, ch_off_sin, ch_jidx, ch, ch_len[ch],
-                          ch_last_moves[ch], n, xs, jacs, t, tmp, zs, os_)
+                _chain_fk(q, q_cos, q_sin, ch_fixed, ch_dh, ch_prism, ch_off, ch_off_cos, ch_off_sin, ch_jidx, ch,
+                          ch_len[ch], ch_last_moves[ch], n, xs, jacs, t, tmp, zs, os_)
         for t in range(n_tasks):
             if task_prefix[t] >= 0:
                 ch = task_chain[t]
-                _prefix_point(ch_jidx, ch, ch_len[ch], ch_last_moves[ch], n, xs, jacs, t, zs, os_, task_prefix[t])
+                _prefix_point(ch_jidx, ch_prism, ch, ch_len[ch], ch_last_moves[ch], n, xs, jacs, t, zs, os_,
+                              task_prefix[t])
         for t in range(n_tasks):
             e0 = task_ref[t, k, 0] - xs[t, 0]
             e1 = task_ref[t, k, 1] - xs[t, 1]
@@ -600,8 +626,8 @@ def rollout_kernel(
         if k == n_steps:
             break
         # First solve with every joint free; re-solve with the joints that would leave their limits locked.
-        _solve_step(jacs, vels, acts, pinvs, tpinvs, orders, depths, weights, k, exact, lam2, max_speed, n, n_tasks,
-                    n_h, h, dlt, null, jp, jpinv, qdot)
+        _solve_step(jacs, vels, acts, pinvs, tpinvs, orders, depths, weights, k, exact, lam2, max_speed, speed_scale,
+                    n, n_tasks, n_h, h, dlt, null, jp, jpinv, qdot)
         for c in range(n):
             locked[c] = False
         for _ in range(max_passes - 1):
@@ -618,8 +644,8 @@ def rollout_kernel(
                 for r3 in range(3):
                     for c in range(n):
                         jacs_work[t, r3, c] = 0.0 if locked[c] else jacs[t, r3, c]
-            _solve_step(jacs_work, vels, acts, pinvs, tpinvs, orders, depths, weights, k, exact, lam2, max_speed, n,
-                        n_tasks, n_h, h, dlt, null, jp, jpinv, qdot)
+            _solve_step(jacs_work, vels, acts, pinvs, tpinvs, orders, depths, weights, k, exact, lam2, max_speed,
+                        speed_scale, n, n_tasks, n_h, h, dlt, null, jp, jpinv, qdot)
         for c in range(n):
             qn = q[c] + dt * qdot[c]
             if qn > upper[c]:
@@ -633,7 +659,8 @@ def rollout_kernel(
 
 
 @njit(cache=True, nogil=True, fastmath=_FASTMATH, error_model="numpy")
-def points_and_jacobians(q, ch_fixed, ch_dh, ch_off_cos, ch_off_sin, ch_jidx, ch_len, ch_last_moves, task_chain):
+def points_and_jacobians(q, ch_fixed, ch_dh, ch_prism, ch_off, ch_off_cos, ch_off_sin, ch_jidx, ch_len, ch_last_moves,
+                         task_chain):
     """Task point positions (n_tasks, 3) and position Jacobians (n_tasks, 3, n) at one configuration q."""
     n = q.shape[0]
     n_tasks = task_chain.shape[0]
@@ -646,8 +673,8 @@ def points_and_jacobians(q, ch_fixed, ch_dh, ch_off_cos, ch_off_sin, ch_jidx, ch
     os_ = np.zeros((n_tasks, ch_fixed.shape[1], 3))
     for t in range(n_tasks):
         ch = task_chain[t]
-        _chain_fk(q_cos, q_sin, ch_fixed, ch_dh, ch_off_cos, ch_off_sin, ch_jidx, ch, ch_len[ch], ch_last_moves[ch], n,
-                  pos, jac, t, tmp, zs, os_)
+        _chain_fk(q, q_cos, q_sin, ch_fixed, ch_dh, ch_prism, ch_off, ch_off_cos, ch_off_sin, ch_jidx, ch, ch_len[ch],
+                  ch_last_moves[ch], n, pos, jac, t, tmp, zs, os_)
     return pos, jac
 
 

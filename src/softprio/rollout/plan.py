@@ -10,6 +10,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from softprio.control.controllers import Controller, StrictHierarchy, Structure
+from softprio.control.solve import joint_speed_bounds, speed_weights
 from softprio.errors import InputError
 from softprio.priorities import PriorityProfile, check_simplex
 from softprio.robots.chain import SerialChain
@@ -82,6 +83,7 @@ def _is_prefix(short: SerialChain, long: SerialChain) -> bool:
         k < long.n_chain_joints
         and np.array_equal(short.joint_indices, long.joint_indices[:k])
         and np.array_equal(short.offsets, long.offsets[:k])
+        and np.array_equal(short.prismatic, long.prismatic[:k])
         and np.allclose(short.fixed, long.fixed[: k + 1], rtol=0.0, atol=1e-15)
     )
 
@@ -144,6 +146,9 @@ class RolloutPlan:
         self.form = controller.form
         self.damping = float(controller.damping)
         self.max_joint_speed = float(controller.max_joint_speed)
+        #: Per-joint speed bounds [rad/s, m/s]: the controller's bound, or the robot's velocity limit if lower.
+        self.joint_speed_bounds: Array = joint_speed_bounds(self.max_joint_speed, robot.velocity_limits)
+        self._speed_ref, self._speed_scale = speed_weights(self.joint_speed_bounds)
         self.max_passes = MAX_LIMIT_PASSES
         self._lower = np.ascontiguousarray(robot.joint_limits[:, 0])
         self._upper = np.ascontiguousarray(robot.joint_limits[:, 1])
@@ -155,6 +160,8 @@ class RolloutPlan:
         chains = [robot.chain(p) for p in points]
         max_k = max(c.n_chain_joints for c in chains)
         self._ch_fixed = np.tile(np.eye(4), (len(chains), max_k + 1, 1, 1))
+        self._ch_prism = np.zeros((len(chains), max_k), dtype=np.bool_)
+        self._ch_off = np.zeros((len(chains), max_k))
         self._ch_off_cos = np.ones((len(chains), max_k))
         self._ch_off_sin = np.zeros((len(chains), max_k))
         self._ch_jidx = np.zeros((len(chains), max_k), dtype=np.int64)
@@ -164,6 +171,8 @@ class RolloutPlan:
         for i, c in enumerate(chains):
             k = c.n_chain_joints
             self._ch_fixed[i, : k + 1] = c.fixed
+            self._ch_prism[i, :k] = c.prismatic
+            self._ch_off[i, :k] = c.offsets
             self._ch_off_cos[i, :k] = np.cos(c.offsets)
             self._ch_off_sin[i, :k] = np.sin(c.offsets)
             self._ch_jidx[i, :k] = c.joint_indices
@@ -265,11 +274,11 @@ class RolloutPlan:
         out_err = np.empty((n_steps + 1, n_tasks))
         rollout_kernel(
             self.q0, self.dt, n_steps, self._lower, self._upper,
-            self._ch_fixed, self._ch_dh, self._ch_off_cos, self._ch_off_sin, self._ch_jidx, self._ch_len,
-            self._ch_last_moves, self._task_chain, self._task_prefix, self.references, self.feedforward, self.gains,
-            self.tolerances, self.targets,
+            self._ch_fixed, self._ch_dh, self._ch_prism, self._ch_off, self._ch_off_cos, self._ch_off_sin,
+            self._ch_jidx, self._ch_len, self._ch_last_moves, self._task_chain, self._task_prefix, self.references,
+            self.feedforward, self.gains, self.tolerances, self.targets,
             self.structure.orders, self.structure.depths, np.ascontiguousarray(weights), self.form == "exact",
-            self.damping, self.max_joint_speed, self.max_passes, out_q, out_qdot, out_x, out_err,
+            self.damping, self._speed_ref, self._speed_scale, self.max_passes, out_q, out_qdot, out_x, out_err,
         )  # fmt: skip
         return out_q, out_qdot, out_x, out_err
 
@@ -278,8 +287,8 @@ class RolloutPlan:
         from softprio.rollout.kernel import points_and_jacobians
 
         return points_and_jacobians(
-            np.asarray(q, dtype=float), self._ch_fixed, self._ch_dh, self._ch_off_cos, self._ch_off_sin, self._ch_jidx,
-            self._ch_len, self._ch_last_moves, self._task_chain,
+            np.asarray(q, dtype=float), self._ch_fixed, self._ch_dh, self._ch_prism, self._ch_off, self._ch_off_cos,
+            self._ch_off_sin, self._ch_jidx, self._ch_len, self._ch_last_moves, self._task_chain,
         )  # fmt: skip
 
 

@@ -60,7 +60,7 @@ def rollout_reference(
 
         def step_controller(jacs: Array, vels: Array, acts: Array, w: Array) -> Array:
             return controller_velocity(jacs, vels, plan.structure.orders, plan.structure.depths, w, plan.form,
-                                       plan.damping, acts, plan.max_joint_speed)
+                                       plan.damping, acts, plan.joint_speed_bounds)
 
     q = plan.q0.copy()
     out_q = np.zeros((n_steps + 1, n))

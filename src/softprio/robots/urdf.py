@@ -1,0 +1,417 @@
+"""Robots from URDF (and xacro) files: each point's chain from the root link to its link, in the chain form.
+
+Parsing is ROS's own ``urdfdom-py`` (``urdf_parser_py``); xacro files are expanded with ``xacrodoc``, which needs no
+ROS installation. Meshes are never opened, so a URDF whose ``package://`` mesh files are absent loads.
+
+**From URDF joints to the chain form.** A URDF joint places its child frame at ``O · M(q)`` in its parent's frame,
+with ``O`` the joint origin (``xyz``, then ``rpy`` in URDF's fixed-axis convention: R = Rz(yaw) Ry(pitch)
+Rx(roll)) and ``M`` a rotation about, or a translation along, the unit axis u. With A a rotation taking z onto u,
+M(q) = A · Rz(q) · Aᵀ (or A · Tz(q) · Aᵀ), so a chain of joints 1 … k from the root to a point is
+
+    T(q) = (O_fixed… O_1 A_1) · Rz(q_1) · (A_1ᵀ O_fixed… O_2 A_2) · Rz(q_2) · … · Rz(q_k) · (A_kᵀ O_fixed… X)
+
+where the fixed joints between movable ones fold into the brackets and X is the point's offset in its link's
+frame. The brackets are the chain's fixed transforms F_0 … F_k (:class:`~softprio.robots.chain.SerialChain`).
+For an axis along ±x, ±y or ±z, A has exact 0/±1 entries, so a URDF written as DH-like origins keeps the exact
+structure the compiled kernel's fast path looks for.
+
+**Supported:** revolute, continuous (no position limits), prismatic and fixed joints; any origin and axis; trees
+(chains sharing joints share robot joints). **Rejected on a point's chain**, naming the joint: floating and
+planar joints, and mimic joints. Joints on no point's chain (grippers, heads, wheels) are ignored whatever they are.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import difflib
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from softprio.errors import ModelError
+from softprio.robots.chain import SerialChain
+from softprio.robots.robot import Robot
+
+Array = NDArray[np.float64]
+
+#: Joint types a point's chain may use.
+SUPPORTED_JOINTS = ("revolute", "continuous", "prismatic", "fixed")
+_MOVABLE = ("revolute", "continuous", "prismatic")
+
+#: A point: a link name, or (link name, offset in the link's frame: (3,) translation [m] or a 4×4 transform).
+PointSpec = str | tuple[str, ArrayLike]
+
+
+@dataclass(frozen=True)
+class UrdfText:
+    """URDF XML and a description of where it came from (a file path, or "URDF text") for messages."""
+
+    xml: str
+    where: str
+    base_dir: Path | None = None
+
+
+def rpy_matrix(roll: float, pitch: float, yaw: float) -> Array:
+    """URDF's fixed-axis roll-pitch-yaw: R = Rz(yaw) · Ry(pitch) · Rx(roll), shape (3, 3)."""
+    cr, sr = np.cos(roll), np.sin(roll)
+    cp, sp = np.cos(pitch), np.sin(pitch)
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
+    ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+    rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+    return rz @ ry @ rx
+
+
+def origin_transform(xyz: ArrayLike, rpy: ArrayLike) -> Array:
+    """The 4×4 transform of a URDF ``<origin xyz rpy>``: translation [m], then fixed-axis rotation [rad]."""
+    t = np.eye(4)
+    r = np.asarray(rpy, dtype=float)
+    # Exact zeros stay exact: rotations by 0 are skipped rather than computed through cos(0) and sin(0).
+    if np.any(r != 0.0):
+        t[:3, :3] = rpy_matrix(float(r[0]), float(r[1]), float(r[2]))
+    t[:3, 3] = np.asarray(xyz, dtype=float)
+    return t
+
+
+def axis_frame(axis: Array) -> Array:
+    """A 4×4 rotation A with A·z = ``axis`` (unit, shape (3,)).
+
+    Axes along ±x, ±y, ±z get matrices of exact 0 and ±1 entries; any other axis the rotation about z × u by
+    the angle between them (Rodrigues).
+    """
+    out = np.eye(4)
+    for k in range(3):
+        for sign in (1.0, -1.0):
+            e = np.zeros(3)
+            e[k] = sign
+            if np.array_equal(axis, e):
+                out[:3, :3] = _EXACT_FRAMES[(k, sign)]
+                return out
+    z = np.array([0.0, 0.0, 1.0])
+    v = np.cross(z, axis)
+    s, c = float(np.linalg.norm(v)), float(axis @ z)
+    if s < 1e-15:  # (anti)parallel but not exactly: covered by the exact cases up to rounding
+        out[:3, :3] = np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
+        return out
+    k_hat = v / s
+    kx = np.array([[0.0, -k_hat[2], k_hat[1]], [k_hat[2], 0.0, -k_hat[0]], [-k_hat[1], k_hat[0], 0.0]])
+    out[:3, :3] = np.eye(3) + s * kx + (1.0 - c) * (kx @ kx)
+    return out
+
+
+_EXACT_FRAMES: dict[tuple[int, float], Array] = {
+    (2, 1.0): np.eye(3),
+    (2, -1.0): np.diag([1.0, -1.0, -1.0]),  # Rx(pi)
+    (0, 1.0): np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]),  # Ry(pi/2)
+    (0, -1.0): np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]),  # Ry(-pi/2)
+    (1, 1.0): np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]]),  # Rx(-pi/2)
+    (1, -1.0): np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]),  # Rx(pi/2)
+}
+
+
+def _looks_like_xml(source: str) -> bool:
+    return source.lstrip().startswith("<")
+
+
+def read_urdf_source(source: str | Path, packages: Mapping[str, str | Path] | None = None) -> UrdfText:
+    """The URDF XML of ``source``: a ``.urdf`` file, a ``.xacro`` file (expanded), or URDF text.
+
+    ``packages`` maps ROS package names to folders, for ``$(find pkg)`` in xacro files.
+    """
+    if isinstance(source, str) and _looks_like_xml(source):
+        return UrdfText(source, "URDF text")
+    path = Path(source)
+    where = f"URDF file {str(path)!r}"
+    if not path.is_file():
+        raise ModelError(f"{where} does not exist")
+    if path.suffix.lower() == ".xacro":
+        return UrdfText(_expand_xacro(path, packages), f"xacro file {str(path)!r}", path.parent)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ModelError(f"{where} cannot be read: {exc}") from None
+    return UrdfText(text, where, path.parent)
+
+
+def _expand_xacro(path: Path, packages: Mapping[str, str | Path] | None) -> str:
+    try:
+        from xacrodoc import XacroDoc
+        from xacrodoc import packages as xacro_packages
+    except ImportError as exc:  # pragma: no cover - a core dependency
+        raise ModelError(f"expanding {str(path)!r} needs the 'xacrodoc' package: {exc}") from None
+    if packages:
+        missing = [f"{k} -> {v}" for k, v in packages.items() if not Path(v).is_dir()]
+        if missing:
+            raise ModelError(f"xacro file {str(path)!r}: package folders that do not exist: {missing}")
+        xacro_packages.update_package_cache({k: str(Path(v).resolve()) for k, v in packages.items()})
+    try:
+        return str(XacroDoc.from_file(str(path)).to_urdf_string())
+    except Exception as exc:  # xacro raises many types (XacroException, NameError, OSError, KeyError, ...)
+        raise ModelError(f"xacro file {str(path)!r} cannot be expanded: {type(exc).__name__}: {exc}") from None
+
+
+@contextlib.contextmanager
+def _quiet_parser() -> Iterator[list[str]]:
+    """urdf_parser_py prints every unknown tag (``<gazebo>``, ``<transmission>``) to stderr; collect them instead."""
+    from urdf_parser_py.xml_reflection import core
+
+    messages: list[str] = []
+    saved = core.on_error
+    core.on_error = messages.append
+    try:
+        yield messages
+    finally:
+        core.on_error = saved
+
+
+def parse_urdf(text: UrdfText) -> Any:
+    """Parse URDF XML with ``urdf_parser_py``; a :class:`ModelError` for text that is not XML or not a URDF."""
+    from lxml import etree
+    from urdf_parser_py.urdf import URDF
+
+    try:
+        root = etree.fromstring(text.xml.encode("utf-8"))
+    except etree.XMLSyntaxError as exc:
+        raise ModelError(f"{text.where} is not XML: {exc}") from None
+    if not isinstance(root.tag, str) or etree.QName(root).localname != "robot":
+        raise ModelError(f"{text.where} is not a URDF: its root element is <{root.tag}>, expected <robot>")
+    try:
+        with _quiet_parser():
+            return URDF.from_xml_string(text.xml)
+    except Exception as exc:  # ParseError, AssertionError, ValueError, ...
+        detail = " ".join(str(exc).split())
+        raise ModelError(f"{text.where} is not a valid URDF: {detail}") from None
+
+
+@dataclass(frozen=True)
+class _Tree:
+    """Link and joint maps of a parsed URDF."""
+
+    links: list[str]
+    joints: dict[str, Any]  # name -> joint, in file order
+    parent_joint: dict[str, Any]  # child link -> joint
+    root: str
+
+
+def _tree(model: Any, where: str) -> _Tree:
+    links = [lk.name for lk in model.links]
+    if not links:
+        raise ModelError(f"{where} has no <link>")
+    dup = sorted({n for n in links if links.count(n) > 1})
+    if dup:
+        raise ModelError(f"{where}: links defined twice: {dup}")
+    known = set(links)
+    joints: dict[str, Any] = {}
+    parent_joint: dict[str, Any] = {}
+    for j in model.joints:
+        if j.name in joints:
+            raise ModelError(f"{where}: joint {j.name!r} is defined twice")
+        for role, link in (("parent", j.parent), ("child", j.child)):
+            if link not in known:
+                raise ModelError(f"{where}: joint {j.name!r} has {role} link {link!r}, which is not defined"
+                                 + _hint(str(link), links))
+        if j.child in parent_joint:
+            raise ModelError(f"{where}: link {j.child!r} is the child of two joints, {parent_joint[j.child].name!r} "
+                             f"and {j.name!r}; a URDF is a tree")
+        joints[j.name] = j
+        parent_joint[j.child] = j
+    roots = [n for n in links if n not in parent_joint]
+    if len(roots) != 1:
+        if not roots:
+            raise ModelError(f"{where}: every link is some joint's child (a loop); a URDF is a tree with one root")
+        raise ModelError(f"{where} has {len(roots)} root links {roots} (links that are no joint's child); "
+                         "a URDF is one tree: connect them with joints")
+    return _Tree(links, joints, parent_joint, roots[0])
+
+
+def _hint(name: str, valid: list[str]) -> str:
+    close = difflib.get_close_matches(name, valid, n=3)
+    return f"; closest links: {close}" if close else ""
+
+
+def _path_to(tree: _Tree, link: str, root: str, point: str, where: str) -> list[Any]:
+    """Joints from ``root`` down to ``link``, root first."""
+    path: list[Any] = []
+    seen = {link}
+    current = link
+    while current != root:
+        joint = tree.parent_joint.get(current)
+        if joint is None:
+            raise ModelError(f"{where}: point {point!r} is on link {link!r}, which is not below the root link {root!r}")
+        path.append(joint)
+        current = joint.parent
+        if current in seen:  # pragma: no cover - _tree already rejects loops through the root check
+            raise ModelError(f"{where}: the links above {link!r} form a loop")
+        seen.add(current)
+    return path[::-1]
+
+
+def _finite(values: Any, default: list[float], what: str) -> Array:
+    arr = np.asarray(default if values is None else values, dtype=float)
+    if arr.shape != (3,):
+        raise ModelError(f"{what} must have 3 numbers, got {arr.tolist()}")
+    if not np.all(np.isfinite(arr)):
+        raise ModelError(f"{what} has non-finite numbers: {arr.tolist()}")
+    return arr
+
+
+def _joint_origin(joint: Any, where: str) -> Array:
+    o = joint.origin
+    xyz = _finite(None if o is None else o.xyz, [0.0, 0.0, 0.0], f"{where}: joint {joint.name!r} <origin xyz>")
+    rpy = _finite(None if o is None else o.rpy, [0.0, 0.0, 0.0], f"{where}: joint {joint.name!r} <origin rpy>")
+    return origin_transform(xyz, rpy)
+
+
+def _joint_axis(joint: Any, where: str) -> Array:
+    axis = _finite(joint.axis, [1.0, 0.0, 0.0], f"{where}: joint {joint.name!r} <axis xyz>")
+    norm = float(np.linalg.norm(axis))
+    if norm < 1e-12:
+        raise ModelError(f"{where}: joint {joint.name!r} has a zero-length <axis xyz=\"{' '.join(map(str, axis))}\">")
+    return axis if norm == 1.0 else axis / norm
+
+
+def _point_offset(spec: PointSpec, point: str) -> tuple[str, Array]:
+    if isinstance(spec, str):
+        return spec, np.eye(4)
+    try:
+        link, offset = spec
+    except (TypeError, ValueError):
+        raise ModelError(f"point {point!r} must be a link name or (link, offset), got {spec!r}") from None
+    arr = np.asarray(offset, dtype=float)
+    if arr.shape == (3,):
+        t = np.eye(4)
+        t[:3, 3] = arr
+        arr = t
+    if arr.shape != (4, 4):
+        raise ModelError(f"point {point!r}: offset must be [x, y, z] [m] or a 4x4 transform, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ModelError(f"point {point!r}: offset has non-finite numbers")
+    return str(link), arr
+
+
+def _limits(joint: Any, where: str) -> tuple[float, float, float, float]:
+    """(lower, upper, velocity, effort) of a movable joint; inf where the file gives none."""
+    lim = joint.limit
+    lower, upper = -np.inf, np.inf
+    velocity = effort = np.inf
+    if lim is not None:
+        for attr in ("lower", "upper", "velocity", "effort"):
+            value = getattr(lim, attr)
+            if value is not None and not np.isfinite(float(value)):
+                raise ModelError(f"{where}: joint {joint.name!r} <limit {attr}=\"{value}\"> is not finite")
+        if joint.type != "continuous":
+            lower, upper = float(lim.lower or 0.0), float(lim.upper or 0.0)
+            unit = "m" if joint.type == "prismatic" else "rad"
+            if lower > upper:
+                raise ModelError(f"{where}: joint {joint.name!r} has <limit lower=\"{lower:g}\"> above "
+                                 f"upper=\"{upper:g}\" [{unit}]")
+            if lower == upper:
+                raise ModelError(
+                    f"{where}: joint {joint.name!r} ({joint.type}) has lower = upper = {lower:g} {unit}, so it cannot "
+                    "move (URDF's default when <limit> gives no lower and upper); give its range, or make it "
+                    "'continuous' or 'fixed'"
+                )
+        if lim.velocity is not None and float(lim.velocity) > 0:
+            velocity = float(lim.velocity)
+        if lim.effort is not None and float(lim.effort) > 0:
+            effort = float(lim.effort)
+    return lower, upper, velocity, effort
+
+
+def robot_from_urdf(
+    source: str | Path,
+    points: Mapping[str, PointSpec],
+    *,
+    root: str | None = None,
+    name: str | None = None,
+    packages: Mapping[str, str | Path] | None = None,
+) -> Robot:
+    """A :class:`Robot` whose points are links of a URDF (see the module docstring for the joint mapping).
+
+    Args:
+        source: path of a ``.urdf`` or ``.xacro`` file, or the URDF XML text itself.
+        points: point name → link name, or ``(link, offset)`` with an offset in that link's frame: a translation,
+            shape (3,) [m], or a 4×4 transform (a tool tip).
+        root: the link the chains start from, i.e. the robot's base frame (default: the tree's root link).
+        name: the robot's name (default: the URDF's ``name``).
+        packages: package name → folder, for ``$(find pkg)`` in xacro files.
+
+    The robot's joints are the movable joints on any point's chain, in the order the file lists them; their
+    names are the URDF joint names; ``joint_limits`` are the file's [rad, m for prismatic joints] (±inf for
+    continuous joints and for joints without ``<limit>``), ``velocity_limits`` and ``effort_limits`` the file's
+    (inf where absent or zero).
+    """
+    text = read_urdf_source(source, packages)
+    where = text.where
+    model = parse_urdf(text)
+    tree = _tree(model, where)
+    if not points:
+        raise ModelError(f"{where}: give at least one point, e.g. {{'ee': {tree.links[-1]!r}}}")
+    base = tree.root if root is None else str(root)
+    if base not in tree.links:
+        raise ModelError(f"{where}: root link {base!r} does not exist" + _hint(base, tree.links))
+
+    paths: dict[str, tuple[list[Any], Array]] = {}
+    for pname, spec in points.items():
+        link, offset = _point_offset(spec, pname)
+        if link not in tree.links:
+            raise ModelError(f"{where}: point {pname!r} names link {link!r}, which does not exist"
+                             + _hint(link, tree.links))
+        path = _path_to(tree, link, base, pname, where)
+        for joint in path:
+            if joint.type not in SUPPORTED_JOINTS:
+                raise ModelError(f"{where}: point {pname!r}'s chain uses joint {joint.name!r} of type {joint.type!r}; "
+                                 f"supported are {list(SUPPORTED_JOINTS)}")
+            if joint.type in _MOVABLE and joint.mimic is not None:
+                raise ModelError(f"{where}: point {pname!r}'s chain uses mimic joint {joint.name!r} (mimics "
+                                 f"{joint.mimic.joint!r}); mimic joints on a point's chain are not supported")
+        if not any(j.type in _MOVABLE for j in path):
+            raise ModelError(f"{where}: point {pname!r} on link {link!r} has no movable joint between it and the root "
+                             f"link {base!r}")
+        paths[pname] = (path, offset)
+
+    used = {j.name for path, _ in paths.values() for j in path if j.type in _MOVABLE}
+    joint_names = [n for n, j in tree.joints.items() if n in used]
+    index = {n: i for i, n in enumerate(joint_names)}
+    limits = np.empty((len(joint_names), 2))
+    velocity = np.empty(len(joint_names))
+    effort = np.empty(len(joint_names))
+    for n in joint_names:
+        lo, hi, vel, eff = _limits(tree.joints[n], where)
+        limits[index[n]] = (lo, hi)
+        velocity[index[n]] = vel
+        effort[index[n]] = eff
+
+    chains = {pname: _chain(path, offset, index, where) for pname, (path, offset) in paths.items()}
+    return Robot(
+        name or str(model.name),
+        chains,
+        joint_limits=limits,
+        joint_names=joint_names,
+        n_joints=len(joint_names),
+        velocity_limits=velocity,
+        effort_limits=effort,
+        source=where,
+    )
+
+
+def _chain(path: list[Any], offset: Array, index: dict[str, int], where: str) -> SerialChain:
+    fixed: list[Array] = []
+    prismatic: list[bool] = []
+    jidx: list[int] = []
+    current = np.eye(4)
+    for joint in path:
+        current = current @ _joint_origin(joint, where)
+        if joint.type == "fixed":
+            continue
+        a = axis_frame(_joint_axis(joint, where))
+        fixed.append(current @ a)
+        current = a.T.copy()
+        prismatic.append(joint.type == "prismatic")
+        jidx.append(index[joint.name])
+    fixed.append(current @ offset)
+    return SerialChain(np.stack(fixed), np.zeros(len(jidx)), np.asarray(jidx, dtype=np.int64), prismatic)
