@@ -1,9 +1,13 @@
-"""The built-in robots of the thesis: KUKA LWR IV+ and a two-arm NAO.
+"""The built-in robots: the thesis's KUKA LWR IV+ and two-arm NAO (DH tables), and the Franka Emika Panda (URDF).
 
-Sources: thesis tables 3.1–3.4 and the notes on how to read them. Lengths in metres, angles in radians.
+Sources: thesis tables 3.1–3.4 and the notes on how to read them; Franka's published kinematic parameters and
+joint limits for the Panda (``softprio/robots/data/panda.urdf``). Lengths in metres, angles in radians.
 """
 
 from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
 
 import numpy as np
 
@@ -144,18 +148,50 @@ def nao_start_configuration(robot: Robot) -> np.ndarray:
     return start_configuration(robot)
 
 
+def panda_urdf_path() -> Path:
+    """Path of the Panda URDF shipped inside the package (kinematics only)."""
+    return Path(str(resources.files("softprio.robots").joinpath("data", "panda.urdf")))
+
+
+def panda() -> Robot:
+    """The Franka Emika Panda (7 revolute joints) from its URDF, with points ``"ee"`` (the flange, link 8) and
+    ``"elbow"`` (link 4's origin, on joint 4's axis: moved by joints 1–3 only).
+
+    Joint limits, velocity limits (2.175 rad/s on joints 1–4, 2.61 rad/s on 5–7) and torque limits are Franka's.
+    At the ready pose :data:`PANDA_READY` the flange is at [0.307, 0, 0.590] pointing down.
+    """
+    return Robot.from_urdf(panda_urdf_path(), {"ee": "panda_link8", "elbow": "panda_link4"}, name="panda")
+
+
 #: KUKA start configuration of the built-in scenarios [deg]: elbow bent, end effector in front of the robot.
 KUKA_START_DEG = (0.0, 40.0, 0.0, -80.0, 0.0, 40.0, 0.0)
 
+#: The Panda's ready pose [rad] (Franka's usual home configuration), the start of the Panda scenarios.
+PANDA_READY = (0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4)
+
+
+def mid_range_configuration(robot: Robot) -> np.ndarray:
+    """The middle of every joint's range [rad, m]; 0 for a joint without limits, clipped to a half-open range."""
+    lo, hi = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
+    both = np.isfinite(lo) & np.isfinite(hi)
+    mid = np.where(both, 0.5 * (np.where(both, lo, 0.0) + np.where(both, hi, 0.0)), 0.0)
+    return np.clip(mid, lo, hi)
+
 
 def start_configuration(robot: Robot) -> np.ndarray:
-    """The start configuration the built-in scenarios use [rad].
+    """The default start configuration of a robot [rad, m].
 
-    KUKA: :data:`KUKA_START_DEG`; NAO: :func:`nao_start_configuration`; any other robot: zero moved into its limits.
+    KUKA: :data:`KUKA_START_DEG`; NAO: :func:`nao_start_configuration` (its zero pose moved into the limits);
+    Panda: :data:`PANDA_READY`; any other robot: the middle of its joint ranges (:func:`mid_range_configuration`),
+    which keeps away from the zero pose, singular for many arms, and from the limits.
     """
     if robot.name == "kuka_lwr4":
         return np.deg2rad(KUKA_START_DEG)
-    return np.clip(np.zeros(robot.n_joints), robot.joint_limits[:, 0], robot.joint_limits[:, 1])
+    if robot.name == "nao_two_arms":
+        return np.clip(np.zeros(robot.n_joints), robot.joint_limits[:, 0], robot.joint_limits[:, 1])
+    if robot.name == "panda" and robot.n_joints == len(PANDA_READY):
+        return np.array(PANDA_READY)
+    return mid_range_configuration(robot)
 
 
-BUILTIN_ROBOTS = {"kuka_lwr4": kuka_lwr4, "nao_two_arms": nao_two_arms}
+BUILTIN_ROBOTS = {"kuka_lwr4": kuka_lwr4, "nao_two_arms": nao_two_arms, "panda": panda}
