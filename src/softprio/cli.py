@@ -34,38 +34,90 @@ def _root() -> None:
 
 
 @app.command()
-def robots() -> None:
-    """List the built-in robots: joints, limits, the scenarios' start configuration and the points there."""
+def robots(
+    path: str | None = typer.Argument(None, help="a scenario TOML file or a URDF/xacro file (default: the built-ins)"),
+) -> None:
+    """Joints, limits, the start configuration and the points there: of the built-in robots, a scenario's robot,
+    or a URDF (whose leaf links are then the points)."""
     from softprio.robots import BUILTIN_ROBOTS, start_configuration
 
-    for name, factory in BUILTIN_ROBOTS.items():
-        robot = factory()
-        table = Table(title=f"{name}: {robot.n_joints} joints, points {', '.join(robot.point_names)}")
-        table.add_column("joint")
-        table.add_column("lower \\[rad]", justify="right")
-        table.add_column("upper \\[rad]", justify="right")
-        table.add_column("start q0 \\[rad]", justify="right")
-        q0 = start_configuration(robot)
-        for jname, (lo, hi), qj in zip(robot.joint_names, robot.joint_limits, q0, strict=True):
-            table.add_row(jname, f"{lo:+.5f}", f"{hi:+.5f}", f"{qj:+.5f}")
-        console.print(table)
-        for point in robot.point_names:
-            p = robot.position(point, q0)
-            console.print(f"  {point:<11} at q0: [{p[0]:+.4f}, {p[1]:+.4f}, {p[2]:+.4f}] m")
+    if path is None:
+        for factory in BUILTIN_ROBOTS.values():
+            robot = factory()
+            _print_robot(robot, start_configuration(robot))
+        return
+    robot, q0 = _robot_of(path)
+    _print_robot(robot, q0)
+
+
+def _robot_of(path: str) -> tuple[Any, Any]:
+    """The robot and start configuration of a scenario file, or of a URDF/xacro file with its leaf links as points."""
+    from softprio.errors import ConfigError
+    from softprio.robots import Robot, start_configuration
+    from softprio.robots.urdf import leaf_links
+    from softprio.scenarios import build_robot, load_scenario_file
+
+    p = Path(path)
+    if p.suffix.lower() == ".toml":
+        return build_robot(load_scenario_file(p))
+    if p.suffix.lower() in (".urdf", ".xacro"):
+        usable = []
+        for link in leaf_links(p):
+            try:
+                Robot.from_urdf(p, {link: link})
+                usable.append(link)
+            except SoftprioError as exc:
+                console.print(f"[dim]leaf link {link!r} left out: {exc}[/dim]", highlight=False)
+        if not usable:
+            raise ConfigError(f"{path!r}: no leaf link of this URDF has a usable chain")
+        robot = Robot.from_urdf(p, {link: link for link in usable})
+        return robot, start_configuration(robot)
+    raise ConfigError(f"{path!r}: expected a scenario (.toml) or a URDF (.urdf, .xacro) file")
+
+
+def _print_robot(robot: Any, q0: Any) -> None:
+    table = Table(title=f"{robot.name}: {robot.n_joints} joints, points {', '.join(robot.point_names)}")
+    table.add_column("joint", no_wrap=True)
+    table.add_column("type", no_wrap=True)
+    for col in ("lower", "upper", "max speed /s", "start q0"):
+        table.add_column(col, justify="right", no_wrap=True)
+    table.add_column("unit", no_wrap=True)
+    for j, jname in enumerate(robot.joint_names):
+        lo, hi = robot.joint_limits[j]
+        vel = robot.velocity_limits[j]
+        table.add_row(jname, robot.joint_types[j], f"{lo:+.4f}", f"{hi:+.4f}", f"{vel:.4g}" if np.isfinite(vel) else "–",
+                      f"{q0[j]:+.4f}", "m" if robot.joint_types[j] == "prismatic" else "rad")
+    console.print(table)
+    for point in robot.point_names:
+        pos = robot.position(point, q0)
+        console.print(f"  {point:<11} at q0: [{pos[0]:+.4f}, {pos[1]:+.4f}, {pos[2]:+.4f}] m", highlight=False)
 
 
 @app.command("list")
 def list_scenarios() -> None:
-    """List the built-in scenarios (the thesis's chapter 3)."""
+    """List the built-in scenarios; 'softprio show NAME' prints one to copy."""
     from softprio.scenarios import builtin_scenario, scenario_names
 
-    table = Table(title="built-in scenarios")
-    for col in ("name", "thesis", "robot", "description"):
-        table.add_column(col)
+    table = Table(title="built-in scenarios (softprio show NAME prints one)")
+    table.add_column("name", no_wrap=True)
+    table.add_column("robot", no_wrap=True)
+    table.add_column("thesis", no_wrap=True)
+    wide = console.width >= 120  # a narrow terminal gets the names whole and no descriptions
+    if wide:
+        table.add_column("description", ratio=1)
     for name in scenario_names():
         sc = builtin_scenario(name)
-        table.add_row(name, sc.thesis.result, sc.robot, sc.description)
+        cells = [name, sc.robot_name, sc.thesis.result or "–"]
+        table.add_row(*cells, *([sc.description] if wide else []))
     console.print(table)
+
+
+@app.command()
+def show(name: str = typer.Argument(..., help="a built-in scenario name (see 'softprio list')")) -> None:
+    """Print a built-in scenario's TOML, to copy and edit: softprio show nao-balanced > my.toml"""
+    from softprio.scenarios import builtin_scenario_text
+
+    sys.stdout.write(builtin_scenario_text(name))
 
 
 def _progress_bar(quiet: bool, stack: ExitStack, what: str, total: int) -> Callable[[int, int, float], None] | None:
@@ -124,7 +176,8 @@ def reproduce(
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
     no_figures: bool = typer.Option(False, "--no-figures", help="skip the PNG figures and report.html"),
 ) -> None:
-    """Run the thesis's whole chapter 3 (eleven scenarios) and summarise it beside the thesis and the bounds."""
+    """Run every built-in scenario (the thesis's chapter 3, and the Panda's) and summarise them beside the thesis
+    and the bounds."""
     from softprio.scenarios import scenario_names
     from softprio.scenarios.runner import reproduce as run_all
 

@@ -30,3 +30,7 @@ class DemonstrationError(SoftprioError, ValueError):
 
 class OptimizationError(SoftprioError, ValueError):
     """The optimiser was called with invalid arguments (e.g. sigma0 <= 0, shapes that do not match)."""
+
+
+class StartConfigurationWarning(UserWarning):
+    """A start configuration is usable but poor: a task point's Jacobian has lost rank there (a singular pose)."""

@@ -399,6 +399,14 @@ def robot_from_urdf(
     )
 
 
+def leaf_links(source: str | Path, packages: Mapping[str, str | Path] | None = None) -> list[str]:
+    """Links of a URDF that are no joint's parent (the tips of its tree), in file order."""
+    text = read_urdf_source(source, packages)
+    tree = _tree(parse_urdf(text), text.where)
+    parents = {j.parent for j in tree.joints.values()}
+    return [n for n in tree.links if n not in parents and n != tree.root]
+
+
 def _chain(path: list[Any], offset: Array, index: dict[str, int], where: str) -> SerialChain:
     fixed: list[Array] = []
     prismatic: list[bool] = []

@@ -1,4 +1,6 @@
-"""The built-in scenarios (thesis chapter 3), shipped as TOML files in ``softprio/scenarios/builtin``."""
+"""The built-in scenarios, shipped as TOML files in ``softprio/scenarios/builtin``: the thesis's chapter 3 on the
+KUKA and the NAO, and two on the Panda (loaded from its URDF). They are the templates to copy: ``softprio show NAME``
+prints one."""
 
 from __future__ import annotations
 
@@ -22,6 +24,8 @@ BUILTIN_SCENARIOS: tuple[str, ...] = (
     "nao-balanced",
     "nao-tolerance-left",
     "nao-tolerance-right",
+    "panda-balanced",
+    "panda-constrained-ee",
 )
 
 
@@ -37,6 +41,11 @@ def builtin_scenario_path(name: str) -> Path:
         raise ConfigError(f"unknown scenario {name!r}: not a built-in name nor a .toml file{hint} "
                           f"(see 'softprio list')")
     return Path(str(resources.files("softprio.scenarios").joinpath("builtin", f"{name}.toml")))
+
+
+def builtin_scenario_text(name: str) -> str:
+    """The TOML text of a built-in scenario (to copy and edit)."""
+    return builtin_scenario_path(name).read_text(encoding="utf-8")
 
 
 def builtin_scenario(name: str) -> Scenario:

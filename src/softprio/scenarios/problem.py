@@ -30,12 +30,13 @@ from softprio.demos import (
     synthesize_demonstrations,
 )
 from softprio.demos import load as load_demos
-from softprio.errors import ConfigError
+from softprio.errors import ConfigError, StartConfigurationWarning
 from softprio.priorities import PriorityProfile
 from softprio.robots import BUILTIN_ROBOTS, Robot, start_configuration
+from softprio.robots.rank import rank_deficient_points
 from softprio.rollout import RolloutPlan
 from softprio.scenarios.paths import builtin_path, project_to_sphere
-from softprio.scenarios.schema import ConstraintSpec, Scenario, TaskSpec
+from softprio.scenarios.schema import ConstraintSpec, RobotSpec, Scenario, TaskSpec, UrdfPointSpec
 from softprio.tasks import ReachingTask, Task, TrackingTask, min_jerk
 
 Array = NDArray[np.float64]
@@ -236,16 +237,73 @@ def _teach(spec: TaskSpec, nominal: Array, scenario: Scenario) -> Teaching:
     return Teaching(nominal=nominal, demos=demos, reference=ref)
 
 
+def build_robot(scenario: Scenario) -> tuple[Robot, Array]:
+    """The scenario's robot and start configuration (``q0``, ``robot.start``, else the robot's default start).
+
+    URDF and xacro paths, and package folders, are relative to the scenario file.
+    """
+    spec = scenario.robot
+    if isinstance(spec, str):
+        robot = BUILTIN_ROBOTS[spec]()
+    else:
+        robot = _user_robot(spec, Path(scenario.base_dir), scenario.robot_name)
+    given = scenario.q0 if scenario.q0 is not None else (None if isinstance(spec, str) else spec.start)
+    if given is None:
+        return robot, start_configuration(robot)
+    try:
+        q0 = robot.check_q(given)
+    except ValueError as exc:
+        raise ConfigError(f"start configuration: {exc}") from None
+    lo, hi = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
+    out = [f"{robot.joint_names[j]} = {q0[j]:.6g} not in [{lo[j]:.6g}, {hi[j]:.6g}]"
+           for j in range(robot.n_joints) if not lo[j] <= q0[j] <= hi[j]]
+    if out:
+        raise ConfigError(f"start configuration outside the joint limits: {'; '.join(out)}")
+    return robot, q0
+
+
+def _user_robot(spec: RobotSpec, base: Path, name: str) -> Robot:
+    if spec.urdf is not None:
+        points: dict[str, str | tuple[str, Array]] = {}
+        for pname, p in spec.points.items():
+            if isinstance(p, UrdfPointSpec):
+                points[pname] = (p.link, np.asarray(p.offset, dtype=float))
+            else:
+                points[pname] = str(p)
+        packages = {k: base / v for k, v in spec.packages.items()}
+        return Robot.from_urdf(base / spec.urdf, points, root=spec.root, name=name, packages=packages or None)
+    assert spec.dh is not None
+    rows = [list(r) for r in spec.dh]
+    # The whole table is a point: the one the table names with all its rows, else "ee".
+    full = [k for k, v in spec.points.items() if v == len(rows)]
+    end = full[0] if full else "ee"
+    extra = {k: int(v) for k, v in spec.points.items() if k != end and isinstance(v, int)}
+    if end in extra:
+        raise ConfigError(f"robot.points: 'ee' is the end of the DH table ({len(rows)} rows), not row {extra[end]}; "
+                          "give the point on fewer rows another name")
+    return Robot.from_dh(rows, spec.convention, joint_limits=spec.joint_limits, name=name, point=end,
+                         extra_points=extra, joint_names=spec.joint_names, velocity_limits=spec.velocity_limits)
+
+
+def warn_if_rank_deficient(robot: Robot, q0: Array, points: list[str]) -> list[str]:
+    """Warn (:class:`StartConfigurationWarning`) for every point whose Jacobian has lost rank at ``q0``."""
+    bad = rank_deficient_points(robot, q0, points)
+    for point, (rank, generic) in bad.items():
+        warnings.warn(
+            f"at the start configuration the position Jacobian of point {point!r} of robot {robot.name!r} has rank "
+            f"{rank}, below its rank {generic} elsewhere: a singular start; give another 'q0' (or robot.start)",
+            StartConfigurationWarning, stacklevel=3,
+        )
+    return list(bad)
+
+
 def build_problem(scenario: Scenario) -> Problem:
     """Resolve references, teach, extract feature points and compile the rollout of ``scenario``."""
-    robot = BUILTIN_ROBOTS[scenario.robot]()
-    if scenario.q0 is not None:
-        q0 = robot.check_q(scenario.q0)
-    else:
-        q0 = start_configuration(robot)
+    robot, q0 = build_robot(scenario)
     names = [t.name for t in scenario.tasks]
     for t in scenario.tasks:
         robot.chain(t.point)  # unknown point -> error naming the valid ones
+    warn_if_rank_deficient(robot, q0, list(dict.fromkeys(t.point for t in scenario.tasks)))
     tasks: list[Task] = []
     nominal: dict[str, Array] = {}
     teaching: dict[str, Teaching] = {}

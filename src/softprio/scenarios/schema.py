@@ -3,8 +3,18 @@
 A scenario is a TOML file (or the same structure as a Python mapping) with these tables::
 
     name = "kuka-ttc-elbow"           # identifier used in outputs
-    robot = "kuka_lwr4"               # built-in robot: "kuka_lwr4" or "nao_two_arms"
+    robot = "kuka_lwr4"               # built-in robot: "kuka_lwr4", "nao_two_arms" or "panda"; or a table:
     q0 = [0.0, 0.698, ...]            # start configuration [rad] (default: the robot's start configuration)
+
+    [robot]                           # your own robot, instead of a built-in name
+    urdf = "robots/my_arm.urdf"       # relative to the scenario file; .urdf or .xacro
+    points = { ee = "tool0", elbow = "link_4", tip = { link = "tool0", offset = [0, 0, 0.1] } }
+    root = "base_link"                # optional: the link the chains start from
+    packages = { my_pkg = "../my_pkg" }  # optional: folders of ROS packages, for $(find ...) in xacro
+    start = [...]                     # optional start configuration (default: the middle of the joint ranges)
+    # or a DH table: dh = [[d, a, alpha, offset], ...], convention = "standard" | "modified",
+    # points = { elbow = 4 } (the number of leading rows; "ee" is the whole table), joint_names, joint_limits,
+    # velocity_limits
     dt = 0.01                         # control period [s]
     n_steps = 200                     # control steps
     seed = 0                          # seed of every random choice (teacher, k-means, GMR, optimiser)
@@ -59,11 +69,66 @@ PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 
 
+#: Built-in robot names a scenario's ``robot`` may give.
+BUILTIN_ROBOT_NAMES: tuple[str, ...] = ("kuka_lwr4", "nao_two_arms", "panda")
+
+
+class UrdfPointSpec(_Strict):
+    link: str
+    offset: Vector3 = Field(default_factory=lambda: [0.0, 0.0, 0.0])
+
+
+class RobotSpec(_Strict):
+    """A user's robot: a URDF/xacro file, or a DH table (exactly one of ``urdf`` and ``dh``)."""
+
+    name: str | None = None
+    urdf: str | None = None
+    dh: Annotated[list[Annotated[list[float], Field(min_length=3, max_length=4)]], Field(min_length=1)] | None = None
+    points: Annotated[dict[str, str | UrdfPointSpec | Annotated[int, Field(ge=1)]], Field(min_length=1)]
+    root: str | None = None
+    packages: dict[str, str] = Field(default_factory=dict)
+    convention: Literal["standard", "modified"] = "standard"
+    joint_names: list[str] | None = None
+    joint_limits: list[Annotated[list[float], Field(min_length=2, max_length=2)]] | None = None
+    velocity_limits: list[PositiveFloat] | None = None
+    start: list[float] | None = None
+
+    @model_validator(mode="after")
+    def _check_kind(self) -> RobotSpec:
+        if (self.urdf is None) == (self.dh is None):
+            raise ValueError("give exactly one of 'urdf' (a URDF or xacro file) and 'dh' (a DH table)")
+        if self.urdf is not None:
+            wrong = sorted(self.model_fields_set & {"convention", "joint_names", "joint_limits", "velocity_limits"})
+            if wrong:
+                raise ValueError(f"{wrong} are for a DH table; a URDF gives its own joints and limits")
+            ints = [k for k, v in self.points.items() if isinstance(v, int)]
+            if ints:
+                raise ValueError(f"points {ints}: a URDF point names a link (or {{ link, offset }}), not a row count")
+        else:
+            wrong = sorted(self.model_fields_set & {"root", "packages"})
+            if wrong:
+                raise ValueError(f"{wrong} are for a URDF robot")
+            bad = [k for k, v in self.points.items() if not isinstance(v, int)]
+            if bad:
+                raise ValueError(f"points {bad}: a DH point is the number of leading rows of the table, e.g. elbow = 4")
+            assert self.dh is not None
+            rows = len(self.dh)
+            over = [k for k, v in self.points.items() if isinstance(v, int) and v > rows]
+            if over:
+                raise ValueError(f"points {over} use more rows than the table's {rows}")
+            for what, values in (("joint_names", self.joint_names), ("joint_limits", self.joint_limits),
+                                 ("velocity_limits", self.velocity_limits)):
+                if values is not None and len(values) != rows:
+                    raise ValueError(f"'{what}' has {len(values)} entries for a DH table of {rows} rows")
+        return self
+
+
 class ControllerSpec(_Strict):
     type: Literal["otc", "strict", "soft"] = "otc"
     form: Literal["exact", "thesis"] = "exact"
     damping: PositiveFloat = 0.01
-    max_joint_speed: PositiveFloat = 2.0
+    # joint speed bound [rad/s, m/s]; each joint also keeps its robot's velocity limit if lower; inf for none
+    max_joint_speed: Annotated[float, Field(gt=0)] = 2.0
     order: list[str] | None = None  # strict: task names, highest priority first
 
     @model_validator(mode="after")
@@ -205,7 +270,7 @@ class ThesisSpec(_Strict):
 class Scenario(_Strict):
     name: str
     description: str = ""
-    robot: Literal["kuka_lwr4", "nao_two_arms"]
+    robot: str | RobotSpec
     q0: list[float] | None = None
     dt: Annotated[float, Field(gt=0, le=10.0, allow_inf_nan=False)] = 0.01
     n_steps: Annotated[int, Field(ge=1, le=100_000)] = 200
@@ -218,6 +283,28 @@ class Scenario(_Strict):
     optimizer: OptimizerSpec = Field(default_factory=OptimizerSpec)
     thesis: ThesisSpec = Field(default_factory=ThesisSpec)
     base_dir: str = Field(default=".", exclude=True)
+
+    @model_validator(mode="after")
+    def _check_robot(self) -> Scenario:
+        if isinstance(self.robot, str) and self.robot not in BUILTIN_ROBOT_NAMES:
+            close = difflib.get_close_matches(self.robot, BUILTIN_ROBOT_NAMES, n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise ValueError(f"robot: unknown built-in robot {self.robot!r}; expected one of "
+                             f"{list(BUILTIN_ROBOT_NAMES)}, or a table with 'urdf' or 'dh'{hint}")
+        if isinstance(self.robot, RobotSpec) and self.robot.start is not None and self.q0 is not None:
+            raise ValueError("give the start configuration once: 'q0' or 'robot.start', not both")
+        return self
+
+    @property
+    def robot_name(self) -> str:
+        """The robot's name: the built-in name, the table's ``name``, or the URDF file's stem."""
+        if isinstance(self.robot, str):
+            return self.robot
+        if self.robot.name:
+            return self.robot.name
+        if self.robot.urdf is not None:
+            return Path(self.robot.urdf).name.split(".")[0]
+        return "dh_robot"
 
     @model_validator(mode="after")
     def _check_names(self) -> Scenario:

@@ -1,0 +1,40 @@
+"""Rank of a point's position Jacobian: at a configuration, and generically (its largest over the joint space)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from softprio.robots.robot import Robot
+
+Array = NDArray[np.float64]
+
+#: Singular values below this fraction of the largest count as lost (σ_min / σ_max < 1e-6).
+RELATIVE_RANK_TOL = 1e-6
+
+
+def jacobian_rank(robot: Robot, point: str, q: Array) -> int:
+    """Numerical rank of the position Jacobian (3, n) of ``point`` at ``q``."""
+    sv = np.linalg.svd(robot.jacobian(point, q), compute_uv=False)
+    return int(np.sum(sv > RELATIVE_RANK_TOL * max(float(sv[0]), 1e-12)))
+
+
+def generic_rank(robot: Robot, point: str, samples: int = 8, seed: int = 0) -> int:
+    """The largest rank of ``point``'s position Jacobian over seeded random configurations inside the limits
+    (its rank almost everywhere: 2 for a point that keeps a fixed distance from a joint, such as an elbow)."""
+    rng = np.random.default_rng(seed)
+    lo = np.where(np.isfinite(robot.joint_limits[:, 0]), robot.joint_limits[:, 0], -np.pi)
+    hi = np.where(np.isfinite(robot.joint_limits[:, 1]), robot.joint_limits[:, 1], np.pi)
+    return max(jacobian_rank(robot, point, q) for q in rng.uniform(lo, hi, size=(samples, robot.n_joints)))
+
+
+def rank_deficient_points(robot: Robot, q: Array, points: Sequence[str]) -> dict[str, tuple[int, int]]:
+    """Points whose Jacobian rank at ``q`` is below their generic rank: point → (rank at q, generic rank)."""
+    out: dict[str, tuple[int, int]] = {}
+    for point in points:
+        rank, generic = jacobian_rank(robot, point, q), generic_rank(robot, point)
+        if rank < generic:
+            out[point] = (rank, generic)
+    return out
