@@ -20,7 +20,7 @@ from softprio.bench.rollout import (
 from softprio.errors import InputError
 from softprio.robots import kuka_lwr4
 
-ROW_KEYS = {"implementation", "form", "us_per_step", "us_per_rollout"}
+ROW_KEYS = {"robot", "implementation", "form", "us_per_step", "us_per_rollout"}
 
 
 @pytest.mark.parametrize("form", ["thesis", "exact"])
@@ -59,7 +59,10 @@ def test_run_benchmark_rows_schema() -> None:
     messages: list[str] = []
     rows = run_rollout_benchmark(repeats=1, progress=messages.append, n_steps=20)
     available = [i for i in IMPLEMENTATIONS if i not in missing_implementations()]
-    assert [(r["implementation"], r["form"]) for r in rows] == [(i, f) for f in ("thesis", "exact") for i in available]
+    expected = [("kuka_lwr4", i, f) for f in ("thesis", "exact") for i in available]
+    expected.insert(len(available), ("panda", "compiled", "thesis"))
+    expected.append(("panda", "compiled", "exact"))
+    assert [(r["robot"], r["implementation"], r["form"]) for r in rows] == expected
     for r in rows:
         assert set(r) == ROW_KEYS
         assert isinstance(r["us_per_step"], float) and isinstance(r["us_per_rollout"], float)
@@ -82,9 +85,12 @@ def test_format_table_ratio_column() -> None:
         {"implementation": "compiled", "form": "exact", "us_per_step": 1.0, "us_per_rollout": 200.0},
         {"implementation": "numpy", "form": "exact", "us_per_step": 50.0, "us_per_rollout": 10000.0},
     ]
+    rows.append({"robot": "panda", "implementation": "compiled", "form": "exact", "us_per_step": 1.1,
+                 "us_per_rollout": 220.0})
     lines = format_rollout_table(rows).splitlines()
     assert lines[2].split()[-1] == "1.0"
     assert lines[3].split()[-1] == "50.0"
+    assert lines[4].split()[0] == "panda" and lines[4].split()[-1] == "1.10"
 
 
 def test_peer_rejects_other_robot() -> None:

@@ -48,11 +48,11 @@ def test_builtin_scenarios_have_the_fixed_names_and_validate() -> None:
     assert scenario_names() == [
         "kuka-ttc-elbow", "kuka-ttc-ee", "kuka-balanced-elbow-teach", "kuka-balanced-ee-teach",
         "kuka-constrained-elbow", "kuka-constrained-ee", "nao-ttc-left", "nao-ttc-right", "nao-balanced",
-        "nao-tolerance-left", "nao-tolerance-right",
+        "nao-tolerance-left", "nao-tolerance-right", "panda-balanced", "panda-constrained-ee",
     ]  # fmt: skip
     for name in scenario_names():
         sc = builtin_scenario(name)
-        assert sc.name == name and sc.thesis.errors
+        assert sc.name == name and (sc.thesis.errors or sc.robot == "panda")
 
 
 @pytest.mark.parametrize(
@@ -63,7 +63,7 @@ def test_builtin_scenarios_have_the_fixed_names_and_validate() -> None:
          r"cost: unknown key 'agregate'; did you mean 'aggregate'"),
         ({k: v for k, v in MINIMAL.items() if k != "cost"}, r"cost: missing required field"),
         (with_changes(dt=-0.1), r"dt: Input should be greater than 0"),
-        (with_changes(robot="puma"), r"robot: Input should be 'kuka_lwr4' or 'nao_two_arms'"),
+        (with_changes(robot="pnada"), r"robot: unknown built-in robot 'pnada'.*did you mean 'panda'\?"),
         (with_changes(cost={"tasks": ["lefft"]}), r"cost\.tasks: unknown task 'lefft'.*did you mean 'left'\?"),
         (with_changes(tasks=[{"name": "a", "point": "ee", "type": "tracking"}]),
          r"tracking task 'a' needs exactly one of 'reference' or 'waypoints'"),
@@ -195,7 +195,8 @@ def test_nao_ttc_costed_hand_within_5_mm(results, name: str, costed: str) -> Non
     assert results[name]["errors"][costed] <= 0.005
 
 
-@pytest.mark.parametrize("name", ["kuka-balanced-elbow-teach", "kuka-balanced-ee-teach", "nao-balanced"])
+@pytest.mark.parametrize("name", ["kuka-balanced-elbow-teach", "kuka-balanced-ee-teach", "nao-balanced",
+                                  "panda-balanced"])
 def test_balanced_errors_are_equal_within_5_percent(results, name: str) -> None:
     a, b = results[name]["errors"].values()
     assert abs(a - b) <= 0.05 * max(a, b) or max(a, b) < 1e-3
@@ -342,3 +343,10 @@ def test_cli_refuses_an_output_path_that_is_a_file(tmp_path: Path) -> None:
                            "--max-evals", "5", "--quiet"], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert "cannot use" in proc.stderr and "as output directory" in proc.stderr
+
+
+def test_panda_constrained_scenario_is_feasible_and_beats_its_ttc(results) -> None:
+    r = results["panda-constrained-ee"]
+    assert r["feasible"] and r["robot"] == "panda"
+    # The elbow does better than under the fixed order that keeps the flange on top (its error there is ~6 m).
+    assert r["errors"]["elbow"] < 0.5 * 6.0

@@ -198,11 +198,11 @@ def test_bad_urdfs_raise_model_errors_naming_the_element(source: str, points: di
 
 
 def test_bad_files_name_the_file(tmp_path: Path) -> None:
-    with pytest.raises(ModelError, match="URDF file '.*missing.urdf' does not exist"):
+    with pytest.raises(ModelError, match=r"URDF file '.*missing.urdf' does not exist"):
         Robot.from_urdf(tmp_path / "missing.urdf", {"p": "b"})
     bad = tmp_path / "broken.urdf"
     bad.write_text("<robot name='x'><link name='a'/>", encoding="utf-8")
-    with pytest.raises(ModelError, match="URDF file '.*broken.urdf' is not XML"):
+    with pytest.raises(ModelError, match=r"URDF file '.*broken.urdf' is not XML"):
         Robot.from_urdf(bad, {"p": "a"})
     with pytest.raises(ModelError, match=r"floating"):
         Robot.from_urdf(TORSO, {"head": "head"})
@@ -213,9 +213,10 @@ def test_bad_files_name_the_file(tmp_path: Path) -> None:
     with pytest.raises(ModelError, match="mimic joint 'finger_b_joint'"):
         Robot.from_urdf(RAIL, {"finger": "finger_b"})
     broken_xacro = tmp_path / "arm.xacro"
-    broken_xacro.write_text('<robot name="x" xmlns:xacro="http://www.ros.org/wiki/xacro"><link name="${nope}"/></robot>',
-                            encoding="utf-8")
-    with pytest.raises(ModelError, match="xacro file '.*arm.xacro' cannot be expanded"):
+    xacro_ns = "http://www.ros.org/wiki/xacro"
+    text = f'<robot name="x" xmlns:xacro="{xacro_ns}"><link name="${{nope}}"/></robot>'
+    broken_xacro.write_text(text, encoding="utf-8")
+    with pytest.raises(ModelError, match=r"xacro file '.*arm.xacro' cannot be expanded"):
         Robot.from_urdf(broken_xacro, {"p": "a"})
 
 

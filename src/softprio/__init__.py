@@ -7,6 +7,7 @@ from softprio.errors import (
     ModelError,
     OptimizationError,
     SoftprioError,
+    StartConfigurationWarning,
 )
 
 __version__ = "0.1.0"
@@ -18,5 +19,6 @@ __all__ = [
     "ModelError",
     "OptimizationError",
     "SoftprioError",
+    "StartConfigurationWarning",
     "__version__",
 ]

@@ -85,8 +85,9 @@ def _print_robot(robot: Any, q0: Any) -> None:
     for j, jname in enumerate(robot.joint_names):
         lo, hi = robot.joint_limits[j]
         vel = robot.velocity_limits[j]
-        table.add_row(jname, robot.joint_types[j], f"{lo:+.4f}", f"{hi:+.4f}", f"{vel:.4g}" if np.isfinite(vel) else "–",
-                      f"{q0[j]:+.4f}", "m" if robot.joint_types[j] == "prismatic" else "rad")
+        speed = f"{vel:.4g}" if np.isfinite(vel) else "–"
+        unit = "m" if robot.joint_types[j] == "prismatic" else "rad"
+        table.add_row(jname, robot.joint_types[j], f"{lo:+.4f}", f"{hi:+.4f}", speed, f"{q0[j]:+.4f}", unit)
     console.print(table)
     for point in robot.point_names:
         pos = robot.position(point, q0)

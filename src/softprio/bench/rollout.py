@@ -24,6 +24,11 @@ takes the mean; the reported time is the **best (minimum) repeat**. ``us_per_rol
 200-step rollout; ``us_per_step`` is it divided by the number of control steps N (the N + 1-th kinematics
 evaluation for the final errors is included in the rollout time).
 
+A second robot row times the compiled kernel on the Franka Emika Panda loaded from its URDF
+(:func:`panda_benchmark_plan`: the same controller, tasks ``"ee"`` and ``"elbow"``, references of the same kind
+from the Panda's ready pose), so a URDF arm's speed can be read beside the DH KUKA's from the same run. Every row
+carries a ``robot`` field.
+
 Before timing, every peer's joint trajectory is checked against the compiled kernel's: the largest absolute
 difference must be at most :data:`AGREEMENT_TOL` rad, otherwise :class:`BenchmarkMismatchError` is raised, so a
 row in the table is always a like-for-like comparison.
@@ -43,7 +48,8 @@ from softprio.control import OTC
 from softprio.control.controllers import FORMS, Form
 from softprio.errors import InputError, SoftprioError
 from softprio.priorities import PriorityProfile
-from softprio.robots import kuka_lwr4
+from softprio.robots import kuka_lwr4, panda
+from softprio.robots.builtin import PANDA_READY
 from softprio.rollout import RolloutPlan
 from softprio.tasks import TrackingTask, min_jerk
 
@@ -56,6 +62,9 @@ Q0_DEG = (0.0, 30.0, 0.0, -60.0, 0.0, 45.0, 0.0)  # [deg]
 #: Net displacement of each reference over the horizon [m], and the amplitude of its added sine [m].
 EE_DISPLACEMENT = (0.15, 0.20, -0.15)
 ELBOW_DISPLACEMENT = (-0.10, -0.15, 0.10)
+#: The Panda rows' displacements [m] (its elbow keeps a fixed distance from the shoulder, like the KUKA's).
+PANDA_EE_DISPLACEMENT = (0.10, 0.15, -0.10)
+PANDA_ELBOW_DISPLACEMENT = (-0.05, -0.10, 0.05)
 SINE_AMPLITUDE = 0.03
 
 #: Implementations in table order; the first is the baseline of the ratio column.
@@ -112,6 +121,26 @@ def benchmark_plan(form: Form = "exact", n_steps: int = N_STEPS) -> tuple[Rollou
     ]
     profile = PriorityProfile(len(tasks))
     plan = RolloutPlan(robot, tasks, OTC(form=form), q0, DT, n_steps, profile)
+    params = np.concatenate([np.linspace(-2.0, 2.0, profile.n_rbf), np.linspace(2.0, -2.0, profile.n_rbf)])
+    return plan, params
+
+
+def panda_benchmark_plan(form: Form = "exact", n_steps: int = N_STEPS) -> tuple[RolloutPlan, Array]:
+    """The URDF row's rollout: the Panda from its URDF, OTC(form) over ``"ee"`` and ``"elbow"`` from the ready pose,
+    references and priority parameters built as in :func:`benchmark_plan`; returns ``(plan, params)``."""
+    if form not in FORMS:
+        raise InputError(f"unknown controller form {form!r}; expected one of {list(FORMS)}")
+    if int(n_steps) != n_steps or not 1 <= n_steps <= N_STEPS:
+        raise InputError(f"n_steps must be an integer in [1, {N_STEPS}], got {n_steps}")
+    robot = panda()
+    q0 = np.asarray(PANDA_READY)
+    ee0, elbow0 = robot.position("ee", q0), robot.position("elbow", q0)
+    tasks = [
+        TrackingTask("ee", _reference(ee0, PANDA_EE_DISPLACEMENT, 2, N_STEPS)[: int(n_steps) + 1]),
+        TrackingTask("elbow", _reference(elbow0, PANDA_ELBOW_DISPLACEMENT, 1, N_STEPS)[: int(n_steps) + 1]),
+    ]
+    profile = PriorityProfile(len(tasks))
+    plan = RolloutPlan(robot, tasks, OTC(form=form), q0, DT, int(n_steps), profile)
     params = np.concatenate([np.linspace(-2.0, 2.0, profile.n_rbf), np.linspace(2.0, -2.0, profile.n_rbf)])
     return plan, params
 
@@ -173,9 +202,10 @@ def run_rollout_benchmark(
         n_steps: control steps per rollout (default the benchmark's 200).
 
     Returns:
-        rows ``{"implementation": "compiled" | "numpy" | "pinocchio" | "rtb", "form": "thesis" | "exact",
-        "us_per_step": float [µs], "us_per_rollout": float [µs]}``, grouped by form in :data:`IMPLEMENTATIONS`
-        order; peers that are not importable have no rows (``progress`` is told why).
+        rows ``{"robot": "kuka_lwr4" | "panda", "implementation": "compiled" | "numpy" | "pinocchio" | "rtb",
+        "form": "thesis" | "exact", "us_per_step": float [µs], "us_per_rollout": float [µs]}``, grouped by form:
+        the KUKA in :data:`IMPLEMENTATIONS` order, then the Panda's compiled row; peers that are not importable
+        have no rows (``progress`` is told why).
 
     Raises:
         BenchmarkMismatchError: a peer's joint trajectory differs from the compiled kernel's by more than
@@ -205,6 +235,7 @@ def run_rollout_benchmark(
                 say(f"{impl} ({form}): trajectory agrees with compiled, max |dq| = {dq:.2e} rad")
             seconds = _best_time(call, int(repeats))
             row = {
+                "robot": "kuka_lwr4",
                 "implementation": impl,
                 "form": form,
                 "us_per_step": seconds * 1e6 / plan.n_steps,
@@ -212,27 +243,45 @@ def run_rollout_benchmark(
             }
             rows.append(row)
             say(f"{impl} ({form}): {row['us_per_step']:.3f} us/step, {row['us_per_rollout']:.1f} us/rollout")
+        rows.append(_panda_row(form, n_steps, int(repeats), say))
     return rows
+
+
+def _panda_row(form: str, n_steps: int, repeats: int, say: Progress) -> dict[str, Any]:
+    """The compiled kernel on the Panda URDF, checked against the numpy reference before timing."""
+    plan, params = panda_benchmark_plan(form, n_steps)  # type: ignore[arg-type]
+    call = _runner("compiled", plan, params)
+    dq = float(np.max(np.abs(call() - _runner("numpy", plan, params)())))
+    if dq > AGREEMENT_TOL:
+        raise BenchmarkMismatchError(f"panda ({form}): compiled and numpy disagree, max |dq| = {dq:.3e} rad")
+    seconds = _best_time(call, repeats)
+    row = {"robot": "panda", "implementation": "compiled", "form": form, "us_per_step": seconds * 1e6 / plan.n_steps,
+           "us_per_rollout": seconds * 1e6}
+    say(f"compiled ({form}, panda URDF): {row['us_per_step']:.3f} us/step, {row['us_per_rollout']:.1f} us/rollout")
+    return row
 
 
 def format_rollout_table(rows: list[dict[str, Any]]) -> str:
     """A plain-text table of :func:`run_rollout_benchmark` rows with the ratio to the compiled kernel.
 
-    ``x compiled`` is the implementation's time divided by the compiled kernel's time for the same form (so the
-    compiled row reads 1.0 and larger is slower). Peers missing from ``rows`` because their library is not
-    importable are listed below the table with the reason.
+    ``x compiled`` is the row's time per step divided by the compiled kernel's on the KUKA for the same form (so
+    the KUKA's compiled row reads 1.0, larger is slower, and the Panda URDF row reads its ratio to the DH KUKA).
+    Peers missing from ``rows`` because their library is not importable are listed below the table with the reason.
     """
-    base = {r["form"]: r["us_per_rollout"] for r in rows if r["implementation"] == "compiled"}
-    header = ("implementation", "form", "us/step", "us/rollout", "x compiled")
+    base = {r["form"]: r["us_per_step"] for r in rows
+            if r["implementation"] == "compiled" and r.get("robot", "kuka_lwr4") == "kuka_lwr4"}
+    header = ("robot", "implementation", "form", "us/step", "us/rollout", "x compiled")
     lines = [header]
     for r in rows:
         ref = base.get(r["form"])
-        ratio = f"{r['us_per_rollout'] / ref:.1f}" if ref else "-"
-        lines.append((r["implementation"], r["form"], f"{r['us_per_step']:.3f}", f"{r['us_per_rollout']:.1f}", ratio))
+        digits = 2 if r.get("robot") == "panda" else 1
+        ratio = f"{r['us_per_step'] / ref:.{digits}f}" if ref else "-"
+        lines.append((r.get("robot", "kuka_lwr4"), r["implementation"], r["form"], f"{r['us_per_step']:.3f}",
+                      f"{r['us_per_rollout']:.1f}", ratio))
     widths = [max(len(line[c]) for line in lines) for c in range(len(header))]
     out = []
     for i, line in enumerate(lines):
-        cells = [line[c].ljust(widths[c]) if c < 2 else line[c].rjust(widths[c]) for c in range(len(header))]
+        cells = [line[c].ljust(widths[c]) if c < 3 else line[c].rjust(widths[c]) for c in range(len(header))]
         out.append("  ".join(cells).rstrip())
         if i == 0:
             out.append("  ".join("-" * w for w in widths))

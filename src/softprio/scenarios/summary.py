@@ -55,7 +55,7 @@ def write_summary(out_dir: Path, records: list[dict[str, Any]], wall_seconds: fl
     summary = {"scenarios": rows, "wall_seconds": wall_seconds, "jobs": jobs}
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
     lines = [
-        "# softprio reproduce: the thesis's chapter 3",
+        "# softprio reproduce: the thesis's chapter 3, and the Panda",
         "",
         f"{len(rows)} scenarios in {wall_seconds:.1f} s wall ({jobs} worker processes).",
         "Errors: tracking tasks — sum over steps of the position error [m]; reaching tasks — final distance [m].",
