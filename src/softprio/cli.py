@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+import warnings
 from collections.abc import Callable
 from contextlib import ExitStack
 from pathlib import Path
@@ -36,6 +37,7 @@ def _root() -> None:
 @app.command()
 def robots(
     path: str | None = typer.Argument(None, help="a scenario TOML file or a URDF/xacro file (default: the built-ins)"),
+    package: list[str] = typer.Option([], "--package", help="NAME=FOLDER of a ROS package, for $(find NAME) in xacro"),
 ) -> None:
     """Joints, limits, the start configuration and the points there: of the built-in robots, a scenario's robot,
     or a URDF (whose leaf links are then the points)."""
@@ -46,11 +48,23 @@ def robots(
             robot = factory()
             _print_robot(robot, start_configuration(robot))
         return
-    robot, q0 = _robot_of(path)
+    robot, q0 = _robot_of(path, _packages(package))
     _print_robot(robot, q0)
 
 
-def _robot_of(path: str) -> tuple[Any, Any]:
+def _packages(items: list[str]) -> dict[str, str]:
+    from softprio.errors import ConfigError
+
+    out: dict[str, str] = {}
+    for item in items:
+        name, sep, folder = item.partition("=")
+        if not sep or not name or not folder:
+            raise ConfigError(f"--package {item!r}: expected NAME=FOLDER")
+        out[name] = folder
+    return out
+
+
+def _robot_of(path: str, packages: dict[str, str] | None = None) -> tuple[Any, Any]:
     """The robot and start configuration of a scenario file, or of a URDF/xacro file with its leaf links as points."""
     from softprio.errors import ConfigError
     from softprio.robots import Robot, start_configuration
@@ -62,15 +76,15 @@ def _robot_of(path: str) -> tuple[Any, Any]:
         return build_robot(load_scenario_file(p))
     if p.suffix.lower() in (".urdf", ".xacro"):
         usable = []
-        for link in leaf_links(p):
+        for link in leaf_links(p, packages):
             try:
-                Robot.from_urdf(p, {link: link})
+                Robot.from_urdf(p, {link: link}, packages=packages)
                 usable.append(link)
             except SoftprioError as exc:
                 console.print(f"[dim]leaf link {link!r} left out: {exc}[/dim]", highlight=False)
         if not usable:
             raise ConfigError(f"{path!r}: no leaf link of this URDF has a usable chain")
-        robot = Robot.from_urdf(p, {link: link for link in usable})
+        robot = Robot.from_urdf(p, {link: link for link in usable}, packages=packages)
         return robot, start_configuration(robot)
     raise ConfigError(f"{path!r}: expected a scenario (.toml) or a URDF (.urdf, .xacro) file")
 
@@ -246,8 +260,14 @@ def bench_optim(
     _report_rows("optim", rows, format_optim_table(rows), json_path)
 
 
+def _show_warning(message: Warning | str, category: type[Warning], filename: str, lineno: int, file: Any = None,
+                  line: str | None = None) -> None:
+    Console(stderr=True).print(f"[yellow]warning:[/yellow] {message}", highlight=False, soft_wrap=True)
+
+
 def main() -> None:
-    """Console-script entry point: a package error becomes a one-line message and exit status 2."""
+    """Console-script entry point: a package error becomes a one-line message and exit status 2; a warning a line."""
+    warnings.showwarning = _show_warning
     try:
         app()
     except SoftprioError as exc:
