@@ -175,7 +175,9 @@ def test_html_report_is_self_contained(which: str, request: pytest.FixtureReques
     assert not re.search(r"<link[^>]+href\s*=\s*[\"']https?:", text, flags=re.IGNORECASE)
     assert text.count("Plotly.newPlot") == 3 + len(pr.task_names) + 1  # motion, tasks, priorities, errors, curve
     assert "Plotly.addFrames" in text and '"frames"' not in text.split("Plotly.addFrames")[0][-200:]
-    assert text.count("<script") == text.count("Plotly.newPlot") + 1  # plotly.js once, one script per figure
+    # plotly.js once, one script per figure, and one that fits the figures to their grid cells once laid out
+    assert text.count("<script") == text.count("Plotly.newPlot") + 2
+    assert "Plotly.Plots.resize" in text.split("</section>")[-1]
     for color in ("green", "cyan", "red"):
         assert f'"color":"{color}"' in text
     if which == "kuka":

@@ -363,6 +363,7 @@ table { border-collapse: collapse; margin: 0.4rem 0 1rem; font-size: 0.92rem; }
 th, td { border: 1px solid #ddd; padding: 0.25rem 0.6rem; text-align: left; }
 th { background: #f4f4f4; } table.kv thead { display: none; } td code { font-size: 0.85rem; }
 .grid { display: grid; grid-template-columns: repeat(auto-fit, minmax(520px, 1fr)); gap: 0.8rem; }
+.grid > * { min-width: 0; }
 .legend-note span { display: inline-block; width: 1.6em; height: 0.35em; margin: 0 0.3em 0.15em 0.8em; }
 """
 
@@ -430,6 +431,13 @@ def write_html_report(
 <section id="time"><h2>Priorities, errors and learning</h2>
 <div class="grid"><div>{div("priorities")}</div><div>{div("errors")}</div></div>
 {div("learning_curve")}</section>
+<script type="text/javascript">
+// Each figure is drawn as its div is parsed, before the grid has all its cells: a figure drawn alone in a grid
+// takes the whole row. Once the page is laid out, fit every figure to its cell.
+window.addEventListener("load", function () {{
+  document.querySelectorAll(".js-plotly-plot").forEach(function (el) {{ Plotly.Plots.resize(el); }});
+}});
+</script>
 </body>
 </html>
 """

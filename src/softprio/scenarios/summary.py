@@ -74,7 +74,7 @@ def write_summary(out_dir: Path, records: list[dict[str, Any]], wall_seconds: fl
             ratio += " ✓" if r["within_goal"] else " ✗"
         cons = "; ".join(f"{c['name']} {'✓' if c['satisfied'] else '✗'} ({c['value']:+.2g})" for c in r["constraints"])
         lines.append(
-            f"| {r['scenario']} | {r['thesis_result']} | {_fmt_errors(r['errors'])} | "
+            f"| {r['scenario']} | {r['thesis_result'] or '–'} | {_fmt_errors(r['errors'])} | "
             f"{_fmt_errors(r['thesis_errors'])} | {_fmt_errors(r['baseline_errors'])} | {r['cost']:.4g} | {bound} | "
             f"{ratio} | {cons or 'none'} | {r['evaluations']} | {r['seconds']:.1f} |"
         )
