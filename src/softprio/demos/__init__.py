@@ -7,7 +7,10 @@ A person guides the robot a few times; from those demonstrations softprio learns
   acceptance sphere gives the A-level constraint g = min_t ||p(t) - c|| - r <= 0 (:func:`feature_constraint`).
 
 Demonstrations live in a :class:`DemonstrationSet` (from arrays, CSV or NPZ files; planar sets embedded in the
-workspace); :func:`synthesize_demonstrations` is a synthetic teacher for the built-in scenarios;
+workspace). Recorded joint states (CSV, NPZ, ROS 1 and ROS 2 bags) load with :func:`load_recordings` into
+:class:`JointRecordings`, which give every point's demonstrations by forward kinematics; :func:`simulate_teaching`
+records a simulated kinesthetic teaching session. :func:`synthesize_demonstrations` is a Cartesian synthetic teacher
+for the built-in scenarios;
 :func:`plot_demonstrations` draws all of it in the thesis's colours.
 
 Importing this package does not import scikit-learn, scipy.spatial or matplotlib; they load on first use.
@@ -40,6 +43,14 @@ from softprio.demos.phase import (
     resample,
 )
 from softprio.demos.plotting import plot_demonstrations
+from softprio.demos.recordings import (
+    JointRecordings,
+    expand_sources,
+    load_recordings,
+    save_recording_csv,
+    write_joint_state_bag,
+)
+from softprio.demos.session import simulate_teaching
 from softprio.demos.teacher import push_bump, synthesize_demonstrations, taught_path
 
 load = load_demonstrations
@@ -58,16 +69,19 @@ __all__ = [
     "DemonstrationSet",
     "FeaturePoint",
     "GaussianMixtureRegression",
+    "JointRecordings",
     "Reference",
     "WarpingPath",
     "agreement_radius",
     "align_to_reference",
     "dtw_path",
+    "expand_sources",
     "extract_feature_point",
     "feature_constraint",
     "fit_reference",
     "load",
     "load_demonstrations",
+    "load_recordings",
     "path_at_phase",
     "phase_grid",
     "phase_of",
@@ -76,6 +90,9 @@ __all__ = [
     "resample",
     "save",
     "save_demonstrations",
+    "save_recording_csv",
+    "simulate_teaching",
     "synthesize_demonstrations",
     "taught_path",
+    "write_joint_state_bag",
 ]

@@ -200,3 +200,24 @@ class SerialChain:
             motion = trans(z=value) if self.prismatic[i] else rot_z(value)
             t = t @ motion @ self.fixed[i + 1]
         return out, t
+
+    def poses(self, q_chain: Array) -> Array:
+        """Point poses for many configurations at once: shape (N, 4, 4) for ``q_chain`` of shape (N, k).
+
+        The same products as :meth:`frames`, batched over the first axis (used to turn recorded joint trajectories
+        into point trajectories).
+        """
+        q = np.asarray(q_chain, dtype=float)
+        n = q.shape[0]
+        t = np.broadcast_to(self.fixed[0], (n, 4, 4)).copy()
+        for i in range(self.n_chain_joints):
+            value = q[:, i] + self.offsets[i]
+            if self.prismatic[i]:
+                t[:, :, 3] += value[:, None] * t[:, :, 2]  # T <- T Tz(value)
+            else:
+                c, s = np.cos(value)[:, None], np.sin(value)[:, None]
+                x, y = t[:, :, 0].copy(), t[:, :, 1]
+                t[:, :, 0] = c * x + s * y  # T <- T Rz(value): only the first two columns change
+                t[:, :, 1] = c * y - s * x
+            t = (t.reshape(-1, 4) @ self.fixed[i + 1]).reshape(n, 4, 4)
+        return t

@@ -219,6 +219,27 @@ class Robot:
         arr = self.check_q(q)
         return chain.frames(arr[chain.joint_indices])[1]
 
+    def positions(self, point: str, q: ArrayLike, implementation: Literal["compiled", "numpy"] = "compiled") -> Array:
+        """Positions of ``point`` along a joint trajectory ``q`` of shape (N, n): shape (N, 3) [m].
+
+        ``"compiled"`` (default) runs :func:`softprio.robots.batch.chain_positions`; ``"numpy"`` the batched
+        :meth:`SerialChain.poses`; both equal :meth:`position` per sample to rounding.
+        """
+        chain = self.chain(point)
+        arr = np.asarray(q, dtype=float)
+        if arr.ndim != 2 or arr.shape[1] != self.n_joints:
+            raise InputError(f"q must have shape (N, {self.n_joints}) for robot {self.name!r}, got shape {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise InputError("q must be finite")
+        q_chain = arr[:, chain.joint_indices]
+        if implementation == "numpy":
+            return chain.poses(q_chain)[:, :3, 3].copy()
+        if implementation != "compiled":
+            raise InputError(f"unknown implementation {implementation!r}; expected 'compiled' or 'numpy'")
+        from softprio.robots.batch import chain_positions
+
+        return chain_positions(q_chain, chain.fixed, chain.offsets, chain.prismatic)
+
     def position(self, point: str, q: ArrayLike) -> Array:
         """Position of ``point`` in the base frame, shape (3,) [m]."""
         return self.pose(point, q)[:3, 3].copy()

@@ -30,6 +30,7 @@ from softprio.demos import (
     synthesize_demonstrations,
 )
 from softprio.demos import load as load_demos
+from softprio.demos.recordings import JointRecordings, load_recordings
 from softprio.errors import ConfigError, StartConfigurationWarning
 from softprio.priorities import PriorityProfile
 from softprio.robots import BUILTIN_ROBOTS, Robot, start_configuration
@@ -213,13 +214,14 @@ def waypoint_path(waypoints: list[list[float]], n_steps: int) -> Array:
     return out
 
 
-def _teach(spec: TaskSpec, nominal: Array, scenario: Scenario) -> Teaching:
+def _teach(spec: TaskSpec, given: Array | None, scenario: Scenario) -> Teaching:
     t = spec.teaching
     assert t is not None
     seed = scenario.seed + t.seed_offset
     if t.source == "synthetic":
+        assert given is not None  # the schema requires a path for the synthetic teacher
         demos = synthesize_demonstrations(
-            nominal, n_demos=t.n_demos, seed=seed, deviation=t.deviation, noise=t.noise,
+            given, n_demos=t.n_demos, seed=seed, deviation=t.deviation, noise=t.noise,
             duration=scenario.n_steps * scenario.dt, dt=scenario.dt, push=np.asarray(t.push),
             push_phase=t.push_phase, push_width=t.push_width, bottleneck=t.bottleneck,
         )  # fmt: skip
@@ -233,8 +235,30 @@ def _teach(spec: TaskSpec, nominal: Array, scenario: Scenario) -> Teaching:
         demos = load_demos(Path(scenario.base_dir) / t.source)
     if demos.dim != 3:
         raise ConfigError(f"task {spec.name!r}: teaching demonstrations must be 3-D, got {demos.dim}-D")
-    ref = fit_reference(demos, scenario.n_steps + 1, seed=seed, max_components=t.max_components)
-    return Teaching(nominal=nominal, demos=demos, reference=ref)
+    ref = fit_reference(demos, scenario.n_steps + 1, seed=seed, max_components=t.max_components,
+                        align=t.align == "dtw")
+    return Teaching(nominal=ref.mean if given is None else given, demos=demos, reference=ref)
+
+
+def load_scenario_recordings(scenario: Scenario, robot: Robot) -> JointRecordings | None:
+    """The scenario's ``[teaching]`` recordings (paths relative to the scenario file), or None."""
+    spec = scenario.teaching
+    if spec is None:
+        return None
+    items = [spec.recordings] if isinstance(spec.recordings, str) else list(spec.recordings)
+    base = Path(scenario.base_dir)
+    return load_recordings([str(base / item) for item in items], robot, topic=spec.topic, split_gap=spec.split_gap,
+                           limit_tolerance=spec.limit_tolerance, clamp=spec.clamp)
+
+
+def _teach_from_recordings(spec: TaskSpec, nominal: Array | None, recordings: JointRecordings,
+                           scenario: Scenario) -> Teaching:
+    table = scenario.teaching
+    assert table is not None
+    demos = recordings.point_demonstrations(spec.point)
+    ref = fit_reference(demos, scenario.n_steps + 1, seed=scenario.seed, max_components=table.max_components,
+                        align=table.align == "dtw")
+    return Teaching(nominal=ref.mean if nominal is None else nominal, demos=demos, reference=ref)
 
 
 def build_robot(scenario: Scenario) -> tuple[Robot, Array]:
@@ -298,8 +322,18 @@ def warn_if_rank_deficient(robot: Robot, q0: Array, points: list[str]) -> list[s
 
 
 def build_problem(scenario: Scenario) -> Problem:
-    """Resolve references, teach, extract feature points and compile the rollout of ``scenario``."""
+    """Resolve references, teach, extract feature points and compile the rollout of ``scenario``.
+
+    With ``[teaching]`` recordings and no start configuration given, the robot starts at the mean of the
+    recordings' first samples (where the demonstrations started).
+    """
     robot, q0 = build_robot(scenario)
+    recordings = load_scenario_recordings(scenario, robot)
+    start_given = scenario.q0 is not None or (not isinstance(scenario.robot, str) and scenario.robot.start is not None)
+    if recordings is not None and not start_given:
+        first = np.mean([q[0] for q in recordings.q], axis=0)
+        q0 = np.clip(first, robot.joint_limits[:, 0], robot.joint_limits[:, 1])
+    recorded = set(scenario.recorded_tasks)
     names = [t.name for t in scenario.tasks]
     for t in scenario.tasks:
         robot.chain(t.point)  # unknown point -> error naming the valid ones
@@ -315,20 +349,28 @@ def build_problem(scenario: Scenario) -> Problem:
             tasks.append(task)
             nominal[spec.name] = task.reference_samples(robot.position(spec.point, q0), n)
             continue
+        given: Array | None = None
         if spec.waypoints is not None:
-            ref = waypoint_path(spec.waypoints, n)
-        else:
-            assert spec.reference is not None
+            given = waypoint_path(spec.waypoints, n)
+        elif spec.reference is not None:
             path = Path(scenario.base_dir) / spec.reference
             if spec.reference.lower().endswith((".csv", ".npz")) or path.is_file():
-                ref = load_path_file(path, n)
+                given = load_path_file(path, n)
             else:
-                ref = builtin_path(spec.reference, robot, n)
-        nominal[spec.name] = ref
-        if spec.teaching is not None:
-            taught = _teach(spec, ref, scenario)
-            teaching[spec.name] = taught
-            ref = taught.reference.mean
+                given = builtin_path(spec.reference, robot, n)
+        if spec.name in recorded:
+            assert recordings is not None
+            taught = _teach_from_recordings(spec, given, recordings, scenario)
+        elif spec.teaching is not None:
+            taught = _teach(spec, given, scenario)
+        else:
+            assert given is not None
+            nominal[spec.name] = given
+            tasks.append(TrackingTask(spec.point, given, spec.gain, spec.name))
+            continue
+        teaching[spec.name] = taught
+        nominal[spec.name] = taught.nominal
+        ref = taught.reference.mean
         tasks.append(TrackingTask(spec.point, ref, spec.gain, spec.name))
     p = scenario.priorities
     profile = PriorityProfile(len(tasks), p.n_rbf, p.width, p.scale, p.shift, p.bound)

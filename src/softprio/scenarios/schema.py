@@ -21,9 +21,12 @@ A scenario is a TOML file (or the same structure as a Python mapping) with these
 
     [controller]  type = "otc" | "strict" | "soft", form = "exact" | "thesis", damping, max_joint_speed, order
     [priorities]  n_rbf, width, scale, shift, bound            (see softprio.priorities)
+    [teaching]    recorded joint states (CSV, NPZ, ROS bags) that teach tracking tasks: recordings = "demos/*.bag",
+                  topic, tasks (default: every tracking task), align = "phase" | "dtw", split_gap, clamp
     [[tasks]]     name, point, type = "tracking" | "reaching", gain, and
                   tracking: reference = built-in path name | file (CSV t,x,y,z / NPZ) | waypoints = [[x,y,z], ...]
-                            optional [tasks.teaching]: demonstrations that replace the reference by their GMR
+                            optional [tasks.teaching]: demonstrations that replace the reference by their GMR;
+                            a task taught from files or recordings needs no reference
                   reaching: target = [x, y, z], tolerance [m], arrival (fraction of the horizon, then hold)
     [[constraints]]  A-level, must hold: type = "feature_point" | "pass_through" | "tolerance" | "max_error" |
                      "joint_limits"
@@ -166,6 +169,9 @@ class TeachingSpec(_Strict):
     noise: NonNegFloat = 0.0005
     seed_offset: int = 0
     max_components: Annotated[int, Field(ge=1, le=50)] = 15  # GMR components, chosen by BIC up to this many
+    # how demonstrations of different speeds are put on one time axis before GMR: "phase" (normalised time) or
+    # "dtw" (dynamic time warping onto the medoid demonstration)
+    align: Literal["phase", "dtw"] = "phase"
     sphere_center: Vector3 | None = None  # synthetic demos projected onto this sphere (a point's reachable set)
     sphere_radius: PositiveFloat | None = None
 
@@ -174,6 +180,23 @@ class TeachingSpec(_Strict):
         if (self.sphere_center is None) != (self.sphere_radius is None):
             raise ValueError("give both 'sphere_center' and 'sphere_radius', or neither")
         return self
+
+
+class RecordingsSpec(_Strict):
+    """The scenario-level ``[teaching]`` table: joint-state recordings that teach tracking tasks.
+
+    Every taught task's reference becomes the GMR of its point's forward kinematics along the recordings (and a
+    ``feature_point`` constraint on it uses them); see :func:`softprio.demos.load_recordings`.
+    """
+
+    recordings: str | Annotated[list[str], Field(min_length=1)]  # path, glob or folder, relative to the file
+    topic: str = "/joint_states"
+    tasks: list[str] | None = None  # default: every tracking task
+    align: Literal["phase", "dtw"] = "phase"
+    split_gap: PositiveFloat | None = None  # [s]: one demonstration per stretch between longer pauses
+    clamp: bool = False  # clamp joint values beyond the limits instead of rejecting the recording
+    limit_tolerance: NonNegFloat = 0.01  # [rad, m]
+    max_components: Annotated[int, Field(ge=1, le=50)] = 15
 
 
 class TaskSpec(_Strict):
@@ -193,8 +216,11 @@ class TaskSpec(_Strict):
     @model_validator(mode="after")
     def _check_kind(self) -> TaskSpec:
         if self.type == "tracking":
-            if (self.reference is None) == (self.waypoints is None):
-                raise ValueError(f"tracking task {self.name!r} needs exactly one of 'reference' or 'waypoints'")
+            if self.reference is not None and self.waypoints is not None:
+                raise ValueError(f"tracking task {self.name!r}: give one of 'reference' or 'waypoints', not both")
+            if self.teaching is not None and self.teaching.source == "synthetic" and self.nominal_missing:
+                raise ValueError(f"tracking task {self.name!r}: the synthetic teacher perturbs a 'reference' or "
+                                 "'waypoints' path; give one")
             if self.target is not None or self.tolerance:
                 raise ValueError(f"tracking task {self.name!r}: 'target' and 'tolerance' are for reaching tasks")
             if self.waypoints is not None and len(self.waypoints) < 2:
@@ -208,6 +234,11 @@ class TaskSpec(_Strict):
                 raise ValueError(f"reaching task {self.name!r}: 'reference', 'waypoints', 'teaching' are for "
                                  "tracking tasks")
         return self
+
+    @property
+    def nominal_missing(self) -> bool:
+        """A tracking task without a path of its own (it must be taught)."""
+        return self.reference is None and self.waypoints is None
 
 
 class ConstraintSpec(_Strict):
@@ -279,6 +310,7 @@ class Scenario(_Strict):
     priorities: PrioritySpec = Field(default_factory=PrioritySpec)
     tasks: Annotated[list[TaskSpec], Field(min_length=1)]
     constraints: list[ConstraintSpec] = Field(default_factory=list)
+    teaching: RecordingsSpec | None = None
     cost: CostSpec
     optimizer: OptimizerSpec = Field(default_factory=OptimizerSpec)
     thesis: ThesisSpec = Field(default_factory=ThesisSpec)
@@ -294,6 +326,15 @@ class Scenario(_Strict):
         if isinstance(self.robot, RobotSpec) and self.robot.start is not None and self.q0 is not None:
             raise ValueError("give the start configuration once: 'q0' or 'robot.start', not both")
         return self
+
+    @property
+    def recorded_tasks(self) -> list[str]:
+        """Names of the tracking tasks the scenario-level ``[teaching]`` recordings teach."""
+        if self.teaching is None:
+            return []
+        if self.teaching.tasks is not None:
+            return list(self.teaching.tasks)
+        return [t.name for t in self.tasks if t.type == "tracking" and t.teaching is None]
 
     @property
     def robot_name(self) -> str:
@@ -320,13 +361,25 @@ class Scenario(_Strict):
 
         for t in self.cost.tasks:
             known(t, "cost.tasks")
+        taught = set(self.recorded_tasks)
+        if self.teaching is not None and self.teaching.tasks is not None:
+            for t in self.teaching.tasks:
+                known(t, "teaching.tasks")
+                if next(s for s in self.tasks if s.name == t).type != "tracking":
+                    raise ValueError(f"teaching.tasks: task {t!r} is a reaching task; recordings teach tracking tasks")
+        for task in self.tasks:
+            if task.name in taught and task.teaching is not None:
+                raise ValueError(f"task {task.name!r} is taught twice: by [teaching] and by its own [tasks.teaching]")
+            if task.type == "tracking" and task.nominal_missing and task.name not in taught and task.teaching is None:
+                raise ValueError(f"tracking task {task.name!r} needs one of 'reference' or 'waypoints', or teaching "
+                                 "(its own [tasks.teaching] or the scenario's [teaching] recordings)")
         for t in self.thesis.errors:
             known(t, "thesis.errors")
         for i, c in enumerate(self.constraints):
             if c.task is not None:
                 known(c.task, f"constraints[{i}].task")
                 task = next(t for t in self.tasks if t.name == c.task)
-                if c.type == "feature_point" and task.teaching is None:
+                if c.type == "feature_point" and task.teaching is None and task.name not in taught:
                     raise ValueError(f"constraints[{i}]: a feature_point needs task {c.task!r} to have 'teaching'")
                 if c.type == "tolerance" and task.type != "reaching":
                     raise ValueError(f"constraints[{i}]: a tolerance constraint needs a reaching task")

@@ -1,0 +1,480 @@
+"""Kinesthetic teaching from recorded joint states: CSV, NPZ and ROS bags → every task point by forward kinematics.
+
+In kinesthetic teaching a person moves the robot by hand while it records its joint angles (thesis §1, §2.1.1).
+One recording gives every point's demonstration at once: :meth:`JointRecordings.point_demonstrations` runs the
+robot's forward kinematics over it.
+
+Formats read by :func:`load_recordings`:
+
+- **CSV**: a header with a ``t`` column [s] and one column per robot joint, named as the robot's joints, in any
+  order; other columns are ignored.
+- **NPZ**: ``t`` (T,) [s], ``q`` (T, m) and ``joint_names`` (m,) — or several recordings as ``t_0, q_0, t_1, q_1, …``
+  with one ``joint_names`` (what :meth:`JointRecordings.to_npz` writes).
+- **ROS 1 bags** (``.bag``) and **ROS 2 bags** (a folder with ``metadata.yaml``, sqlite3 or MCAP storage), read with
+  ``rosbags`` (pure Python, no ROS installation), from a topic of type ``sensor_msgs/msg/JointState``. Messages are
+  matched to the robot's joints by name, in whatever order they list them; extra joints (fingers, a head) are
+  ignored. Time is the header stamp, or the bag's receive time where the stamp is zero.
+
+Every recording's samples are sorted by time; samples with a repeated time stamp are dropped (the first is kept)
+and counted. With ``split_gap`` a recording is cut wherever it pauses longer than that, one demonstration per
+stretch (one bag holding several demonstrations). Joint values beyond the robot's limits by more than
+``limit_tolerance`` are an error (or, with ``clamp=True``, clamped). Bad input raises
+:class:`~softprio.errors.DemonstrationError` naming the file and, where it applies, the row or message index.
+"""
+
+from __future__ import annotations
+
+import glob
+import itertools
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from softprio.demos.dataset import MIN_DEMONSTRATIONS, DemonstrationSet
+from softprio.errors import DemonstrationError
+from softprio.robots.robot import Robot
+
+FloatArray = NDArray[np.float64]
+
+#: The message type read from bags.
+JOINT_STATE = "sensor_msgs/msg/JointState"
+#: Default topic.
+DEFAULT_TOPIC = "/joint_states"
+#: Joint values may exceed the robot's limits by this much before they are an error [rad, or m] (encoder noise at a
+#: limit).
+DEFAULT_LIMIT_TOLERANCE = 0.01
+
+_SUFFIXES = (".csv", ".npz", ".bag")
+
+
+@dataclass(frozen=True)
+class JointRecordings:
+    """Joint trajectories recorded on one robot, one per demonstration.
+
+    Attributes:
+        robot: the robot they were recorded on (its joint order is the column order of ``q``).
+        times: per recording, sample times (T_i,) [s], strictly increasing, starting at 0.
+        q: per recording, joint values (T_i, n) [rad, m for prismatic joints], in the robot's joint order.
+        sources: per recording, where it came from (the file, and the stretch when a bag was split).
+        duplicates_dropped: per recording, samples dropped for a repeated time stamp.
+        clamped: per recording, joint values clamped to the limits (only with ``clamp=True``).
+    """
+
+    robot: Robot
+    times: tuple[FloatArray, ...]
+    q: tuple[FloatArray, ...]
+    sources: tuple[str, ...]
+    duplicates_dropped: tuple[int, ...] = field(default=())
+    clamped: tuple[int, ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        n = len(self.times)
+        if len(self.q) != n or len(self.sources) != n:
+            raise DemonstrationError("recordings: times, q and sources need one entry per recording")
+        for name, default in (("duplicates_dropped", 0), ("clamped", 0)):
+            if not getattr(self, name):
+                object.__setattr__(self, name, (default,) * n)
+
+    @property
+    def joint_names(self) -> list[str]:
+        """The robot's joint names: the column names of every ``q``."""
+        return list(self.robot.joint_names)
+
+    def __len__(self) -> int:
+        return len(self.times)
+
+    def __repr__(self) -> str:
+        return (f"JointRecordings({len(self)} recordings on {self.robot.name!r}, "
+                f"{sum(t.shape[0] for t in self.times)} samples)")
+
+    @property
+    def durations(self) -> FloatArray:
+        """Length of each recording [s], shape (n_recordings,)."""
+        return np.array([float(t[-1] - t[0]) for t in self.times])
+
+    def point_demonstrations(self, point: str) -> DemonstrationSet:
+        """The demonstrations of ``point``: its forward kinematics along every recording (one per recording)."""
+        self.robot.chain(point)  # unknown point -> InputError naming the valid ones
+        if len(self) < MIN_DEMONSTRATIONS:
+            raise DemonstrationError(f"demonstrations need at least {MIN_DEMONSTRATIONS} recordings, got {len(self)} "
+                                     f"({', '.join(self.sources)}); with one long recording, split it (split_gap)")
+        return DemonstrationSet.from_arrays(
+            [self.robot.positions(point, q) for q in self.q], times=list(self.times),
+            ids=[f"{i}:{Path(s).name}" for i, s in enumerate(self.sources)],  # unique even for equal names
+        )  # fmt: skip
+
+    def to_npz(self, path: str | Path) -> Path:
+        """Write the recordings to one NPZ file (``t_i``, ``q_i``, ``joint_names``, ``sources``), readable by
+        :func:`load_recordings`; returns the path."""
+        out = Path(path)
+        arrays: dict[str, Any] = {"joint_names": np.array(self.joint_names), "sources": np.array(self.sources)}
+        for i, (t, q) in enumerate(zip(self.times, self.q, strict=True)):
+            arrays[f"t_{i}"] = t
+            arrays[f"q_{i}"] = q
+        out.parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(out, **arrays)
+        return out
+
+
+# -- sources ----------------------------------------------------------------------------------------------------
+
+
+def _natural_key(path: Path) -> list[object]:
+    return [int(tok) if tok.isdigit() else tok for tok in re.split(r"(\d+)", path.name)]
+
+
+def _is_ros2_bag(path: Path) -> bool:
+    return path.is_dir() and (path / "metadata.yaml").is_file()
+
+
+def expand_sources(sources: str | Path | Sequence[str | Path]) -> list[Path]:
+    """The recording files of ``sources``: a path, a list of paths, a glob, or a folder.
+
+    A folder with ``metadata.yaml`` is one ROS 2 bag; any other folder contributes its ``.csv``, ``.npz`` and
+    ``.bag`` files and the ROS 2 bags directly inside it, in natural order.
+    """
+    items = [sources] if isinstance(sources, str | Path) else list(sources)
+    if not items:
+        raise DemonstrationError("no recordings given")
+    out: list[Path] = []
+    for item in items:
+        text = str(item)
+        if any(ch in text for ch in "*?["):
+            matches = sorted((Path(m) for m in glob.glob(text)), key=_natural_key)
+            if not matches:
+                raise DemonstrationError(f"recordings {text!r}: the pattern matches no file")
+            out.extend(_expand_one(m) for m in matches)
+            continue
+        path = Path(item)
+        if not path.exists():
+            raise DemonstrationError(f"recording {text!r} does not exist")
+        if path.is_dir() and not _is_ros2_bag(path):
+            found = sorted((p for p in path.iterdir() if (p.is_file() and p.suffix.lower() in _SUFFIXES)
+                            or _is_ros2_bag(p)), key=_natural_key)
+            if not found:
+                raise DemonstrationError(f"folder {text!r} holds no recordings (.csv, .npz, .bag files or ROS 2 "
+                                         "bag folders)")
+            out.extend(found)
+        else:
+            out.append(_expand_one(path))
+    return out
+
+
+def _expand_one(path: Path) -> Path:
+    if path.is_dir() and not _is_ros2_bag(path):
+        raise DemonstrationError(f"{str(path)!r} is a folder but not a ROS 2 bag (no metadata.yaml)")
+    return path
+
+
+# -- readers ----------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class _Raw:
+    """One recording as read: times (T,) and q (T, n) in the robot's order, unsorted; labels for messages."""
+
+    where: str
+    source: str  # the file, for JointRecordings.sources
+    t: FloatArray
+    q: FloatArray
+    unit: str  # "row" or "message": how a sample is named in messages
+    first: int  # index of sample 0 in that unit (CSV rows count from 2, after the header)
+
+
+def _column_map(names: Sequence[str], robot: Robot, where: str) -> list[int]:
+    index = {n: i for i, n in enumerate(names)}
+    missing = [j for j in robot.joint_names if j not in index]
+    if missing:
+        raise DemonstrationError(f"{where}: robot joints {missing} are not recorded; it has {list(names)}")
+    return [index[j] for j in robot.joint_names]
+
+
+def _read_csv(path: Path, robot: Robot) -> list[_Raw]:
+    where = f"recording {str(path)!r}"
+    try:
+        with path.open(encoding="utf-8") as fh:
+            header = [h.strip() for h in fh.readline().split(",")]
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DemonstrationError(f"{where} cannot be read: {exc}") from None
+    if "t" not in header:
+        raise DemonstrationError(f"{where}: the header needs a 't' column (time [s]); it has {header}")
+    cols = [header.index("t"), *_column_map(header, robot, where)]
+    try:
+        table = np.loadtxt(path, delimiter=",", skiprows=1, usecols=cols, ndmin=2, encoding="utf-8")
+    except ValueError as exc:
+        raise DemonstrationError(f"{where}: {' '.join(str(exc).split())}") from None
+    return [_Raw(where, str(path), table[:, 0].copy(), np.ascontiguousarray(table[:, 1:]), "row", 2)]
+
+
+def _read_npz(path: Path, robot: Robot) -> list[_Raw]:
+    where = f"recording {str(path)!r}"
+    try:
+        data = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise DemonstrationError(f"{where} is not a readable NPZ file: {exc}") from None
+    with data:
+        if "joint_names" not in data:
+            raise DemonstrationError(f"{where}: needs a 'joint_names' array; it has {sorted(data.files)}")
+        names = [str(n) for n in np.asarray(data["joint_names"]).ravel()]
+        cols = _column_map(names, robot, where)
+        if "t" in data:
+            keys = [("t", "q")]
+        else:
+            count = len([k for k in data.files if re.fullmatch(r"t_\d+", k)])
+            keys = [(f"t_{i}", f"q_{i}") for i in range(count)]
+            if not keys:
+                raise DemonstrationError(f"{where}: needs 't' and 'q' (or t_0, q_0, …); it has {sorted(data.files)}")
+        out = []
+        for tk, qk in keys:
+            if qk not in data or tk not in data:
+                raise DemonstrationError(f"{where}: {tk!r} has no matching {qk!r}")
+            t = np.asarray(data[tk], dtype=float).ravel()
+            q = np.asarray(data[qk], dtype=float)
+            if q.ndim != 2 or q.shape != (t.shape[0], len(names)):
+                raise DemonstrationError(f"{where}: {qk!r} must have shape ({t.shape[0]}, {len(names)}) for "
+                                         f"{t.shape[0]} times and {len(names)} joint names, got {q.shape}")
+            label = where if len(keys) == 1 else f"{where} ({qk})"
+            source = str(path) if len(keys) == 1 else f"{path}#{qk}"
+            out.append(_Raw(label, source, t, np.ascontiguousarray(q[:, cols]), "row", 0))
+        return out
+
+
+def _read_bag(path: Path, robot: Robot, topic: str) -> list[_Raw]:
+    kind = "ROS 2 bag" if path.is_dir() else "bag"
+    where = f"{kind} {str(path)!r}"
+    try:
+        from rosbags.highlevel import AnyReader
+        from rosbags.typesys import Stores, get_typestore
+    except ImportError as exc:  # pragma: no cover - a core dependency
+        raise DemonstrationError(f"reading {where} needs the 'rosbags' package: {exc}") from None
+    typestore = get_typestore(Stores.ROS2_HUMBLE)
+    try:
+        reader = AnyReader([path], default_typestore=typestore)
+        reader.open()
+    except Exception as exc:  # rosbags raises its own reader errors, and OSError/KeyError on broken files
+        raise DemonstrationError(f"{where} cannot be read (not a bag, or truncated): "
+                                 f"{type(exc).__name__}: {exc}") from None
+    try:
+        present = sorted({(c.topic, c.msgtype) for c in reader.connections})
+        conns = [c for c in reader.connections if c.topic == topic]
+        if not conns:
+            listing = ", ".join(f"{t} ({m})" for t, m in present) or "none"
+            raise DemonstrationError(f"{where} has no topic {topic!r}; topics: {listing}")
+        wrong = sorted({c.msgtype for c in conns if c.msgtype != JOINT_STATE})
+        if wrong:
+            raise DemonstrationError(f"{where}: topic {topic!r} carries {wrong[0]}, not {JOINT_STATE}")
+        times: list[float] = []
+        rows: list[FloatArray] = []
+        maps: dict[tuple[str, ...], list[int]] = {}
+        index = 0
+        try:
+            for conn, received_ns, raw in reader.messages(connections=conns):
+                msg: Any = reader.deserialize(raw, conn.msgtype)
+                names = tuple(msg.name)
+                cols = maps.get(names)
+                if cols is None:
+                    cols = _column_map(names, robot, f"{where}, message {index}")
+                    maps[names] = cols
+                position = np.asarray(msg.position, dtype=np.float64)
+                if position.shape[0] != len(names):
+                    raise DemonstrationError(f"{where}, message {index}: {len(names)} joint names but "
+                                             f"{position.shape[0]} positions")
+                stamp = msg.header.stamp
+                t = stamp.sec + 1e-9 * stamp.nanosec if (stamp.sec or stamp.nanosec) else 1e-9 * received_ns
+                times.append(float(t))
+                rows.append(position[cols])
+                index += 1
+        except DemonstrationError:
+            raise
+        except Exception as exc:  # a message that cannot be decoded: truncated or corrupt
+            raise DemonstrationError(f"{where}, message {index}: cannot be read (truncated or corrupt bag): "
+                                     f"{type(exc).__name__}: {exc}") from None
+    finally:
+        reader.close()
+    q = np.stack(rows) if rows else np.zeros((0, robot.n_joints))
+    return [_Raw(where, str(path), np.asarray(times, dtype=float), q, "message", 0)]
+
+
+def _read(path: Path, robot: Robot, topic: str) -> list[_Raw]:
+    if path.is_dir() or path.suffix.lower() == ".bag":
+        return _read_bag(path, robot, topic)
+    if path.suffix.lower() == ".csv":
+        return _read_csv(path, robot)
+    if path.suffix.lower() == ".npz":
+        return _read_npz(path, robot)
+    raise DemonstrationError(f"recording {str(path)!r}: unknown format; expected .csv, .npz, .bag or a ROS 2 bag "
+                             "folder")
+
+
+# -- checks -----------------------------------------------------------------------------------------------------
+
+
+def _check_and_order(
+    raw: _Raw, robot: Robot, limit_tolerance: float, clamp: bool, split_gap: float | None
+) -> list[tuple[str, FloatArray, FloatArray, int, int]]:
+    """Validate one raw recording; sort, drop repeated stamps, clamp or reject limits, split at gaps."""
+    t, q = raw.t, raw.q
+    bad_t = np.flatnonzero(~np.isfinite(t))
+    bad_q = np.flatnonzero(~np.all(np.isfinite(q), axis=1))
+    if bad_t.size or bad_q.size:
+        k = int(min(bad_t.min(initial=t.size), bad_q.min(initial=t.size)))
+        what = "time" if k in set(bad_t.tolist()) else "joint values"
+        raise DemonstrationError(f"{raw.where}, {raw.unit} {k + raw.first}: non-finite {what} (NaN or inf)")
+    lo, hi = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
+    over = (q < lo - limit_tolerance) | (q > hi + limit_tolerance)
+    clamped = 0
+    if np.any(over):
+        if not clamp:
+            k, j = (int(v[0]) for v in np.nonzero(over))
+            unit = "m" if robot.joint_types[j] == "prismatic" else "rad"
+            raise DemonstrationError(
+                f"{raw.where}, {raw.unit} {k + raw.first}: joint {robot.joint_names[j]!r} = {q[k, j]:.6g} {unit} is "
+                f"outside its limits [{lo[j]:.6g}, {hi[j]:.6g}] by more than {limit_tolerance:g}; "
+                "pass clamp=True (teaching.clamp = true) to clamp"
+            )
+    if clamp:
+        inside = np.clip(q, lo, hi)
+        clamped = int(np.count_nonzero(inside != q))
+        q = inside
+    else:
+        q = np.clip(q, lo, hi)  # within the tolerance: onto the limits
+    order = np.argsort(t, kind="stable")
+    t, q = t[order], q[order]
+    keep = np.ones(t.shape[0], dtype=bool)
+    keep[1:] = np.diff(t) > 0
+    dropped = int(np.count_nonzero(~keep))
+    t, q = t[keep], q[keep]
+    pieces = [(0, t.shape[0])]
+    if split_gap is not None and t.shape[0] > 1:
+        cuts = np.flatnonzero(np.diff(t) > split_gap) + 1
+        bounds = [0, *cuts.tolist(), t.shape[0]]
+        pieces = list(itertools.pairwise(bounds))
+    out = []
+    for s, (a, b) in enumerate(pieces):
+        label = raw.where if len(pieces) == 1 else f"{raw.where} (stretch {s}, t = {t[a]:.3f}–{t[b - 1]:.3f} s)"
+        if b - a < 2:
+            raise DemonstrationError(f"{label}: needs at least 2 samples with distinct times, has {b - a}")
+        ts = t[a:b] - t[a]
+        source = raw.source if len(pieces) == 1 else f"{raw.source}#{s}"
+        out.append((source, np.ascontiguousarray(ts), np.ascontiguousarray(q[a:b]), dropped if s == 0 else 0,
+                    clamped if s == 0 else 0))
+    return out
+
+
+def load_recordings(
+    sources: str | Path | Sequence[str | Path],
+    robot: Robot,
+    *,
+    topic: str = DEFAULT_TOPIC,
+    split_gap: float | None = None,
+    limit_tolerance: float = DEFAULT_LIMIT_TOLERANCE,
+    clamp: bool = False,
+) -> JointRecordings:
+    """Read joint-state recordings of ``robot`` (see the module docstring for formats and checks).
+
+    Args:
+        sources: a path, a list of paths, a glob (``"demos/*.bag"``) or a folder.
+        robot: the robot; its joint names select and order the recorded columns.
+        topic: the bags' ``sensor_msgs/msg/JointState`` topic.
+        split_gap: cut a recording where consecutive samples are more than this apart [s] (default: never).
+        limit_tolerance: how far beyond the joint limits a value may be before it is an error [rad, m].
+        clamp: clamp values beyond the limits instead of raising.
+
+    Returns:
+        :class:`JointRecordings`, one per file (or per stretch with ``split_gap``), times starting at 0.
+    """
+    if split_gap is not None and not (np.isfinite(split_gap) and split_gap > 0):
+        raise DemonstrationError(f"split_gap must be a number > 0 [s], got {split_gap}")
+    if not (np.isfinite(limit_tolerance) and limit_tolerance >= 0):
+        raise DemonstrationError(f"limit_tolerance must be a number >= 0, got {limit_tolerance}")
+    pieces = []
+    for path in expand_sources(sources):
+        for raw in _read(path, robot, topic):
+            pieces.extend(_check_and_order(raw, robot, limit_tolerance, clamp, split_gap))
+    return JointRecordings(
+        robot=robot,
+        times=tuple(p[1] for p in pieces),
+        q=tuple(p[2] for p in pieces),
+        sources=tuple(p[0] for p in pieces),
+        duplicates_dropped=tuple(p[3] for p in pieces),
+        clamped=tuple(p[4] for p in pieces),
+    )
+
+
+def save_recording_csv(path: str | Path, times: FloatArray, q: FloatArray, joint_names: Sequence[str]) -> Path:
+    """Write one recording as CSV (``t`` then one column per joint), the format :func:`load_recordings` reads."""
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    table = np.column_stack([np.asarray(times, dtype=float), np.asarray(q, dtype=float)])
+    np.savetxt(out, table, delimiter=",", header=",".join(["t", *joint_names]), comments="", fmt="%.17g")
+    return out
+
+
+def write_joint_state_bag(
+    path: str | Path,
+    times: FloatArray,
+    q: FloatArray,
+    joint_names: Sequence[str],
+    *,
+    ros: int = 2,
+    storage: str = "sqlite3",
+    topic: str = DEFAULT_TOPIC,
+    stamps: bool = True,
+) -> Path:
+    """Write one recording as a bag of ``sensor_msgs/msg/JointState`` messages with rosbags' own writers.
+
+    Args:
+        path: a ``.bag`` file (``ros=1``) or a folder to create (``ros=2``).
+        times: sample times (T,) [s], ≥ 0; also the receive times.
+        q: joint values (T, m), one column per name.
+        ros: 1 (ROS 1 bag) or 2 (ROS 2 bag).
+        storage: ROS 2 storage, ``"sqlite3"`` or ``"mcap"``.
+        stamps: write header stamps (otherwise zero stamps: readers fall back to the receive times).
+    """
+    from rosbags.typesys import Stores, get_typestore
+
+    out = Path(path)
+    t = np.asarray(times, dtype=float)
+    vals = np.asarray(q, dtype=float)
+    if vals.shape != (t.shape[0], len(joint_names)):
+        raise DemonstrationError(f"q must have shape ({t.shape[0]}, {len(joint_names)}), got {vals.shape}")
+    store = get_typestore(Stores.ROS1_NOETIC if ros == 1 else Stores.ROS2_HUMBLE)
+    msg_type = store.types[JOINT_STATE]
+    header_type = store.types["std_msgs/msg/Header"]
+    time_type = store.types["builtin_interfaces/msg/Time"]
+    empty = np.zeros(0)
+
+    def message(k: int) -> Any:
+        sec, nsec = (int(t[k]), round((t[k] - int(t[k])) * 1e9)) if stamps else (0, 0)
+        if nsec >= 1_000_000_000:
+            sec, nsec = sec + 1, nsec - 1_000_000_000
+        head: dict[str, Any] = {"stamp": time_type(sec=sec, nanosec=nsec), "frame_id": ""}
+        if ros == 1:
+            head["seq"] = k
+        position = np.ascontiguousarray(vals[k], dtype=np.float64)  # the serialisers need contiguous float64
+        return msg_type(header=header_type(**head), name=list(joint_names), position=position, velocity=empty,
+                        effort=empty)
+
+    receive = np.round(t * 1e9).astype(np.int64)
+    if ros == 1:
+        from rosbags.rosbag1 import Writer as Writer1
+
+        with Writer1(out) as writer:
+            conn = writer.add_connection(topic, JOINT_STATE, typestore=store)
+            for k in range(t.shape[0]):
+                writer.write(conn, int(receive[k]), store.serialize_ros1(message(k), JOINT_STATE))
+        return out
+    from rosbags.rosbag2 import StoragePlugin
+    from rosbags.rosbag2 import Writer as Writer2
+
+    plugin = {"sqlite3": StoragePlugin.SQLITE3, "mcap": StoragePlugin.MCAP}[storage]
+    with Writer2(out, version=8, storage_plugin=plugin) as writer2:
+        conn2 = writer2.add_connection(topic, JOINT_STATE, typestore=store)
+        for k in range(t.shape[0]):
+            writer2.write(conn2, int(receive[k]), store.serialize_cdr(message(k), JOINT_STATE))
+    return out
