@@ -441,3 +441,17 @@ def test_a_task_with_its_own_teaching_is_left_to_it() -> None:
 
     with pytest.raises(ConfigError, match="task 'elbow' is taught twice"):
         parse_scenario(data)
+
+
+def test_recordings_benchmark_rows_and_table() -> None:
+    from softprio.bench.recordings import FORMATS, format_recordings_table, run_recordings_benchmark
+
+    messages: list[str] = []
+    rows = run_recordings_benchmark(n_recordings=2, seconds=0.05, repeats=1, progress=messages.append)
+    assert [r["format"] for r in rows] == list(FORMATS) and len(messages) == len(FORMATS)
+    for r in rows:
+        assert r["samples"] == 100 and r["load_fk_s"] > 0 and r["goal_s"] == pytest.approx(100 / 300_000)
+    table = format_recordings_table(rows)
+    assert "x goal" in table and "ros2-mcap" in table
+    with pytest.raises(InputError, match="unknown format 'ros3'"):
+        run_recordings_benchmark(formats=("ros3",))

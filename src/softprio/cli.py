@@ -231,7 +231,7 @@ def _say(message: str) -> None:
 
 def _report_rows(key: str, rows: list[dict[str, Any]], table: str, json_path: Path | None) -> None:
     """Print a benchmark's table; with ``--json``, also write ``{key: rows}``."""
-    console.print(table, highlight=False, soft_wrap=True)
+    console.print(table, highlight=False, soft_wrap=True, markup=False)
     if json_path is not None:
         json_path.write_text(json.dumps({key: rows}, indent=2) + "\n", encoding="utf-8")
 
@@ -263,6 +263,20 @@ def bench_optim(
 def _show_warning(message: Warning | str, category: type[Warning], filename: str, lineno: int, file: Any = None,
                   line: str | None = None) -> None:
     Console(stderr=True).print(f"[yellow]warning:[/yellow] {message}", highlight=False, soft_wrap=True)
+
+
+@bench_app.command("recordings")
+def bench_recordings(
+    json_path: Path | None = typer.Option(None, "--json", help="also write the rows as JSON"),
+    n_recordings: int = typer.Option(10, "--recordings", min=2, help="recordings per format"),
+    seconds: float = typer.Option(30.0, "--seconds", min=0.01, help="length of each recording [s]"),
+    repeats: int = typer.Option(3, "--repeats", min=1, help="timing repeats (best is kept)"),
+) -> None:
+    """Load + forward kinematics of Panda joint-state recordings at 1 kHz, per format (NPZ, CSV, ROS 1/2 bags)."""
+    from softprio.bench.recordings import format_recordings_table, run_recordings_benchmark
+
+    rows = run_recordings_benchmark(n_recordings=n_recordings, seconds=seconds, repeats=repeats, progress=_say)
+    _report_rows("recordings", rows, format_recordings_table(rows), json_path)
 
 
 def main() -> None:
