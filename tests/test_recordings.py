@@ -179,10 +179,10 @@ def test_point_demonstrations_are_the_forward_kinematics(tmp_path: Path) -> None
     rec = load_recordings([tmp_path / "a.csv", save_recording_csv(tmp_path / "b.csv", t2, q2, NAMES)], PANDA)
     for point in ("ee", "elbow"):
         demos = rec.point_demonstrations(point)
-        for got, qs, ts in ((demos.positions[0], q, t), (demos.positions[1], q2, t2)):
+        for i, (qs, ts) in enumerate(((q, t), (q2, t2))):
             expected = np.array([PANDA.position(point, qk) for qk in qs])
-            np.testing.assert_allclose(got, expected, rtol=0, atol=1e-14)
-        np.testing.assert_allclose(demos.times[0], t - t[0], atol=1e-12)
+            np.testing.assert_allclose(demos.positions[i], expected, rtol=0, atol=1e-14)
+            np.testing.assert_allclose(demos.times[i], ts - ts[0], atol=1e-12)
     with pytest.raises(InputError, match="unknown point 'hand'"):
         rec.point_demonstrations("hand")
 

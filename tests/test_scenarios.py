@@ -66,7 +66,7 @@ def test_builtin_scenarios_have_the_fixed_names_and_validate() -> None:
         (with_changes(robot="pnada"), r"robot: unknown built-in robot 'pnada'.*did you mean 'panda'\?"),
         (with_changes(cost={"tasks": ["lefft"]}), r"cost\.tasks: unknown task 'lefft'.*did you mean 'left'\?"),
         (with_changes(tasks=[{"name": "a", "point": "ee", "type": "tracking"}]),
-         r"tracking task 'a' needs exactly one of 'reference' or 'waypoints'"),
+         r"tracking task 'a' needs one of 'reference' or 'waypoints', or teaching"),
         (with_changes(tasks=[{"name": "a", "point": "ee", "type": "reaching"}]),
          r"reaching task 'a' needs a 'target'"),
         (with_changes(constraints=[{"type": "tolerance", "task": "left"}]),

@@ -359,8 +359,6 @@ class Scenario(_Strict):
                 hint = f"; did you mean {close[0]!r}?" if close else ""
                 raise ValueError(f"{where}: unknown task {name!r}; tasks are {names}{hint}")
 
-        for t in self.cost.tasks:
-            known(t, "cost.tasks")
         taught = set(self.recorded_tasks)
         if self.teaching is not None and self.teaching.tasks is not None:
             for t in self.teaching.tasks:
@@ -373,6 +371,8 @@ class Scenario(_Strict):
             if task.type == "tracking" and task.nominal_missing and task.name not in taught and task.teaching is None:
                 raise ValueError(f"tracking task {task.name!r} needs one of 'reference' or 'waypoints', or teaching "
                                  "(its own [tasks.teaching] or the scenario's [teaching] recordings)")
+        for t in self.cost.tasks:
+            known(t, "cost.tasks")
         for t in self.thesis.errors:
             known(t, "thesis.errors")
         for i, c in enumerate(self.constraints):
