@@ -387,6 +387,7 @@ def test_scenario_teaching_builds_gmr_references_from_the_points(tmp_path: Path)
     problem = build_problem(load_scenario_file(folder / "s.toml"))
     rec = load_recordings(str(folder / "demos" / "*"), PANDA)
     assert set(problem.teaching) == {"ee", "elbow"}
+    assert "ee" not in problem.nominal and "elbow" in problem.nominal  # only the elbow had a path before teaching
     for name in ("ee", "elbow"):
         taught = problem.teaching[name]
         assert len(taught.demos) == 3

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +21,8 @@ KUKA_URDF = DATA / "kuka_lwr4.urdf"
 RAIL = DATA / "rail_arm.urdf"
 TORSO = DATA / "two_arm_torso.urdf"
 XACRO = DATA / "pkg_arm" / "urdf" / "arm.urdf.xacro"
+MIMIC = DATA / "mimic_arm.urdf"
+MIMIC_POINTS = {"tip": "tip", "finger": "finger_r", "mid": ("l3", [0.1, 0.0, 0.0])}
 
 RAIL_POINTS = {"tool": "tool", "fore": ("fore", [0.1, 0.02, 0.0])}
 TORSO_POINTS = {"left": "l_hand", "right": "r_hand"}
@@ -60,6 +63,7 @@ ALL_ROBOTS = {
     "rail_arm": rail_arm,
     "two_arm_torso": torso,
     "xacro_arm": lambda: Robot.from_urdf(XACRO, {"tip": "tip"}, packages={"pkg_arm": DATA / "pkg_arm"}),
+    "mimic_arm": lambda: Robot.from_urdf(MIMIC, MIMIC_POINTS),
 }
 
 
@@ -187,7 +191,7 @@ def _joint(kind: str = "revolute", axis: str = "0 0 1", limit: str = 'lower="-1"
         (_bad(_joint(limit="")), {"p": "b"}, "lower = upper = 0 rad, so it cannot move"),
         (_bad(_joint(kind="planar")), {"p": "b"}, "point 'p'.s chain uses joint 'j' of type 'planar'"),
         (_bad(_joint(kind="fixed")), {"p": "b"}, "has no movable joint between it and the root"),
-        (_bad(_joint(extra='<mimic joint="k"/>')), {"p": "b"}, "mimic joint 'j' .mimics 'k'."),
+        (_bad(_joint(extra='<mimic joint="k"/>')), {"p": "b"}, "uses mimic joint 'j', which mimics 'k': no such joint"),
         (_bad(_joint()), {}, "give at least one point"),
         (_bad(_joint()), {"p": ("b", [1, 2])}, "offset must be"),
     ],
@@ -210,8 +214,13 @@ def test_bad_files_name_the_file(tmp_path: Path) -> None:
         Robot.from_urdf(TORSO, {"p": "lift"}, root="chest")
     with pytest.raises(ModelError, match="root link 'chset' does not exist; closest links: \\['chest'"):
         Robot.from_urdf(TORSO, TORSO_POINTS, root="chset")
-    with pytest.raises(ModelError, match="mimic joint 'finger_b_joint'"):
-        Robot.from_urdf(RAIL, {"finger": "finger_b"})
+    chained = MIMIC.read_text().replace('<axis xyz="0 0.6 0.8"/>', '<axis xyz="0 0.6 0.8"/><mimic joint="coupled"/>')
+    with pytest.raises(ModelError, match="mimic joint 'elbow', which mimics 'coupled', itself a mimic joint"):
+        Robot.from_urdf(chained, {"tip": "tip"})
+    crossed = MIMIC.read_text().replace('<mimic joint="finger_l_joint" multiplier="1.0"/>', '<mimic joint="yaw"/>')
+    message = r"mimic joint 'finger_r_joint' \(prismatic\), which mimics 'yaw' \(revolute\)"
+    with pytest.raises(ModelError, match=message):
+        Robot.from_urdf(crossed, {"finger": "finger_r"})
     broken_xacro = tmp_path / "arm.xacro"
     xacro_ns = "http://www.ros.org/wiki/xacro"
     text = f'<robot name="x" xmlns:xacro="{xacro_ns}"><link name="${{nope}}"/></robot>'
@@ -334,3 +343,53 @@ def test_positions_and_jacobians_match_pinocchio(urdf: Path, points: dict[str, s
             worst = max(worst, np.abs(robot.position(p, q) - pos).max(),
                         np.abs(robot.geometric_jacobian(p, q) - jac).max())
     assert worst <= 1e-9
+
+
+# -- mimic joints ---------------------------------------------------------------------------------------------
+
+
+def test_mimic_joints_move_with_the_joint_they_mimic() -> None:
+    robot = Robot.from_urdf(MIMIC, MIMIC_POINTS)
+    # "coupled" and "finger_r_joint" are no robot joints of their own; "finger_l_joint" drives the right finger
+    assert robot.joint_names == ["yaw", "lift", "elbow", "wrist", "finger_l_joint"]
+    tip = robot.chain("tip")
+    assert tip.joint_indices.tolist() == [0, 1, 1, 2, 3]
+    np.testing.assert_array_equal(tip.multipliers, [1.0, 1.0, -0.5, 1.0, 1.0])
+    np.testing.assert_array_equal(tip.offsets, [0.0, 0.0, 0.1, 0.0, 0.0])
+    # the same motion written out: "coupled" at -0.5 q_lift + 0.1
+    explicit = MIMIC.read_text().replace('<mimic joint="lift" multiplier="-0.5" offset="0.1"/>', "")
+    free = Robot.from_urdf(explicit, {"tip": "tip"})
+    assert free.joint_names == ["yaw", "lift", "coupled", "elbow", "wrist"]
+    for q in random_q(robot, 10, seed=12):
+        q_free = np.array([q[0], q[1], -0.5 * q[1] + 0.1, q[2], q[3]])
+        np.testing.assert_allclose(robot.pose("tip", q), free.pose("tip", q_free), atol=1e-15)
+        jac_free = free.geometric_jacobian("tip", q_free)
+        expected = np.column_stack([jac_free[:, 0], jac_free[:, 1] - 0.5 * jac_free[:, 2], jac_free[:, 3:]])
+        np.testing.assert_allclose(robot.geometric_jacobian("tip", q)[:, :4], expected, atol=1e-15)
+        # the right finger slides with the left one's joint value
+        d = np.zeros(5)
+        d[4] = 0.01
+        moved = robot.position("finger", q + d) - robot.position("finger", q)
+        np.testing.assert_allclose(np.linalg.norm(moved), 0.01, atol=1e-15)
+
+
+def test_kernel_equals_reference_with_mimic_joints() -> None:
+    robot = Robot.from_urdf(MIMIC, MIMIC_POINTS)
+    q0 = np.array([0.3, 0.5, 0.8, 0.4, 0.02])  # bent, away from the singular stretched pose
+    n = 120
+    for controller, shifts in itertools.product(
+        (OTC("exact"), OTC("thesis"), StrictHierarchy()),
+        ({"tip": (0.03, 0.04, -0.03), "finger": (0.02, 0.03, -0.02)},
+         {"tip": (0.03, 0.04, -0.03), "mid": (-0.02, 0.02, 0.02)}),
+    ):
+        tasks = _shifted_tasks(robot, q0, shifts, n)
+        plan = RolloutPlan(robot, tasks, controller, q0, 0.01, n)
+        params = np.random.default_rng(13).uniform(-5, 5, plan.n_params) if plan.n_params else None
+        fast, slow = plan.run(params), plan.run(params, implementation="numpy")
+        np.testing.assert_allclose(fast.q, slow.q, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(fast.errors, slow.errors, rtol=0, atol=1e-9)
+        for q in fast.q[::30]:
+            pos, jac = plan.kinematics(q)
+            for i, task in enumerate(plan.tasks):
+                np.testing.assert_allclose(jac[i], robot.jacobian(task.point, q), atol=1e-14)
+                np.testing.assert_allclose(robot.positions(task.point, q[None])[0], pos[i], atol=1e-14)

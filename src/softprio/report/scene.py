@@ -5,7 +5,8 @@ The static figures (:mod:`softprio.report.figures`, matplotlib) and the interact
 
 Colours follow the thesis (§3.1.2 for the KUKA tracking results, §3.2.2 for the NAO reaching results):
 
-- **blue** — the original trajectory a tracking task should follow (:attr:`Problem.nominal`);
+- **blue** — the original trajectory a tracking task should follow (:attr:`Problem.nominal`; absent for a task
+  taught without a path of its own);
 - **black** — the teaching demonstrations;
 - **red** — the new trajectory to be tracked: the GMR reference of the demonstrations for a taught task, the
   minimum-jerk reference for a reaching task;
@@ -133,11 +134,13 @@ def task_scene(problem: Problem, result: LearnResult, i: int, baseline: Baseline
     curves: list[Curve] = []
     markers: list[Marker] = []
     teaching = problem.teaching.get(name)
-    nominal = np.asarray(problem.nominal[name], dtype=float)
+    nominal = np.asarray(problem.nominal[name], dtype=float) if name in problem.nominal else None
     if isinstance(task, ReachingTask):
+        assert nominal is not None
         curves.append(Curve("reference", "minimum-jerk reference", REFERENCE_COLOR, nominal))
     else:
-        curves.append(Curve("nominal", "original trajectory", NOMINAL_COLOR, nominal))
+        if nominal is not None:  # a task taught without a path of its own has none
+            curves.append(Curve("nominal", "original trajectory", NOMINAL_COLOR, nominal))
         if teaching is not None:
             for demo in teaching.demos.positions:
                 curves.append(Curve("demo", "demonstrations", DEMO_COLOR, np.asarray(demo, dtype=float)))

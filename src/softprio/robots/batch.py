@@ -14,7 +14,7 @@ Array = NDArray[np.float64]
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _chain_positions(q, fixed, offsets, prismatic, out):  # pragma: no cover - compiled
+def _chain_positions(q, fixed, offsets, prismatic, multipliers, out):  # pragma: no cover - compiled
     n_samples = q.shape[0]
     k = offsets.shape[0]
     t = np.empty((3, 4))
@@ -23,7 +23,7 @@ def _chain_positions(q, fixed, offsets, prismatic, out):  # pragma: no cover - c
             for c in range(4):
                 t[r, c] = fixed[0, r, c]
         for i in range(k):
-            value = q[m, i] + offsets[i]
+            value = multipliers[i] * q[m, i] + offsets[i]
             if prismatic[i]:
                 for r in range(3):
                     t[r, 3] += value * t[r, 2]
@@ -49,11 +49,12 @@ def _chain_positions(q, fixed, offsets, prismatic, out):  # pragma: no cover - c
         out[m, 2] = t[2, 3]
 
 
-def chain_positions(q_chain: Array, fixed: Array, offsets: Array, prismatic: NDArray[np.bool_]) -> Array:
-    """Point positions (N, 3) [m] of a chain (fixed transforms (k+1, 4, 4), offsets (k,), prismatic flags (k,)) at
-    the chain joint values ``q_chain`` (N, k) [rad, m]."""
+def chain_positions(q_chain: Array, fixed: Array, offsets: Array, prismatic: NDArray[np.bool_],
+                    multipliers: Array) -> Array:
+    """Point positions (N, 3) [m] of a chain (fixed transforms (k+1, 4, 4), offsets, prismatic flags and
+    multipliers (k,)) at the chain joint values ``q_chain`` (N, k) [rad, m]."""
     q = np.ascontiguousarray(q_chain, dtype=float)
     out = np.empty((q.shape[0], 3))
     _chain_positions(q, np.ascontiguousarray(fixed), np.ascontiguousarray(offsets), np.ascontiguousarray(prismatic),
-                     out)
+                     np.ascontiguousarray(multipliers, dtype=float), out)
     return out

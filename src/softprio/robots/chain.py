@@ -3,16 +3,17 @@
 Every joint, whatever description it came from, is written as *fixed transform, motion along or about z, fixed
 transform*. Folding neighbouring fixed transforms together, a chain of ``k`` joints is
 
-    T(q) = F_0 · M_1(q_{j_1} + o_1) · F_1 · M_2(q_{j_2} + o_2) · … · M_k(q_{j_k} + o_k) · F_k
+    T(q) = F_0 · M_1(m_1 q_{j_1} + o_1) · F_1 · M_2(m_2 q_{j_2} + o_2) · … · M_k(m_k q_{j_k} + o_k) · F_k
 
 with M_i = Rz (a revolute joint, [rad]) or Tz (a prismatic joint, [m]), ``F_0`` holding the base transform,
-``F_k`` the tool transform, ``o_i`` the joint offsets and ``j_i`` the index of the robot joint that drives chain
-joint ``i``. Standard DH links are Rz(q + offset)·Tz(d)·Tx(a)·Rx(alpha); modified (Craig) links are
+``F_k`` the tool transform, ``o_i`` the joint offsets, ``j_i`` the index of the robot joint that drives chain
+joint ``i`` and m_i its multiplier (1, except for a URDF mimic joint, which moves as m · q_mimicked + o).
+Standard DH links are Rz(q + offset)·Tz(d)·Tx(a)·Rx(alpha); modified (Craig) links are
 Rx(alpha)·Tx(a)·Rz(q + offset)·Tz(d). A URDF joint with axis u is A·M(q)·Aᵀ for a rotation A that takes z onto u,
 so A and Aᵀ fold into the neighbouring fixed transforms (see :mod:`softprio.robots.urdf`).
 
 The Jacobian column of chain joint i, with z_i and p_i its axis and origin in the base frame and p the point, is
-[z_i × (p − p_i); z_i] for a revolute joint and [z_i; 0] for a prismatic one.
+m_i [z_i × (p − p_i); z_i] for a revolute joint and m_i [z_i; 0] for a prismatic one, added into robot column j_i.
 """
 
 from __future__ import annotations
@@ -87,13 +88,20 @@ class SerialChain:
     Args:
         fixed: the ``k + 1`` fixed transforms ``F_0 … F_k``, shape (k+1, 4, 4).
         offsets: joint offsets ``o_i`` [rad, or m for a prismatic joint], shape (k,).
-        joint_indices: robot joint driving each chain joint, shape (k,), distinct non-negative integers.
+        joint_indices: robot joint driving each chain joint, shape (k,), non-negative integers, distinct unless
+            ``multipliers`` are given (a mimic joint and the joint it mimics on one chain).
         prismatic: per chain joint, whether it slides along z instead of turning about it, shape (k,)
             (default: all revolute).
+        multipliers: per chain joint, m_i in m_i q_j + o_i, shape (k,), finite and non-zero (default all 1).
     """
 
     def __init__(
-        self, fixed: ArrayLike, offsets: ArrayLike, joint_indices: ArrayLike, prismatic: ArrayLike | None = None
+        self,
+        fixed: ArrayLike,
+        offsets: ArrayLike,
+        joint_indices: ArrayLike,
+        prismatic: ArrayLike | None = None,
+        multipliers: ArrayLike | None = None,
     ) -> None:
         f = np.asarray(fixed, dtype=float)
         o = np.asarray(offsets, dtype=float).ravel()
@@ -107,8 +115,11 @@ class SerialChain:
             raise ModelError(f"offsets must have shape ({k},) for a chain of {k} joints, got {o.shape}")
         if idx.shape != (k,) or not np.issubdtype(idx.dtype, np.integer):
             raise ModelError(f"joint_indices must be {k} integers, got {idx.tolist()}")
-        if np.any(idx < 0) or len(set(idx.tolist())) != k:
+        if np.any(idx < 0) or (multipliers is None and len(set(idx.tolist())) != k):
             raise ModelError(f"joint_indices must be distinct non-negative integers, got {idx.tolist()}")
+        mult = np.ones(k) if multipliers is None else np.asarray(multipliers, dtype=float).ravel()
+        if mult.shape != (k,) or not np.all(np.isfinite(mult)) or np.any(mult == 0):
+            raise ModelError(f"multipliers must be {k} finite non-zero numbers, got {mult.tolist()}")
         for i in range(k + 1):
             _as_transform(f[i], f"fixed transform {i}")
         if not np.all(np.isfinite(o)):
@@ -120,10 +131,11 @@ class SerialChain:
         self.offsets: Array = o
         self.joint_indices: NDArray[np.int64] = idx.astype(np.int64)
         self.prismatic: NDArray[np.bool_] = pri.copy()
+        self.multipliers: Array = mult.copy()
         # A revolute last joint cannot move the point when the point lies on its axis (the final fixed transform
         # has no x-y translation), as for the KUKA elbow; its linear Jacobian column is then exactly zero.
         self.last_joint_moves_point: bool = bool(pri[-1] or np.hypot(f[k, 0, 3], f[k, 1, 3]) > 1e-12)
-        for a in (self.fixed, self.offsets, self.joint_indices, self.prismatic):
+        for a in (self.fixed, self.offsets, self.joint_indices, self.prismatic, self.multipliers):
             a.setflags(write=False)
 
     @property
@@ -196,7 +208,7 @@ class SerialChain:
         for i in range(self.n_chain_joints):
             out[i, 0] = t[:3, 2]
             out[i, 1] = t[:3, 3]
-            value = q_chain[i] + self.offsets[i]
+            value = self.multipliers[i] * q_chain[i] + self.offsets[i]
             motion = trans(z=value) if self.prismatic[i] else rot_z(value)
             t = t @ motion @ self.fixed[i + 1]
         return out, t
@@ -211,7 +223,7 @@ class SerialChain:
         n = q.shape[0]
         t = np.broadcast_to(self.fixed[0], (n, 4, 4)).copy()
         for i in range(self.n_chain_joints):
-            value = q[:, i] + self.offsets[i]
+            value = self.multipliers[i] * q[:, i] + self.offsets[i]
             if self.prismatic[i]:
                 t[:, :, 3] += value[:, None] * t[:, :, 2]  # T <- T Tz(value)
             else:

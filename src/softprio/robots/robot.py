@@ -238,7 +238,7 @@ class Robot:
             raise InputError(f"unknown implementation {implementation!r}; expected 'compiled' or 'numpy'")
         from softprio.robots.batch import chain_positions
 
-        return chain_positions(q_chain, chain.fixed, chain.offsets, chain.prismatic)
+        return chain_positions(q_chain, chain.fixed, chain.offsets, chain.prismatic, chain.multipliers)
 
     def position(self, point: str, q: ArrayLike) -> Array:
         """Position of ``point`` in the base frame, shape (3,) [m]."""
@@ -257,15 +257,15 @@ class Robot:
         axes, pose = chain.frames(arr[chain.joint_indices])
         p = pose[:3, 3]
         jac = np.zeros((6, self.n_joints))
+        k = chain.n_chain_joints
         for i, j in enumerate(chain.joint_indices):
-            z, o = axes[i, 0], axes[i, 1]
+            z, o, m = axes[i, 0], axes[i, 1], chain.multipliers[i]
             if chain.prismatic[i]:
-                jac[:3, j] = z
+                jac[:3, j] += m * z
                 continue
-            jac[:3, j] = np.cross(z, p - o)
-            jac[3:, j] = z
-        if not chain.last_joint_moves_point:
-            jac[:3, chain.joint_indices[-1]] = 0.0
+            if i < k - 1 or chain.last_joint_moves_point:  # exactly zero for a point on the last joint's axis
+                jac[:3, j] += m * np.cross(z, p - o)
+            jac[3:, j] += m * z
         return jac
 
     def jacobian(self, point: str, q: ArrayLike) -> Array:

@@ -16,8 +16,11 @@ For an axis along ±x, ±y or ±z, A has exact 0/±1 entries, so a URDF written 
 structure the compiled kernel's fast path looks for.
 
 **Supported:** revolute, continuous (no position limits), prismatic and fixed joints; any origin and axis; trees
-(chains sharing joints share robot joints). **Rejected on a point's chain**, naming the joint: floating and
-planar joints, and mimic joints. Joints on no point's chain (grippers, heads, wheels) are ignored whatever they are.
+(chains sharing joints share robot joints); mimic joints, which move as q = multiplier · q_mimicked + offset: they
+are not robot joints of their own, the joint they mimic is (its column of the Jacobian gathers both). **Rejected on
+a point's chain**, naming the joint: floating and planar joints, a mimic joint whose mimicked joint is missing, of
+the other kind (rotary against prismatic) or itself a mimic joint. Joints on no point's chain (grippers, heads,
+wheels) are ignored whatever they are. A mimic joint's own limits are not enforced (the mimicked joint's are).
 """
 
 from __future__ import annotations
@@ -367,14 +370,13 @@ def robot_from_urdf(
                 raise ModelError(f"{where}: point {pname!r}'s chain uses joint {joint.name!r} of type {joint.type!r}; "
                                  f"supported are {list(SUPPORTED_JOINTS)}")
             if joint.type in _MOVABLE and joint.mimic is not None:
-                raise ModelError(f"{where}: point {pname!r}'s chain uses mimic joint {joint.name!r} (mimics "
-                                 f"{joint.mimic.joint!r}); mimic joints on a point's chain are not supported")
+                _mimicked(tree, joint, pname, where)  # checks it
         if not any(j.type in _MOVABLE for j in path):
             raise ModelError(f"{where}: point {pname!r} on link {link!r} has no movable joint between it and the root "
                              f"link {base!r}")
         paths[pname] = (path, offset)
 
-    used = {j.name for path, _ in paths.values() for j in path if j.type in _MOVABLE}
+    used = {_driver(tree, j, where).name for path, _ in paths.values() for j in path if j.type in _MOVABLE}
     joint_names = [n for n, j in tree.joints.items() if n in used]
     index = {n: i for i, n in enumerate(joint_names)}
     limits = np.empty((len(joint_names), 2))
@@ -386,7 +388,7 @@ def robot_from_urdf(
         velocity[index[n]] = vel
         effort[index[n]] = eff
 
-    chains = {pname: _chain(path, offset, index, where) for pname, (path, offset) in paths.items()}
+    chains = {pname: _chain(tree, path, offset, index, where) for pname, (path, offset) in paths.items()}
     return Robot(
         name or str(model.name),
         chains,
@@ -407,10 +409,35 @@ def leaf_links(source: str | Path, packages: Mapping[str, str | Path] | None = N
     return [n for n in tree.links if n not in parents and n != tree.root]
 
 
-def _chain(path: list[Any], offset: Array, index: dict[str, int], where: str) -> SerialChain:
+def _mimicked(tree: _Tree, joint: Any, point: str, where: str) -> Any:
+    """The joint a mimic joint on ``point``'s chain follows, checked."""
+    target = tree.joints.get(joint.mimic.joint)
+    head = f"{where}: point {point!r}'s chain uses mimic joint {joint.name!r}"
+    if target is None:
+        raise ModelError(f"{head}, which mimics {joint.mimic.joint!r}: no such joint" + _hint(str(joint.mimic.joint),
+                                                                                                list(tree.joints)))
+    if target.type not in _MOVABLE:
+        raise ModelError(f"{head}, which mimics {target.name!r} of type {target.type!r}: not a movable joint")
+    if target.mimic is not None:
+        raise ModelError(f"{head}, which mimics {target.name!r}, itself a mimic joint (of {target.mimic.joint!r}); "
+                         "point it at the joint that drives both")
+    if (joint.type == "prismatic") != (target.type == "prismatic"):
+        raise ModelError(f"{head} ({joint.type}), which mimics {target.name!r} ({target.type}): a mimic joint must be "
+                         "of the same kind (rotary or prismatic) as the joint it follows")
+    return target
+
+
+def _driver(tree: _Tree, joint: Any, where: str) -> Any:
+    """The robot joint that drives a movable chain joint: itself, or the joint it mimics."""
+    return joint if joint.mimic is None else tree.joints[joint.mimic.joint]
+
+
+def _chain(tree: _Tree, path: list[Any], offset: Array, index: dict[str, int], where: str) -> SerialChain:
     fixed: list[Array] = []
     prismatic: list[bool] = []
     jidx: list[int] = []
+    mult: list[float] = []
+    offs: list[float] = []
     current = np.eye(4)
     for joint in path:
         current = current @ _joint_origin(joint, where)
@@ -420,6 +447,14 @@ def _chain(path: list[Any], offset: Array, index: dict[str, int], where: str) ->
         fixed.append(current @ a)
         current = a.T.copy()
         prismatic.append(joint.type == "prismatic")
-        jidx.append(index[joint.name])
+        jidx.append(index[_driver(tree, joint, where).name])
+        m = 1.0 if joint.mimic is None or joint.mimic.multiplier is None else float(joint.mimic.multiplier)
+        o = 0.0 if joint.mimic is None or joint.mimic.offset is None else float(joint.mimic.offset)
+        if not (np.isfinite(m) and np.isfinite(o)) or m == 0.0:
+            raise ModelError(f"{where}: mimic joint {joint.name!r} needs a finite non-zero multiplier and a finite "
+                             f"offset, got multiplier={m:g}, offset={o:g}")
+        mult.append(m)
+        offs.append(o)
     fixed.append(current @ offset)
-    return SerialChain(np.stack(fixed), np.zeros(len(jidx)), np.asarray(jidx, dtype=np.int64), prismatic)
+    return SerialChain(np.stack(fixed), np.asarray(offs), np.asarray(jidx, dtype=np.int64), prismatic,
+                       multipliers=np.asarray(mult))

@@ -27,13 +27,15 @@ jit_call = njit(cache=True, nogil=True, fastmath=_FASTMATH, error_model="numpy")
 
 
 @jit
-def _chain_fk(q, q_cos, q_sin, ch_fixed, ch_dh, ch_prism, ch_off, ch_off_cos, ch_off_sin, ch_jidx, ch, nk,
+def _chain_fk(q, q_cos, q_sin, ch_fixed, ch_dh, ch_prism, ch_mult, ch_off, ch_off_cos, ch_off_sin, ch_jidx, ch, nk,
               last_moves, n, xs, jacs, t, tmp, zs, os_):
     """Position xs[t] (3,) and position Jacobian jacs[t] (3, n) of chain ``ch`` for task ``t``.
 
     ``tmp`` (3, 4) holds the running transform; ``zs[t]`` and ``os_[t]`` (max_k + 1, 3) receive the joint axes
     and origins (row nk: the point's frame), which :func:`_prefix_point` reuses for points on a prefix chain.
-    A prismatic joint translates the running frame along its z axis by q_j + offset and does not rotate it.
+    A prismatic joint translates the running frame along its z axis by m q_j + offset and does not rotate it; a
+    revolute one turns it by m q_j + offset, from the per-joint cosines and sines when m = 1 (every joint but a
+    mimic one).
     """
     for r in range(3):
         for c in range(4):
@@ -47,13 +49,18 @@ def _chain_fk(q, q_cos, q_sin, ch_fixed, ch_dh, ch_prism, ch_off, ch_off_cos, ch
         for r in range(3):
             zs[t, i, r] = tmp[r, 2]
             os_[t, i, r] = tmp[r, 3]
+        mult = ch_mult[ch, i]
         if ch_prism[ch, i]:
-            # T <- T Tz(q_j + offset_i): then the same product with F as a revolute joint at angle 0
-            dz = q[j] + ch_off[ch, i]
+            # T <- T Tz(m q_j + offset_i): then the same product with F as a revolute joint at angle 0
+            dz = mult * q[j] + ch_off[ch, i]
             for r in range(3):
                 tmp[r, 3] += dz * tmp[r, 2]
             c = 1.0
             s = 0.0
+        elif mult != 1.0:
+            ang = mult * q[j] + ch_off[ch, i]
+            c = np.cos(ang)
+            s = np.sin(ang)
         else:
             # cos/sin of q_j + offset_i from the per-joint values
             oc = ch_off_cos[ch, i]
@@ -104,14 +111,15 @@ def _chain_fk(q, q_cos, q_sin, ch_fixed, ch_dh, ch_prism, ch_off, ch_off_cos, ch
     for r in range(3):
         zs[t, nk, r] = tmp[r, 2]
         os_[t, nk, r] = tmp[r, 3]
-    _prefix_point(ch_jidx, ch_prism, ch, nk, last_moves, n, xs, jacs, t, zs, os_, t)
+    _prefix_point(ch_jidx, ch_prism, ch_mult, ch, nk, last_moves, n, xs, jacs, t, zs, os_, t)
 
 
 @jit
-def _prefix_point(ch_jidx, ch_prism, ch, nk, last_moves, n, xs, jacs, t, zs, os_, src):
+def _prefix_point(ch_jidx, ch_prism, ch_mult, ch, nk, last_moves, n, xs, jacs, t, zs, os_, src):
     """Position and Jacobian of task ``t`` whose point is frame ``nk`` of the chain already computed for task
     ``src`` (its own chain ``ch`` being the first ``nk`` joints of that one): no forward kinematics needed.
-    Columns: z_i × (p − o_i) for a revolute joint, z_i for a prismatic one."""
+    Columns m_i z_i × (p − o_i) for a revolute joint and m_i z_i for a prismatic one are added into robot column j_i
+    (a mimic joint and the joint it mimics share one)."""
     px = os_[src, nk, 0]
     py = os_[src, nk, 1]
     pz = os_[src, nk, 2]
@@ -127,17 +135,18 @@ def _prefix_point(ch_jidx, ch_prism, ch, nk, last_moves, n, xs, jacs, t, zs, os_
         if i == nk - 1 and not last_moves:
             continue
         j = ch_jidx[ch, i]
+        m = ch_mult[ch, i]
         if ch_prism[ch, i]:
-            jacs[t, 0, j] = zs[src, i, 0]
-            jacs[t, 1, j] = zs[src, i, 1]
-            jacs[t, 2, j] = zs[src, i, 2]
+            jacs[t, 0, j] += m * zs[src, i, 0]
+            jacs[t, 1, j] += m * zs[src, i, 1]
+            jacs[t, 2, j] += m * zs[src, i, 2]
             continue
         dx = px - os_[src, i, 0]
         dy = py - os_[src, i, 1]
         dz = pz - os_[src, i, 2]
-        jacs[t, 0, j] = zs[src, i, 1] * dz - zs[src, i, 2] * dy
-        jacs[t, 1, j] = zs[src, i, 2] * dx - zs[src, i, 0] * dz
-        jacs[t, 2, j] = zs[src, i, 0] * dy - zs[src, i, 1] * dx
+        jacs[t, 0, j] += m * (zs[src, i, 1] * dz - zs[src, i, 2] * dy)
+        jacs[t, 1, j] += m * (zs[src, i, 2] * dx - zs[src, i, 0] * dz)
+        jacs[t, 2, j] += m * (zs[src, i, 0] * dy - zs[src, i, 1] * dx)
 
 
 @jit
@@ -526,6 +535,7 @@ def rollout_kernel(
     ch_fixed,
     ch_dh,
     ch_prism,
+    ch_mult,
     ch_off,
     ch_off_cos,
     ch_off_sin,
@@ -592,12 +602,12 @@ def rollout_kernel(
         for t in range(n_tasks):
             if task_prefix[t] < 0:
                 ch = task_chain[t]
-                _chain_fk(q, q_cos, q_sin, ch_fixed, ch_dh, ch_prism, ch_off, ch_off_cos, ch_off_sin, ch_jidx, ch,
-                          ch_len[ch], ch_last_moves[ch], n, xs, jacs, t, tmp, zs, os_)
+                _chain_fk(q, q_cos, q_sin, ch_fixed, ch_dh, ch_prism, ch_mult, ch_off, ch_off_cos, ch_off_sin, ch_jidx,
+                          ch, ch_len[ch], ch_last_moves[ch], n, xs, jacs, t, tmp, zs, os_)
         for t in range(n_tasks):
             if task_prefix[t] >= 0:
                 ch = task_chain[t]
-                _prefix_point(ch_jidx, ch_prism, ch, ch_len[ch], ch_last_moves[ch], n, xs, jacs, t, zs, os_,
+                _prefix_point(ch_jidx, ch_prism, ch_mult, ch, ch_len[ch], ch_last_moves[ch], n, xs, jacs, t, zs, os_,
                               task_prefix[t])
         for t in range(n_tasks):
             e0 = task_ref[t, k, 0] - xs[t, 0]
@@ -659,8 +669,8 @@ def rollout_kernel(
 
 
 @njit(cache=True, nogil=True, fastmath=_FASTMATH, error_model="numpy")
-def points_and_jacobians(q, ch_fixed, ch_dh, ch_prism, ch_off, ch_off_cos, ch_off_sin, ch_jidx, ch_len, ch_last_moves,
-                         task_chain):
+def points_and_jacobians(q, ch_fixed, ch_dh, ch_prism, ch_mult, ch_off, ch_off_cos, ch_off_sin, ch_jidx, ch_len,
+                         ch_last_moves, task_chain):
     """Task point positions (n_tasks, 3) and position Jacobians (n_tasks, 3, n) at one configuration q."""
     n = q.shape[0]
     n_tasks = task_chain.shape[0]
@@ -673,8 +683,8 @@ def points_and_jacobians(q, ch_fixed, ch_dh, ch_prism, ch_off, ch_off_cos, ch_of
     os_ = np.zeros((n_tasks, ch_fixed.shape[1], 3))
     for t in range(n_tasks):
         ch = task_chain[t]
-        _chain_fk(q, q_cos, q_sin, ch_fixed, ch_dh, ch_prism, ch_off, ch_off_cos, ch_off_sin, ch_jidx, ch, ch_len[ch],
-                  ch_last_moves[ch], n, pos, jac, t, tmp, zs, os_)
+        _chain_fk(q, q_cos, q_sin, ch_fixed, ch_dh, ch_prism, ch_mult, ch_off, ch_off_cos, ch_off_sin, ch_jidx, ch,
+                  ch_len[ch], ch_last_moves[ch], n, pos, jac, t, tmp, zs, os_)
     return pos, jac
 
 

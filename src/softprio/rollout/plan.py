@@ -84,6 +84,7 @@ def _is_prefix(short: SerialChain, long: SerialChain) -> bool:
         and np.array_equal(short.joint_indices, long.joint_indices[:k])
         and np.array_equal(short.offsets, long.offsets[:k])
         and np.array_equal(short.prismatic, long.prismatic[:k])
+        and np.array_equal(short.multipliers, long.multipliers[:k])
         and np.allclose(short.fixed, long.fixed[: k + 1], rtol=0.0, atol=1e-15)
     )
 
@@ -161,6 +162,7 @@ class RolloutPlan:
         max_k = max(c.n_chain_joints for c in chains)
         self._ch_fixed = np.tile(np.eye(4), (len(chains), max_k + 1, 1, 1))
         self._ch_prism = np.zeros((len(chains), max_k), dtype=np.bool_)
+        self._ch_mult = np.ones((len(chains), max_k))
         self._ch_off = np.zeros((len(chains), max_k))
         self._ch_off_cos = np.ones((len(chains), max_k))
         self._ch_off_sin = np.zeros((len(chains), max_k))
@@ -172,6 +174,7 @@ class RolloutPlan:
             k = c.n_chain_joints
             self._ch_fixed[i, : k + 1] = c.fixed
             self._ch_prism[i, :k] = c.prismatic
+            self._ch_mult[i, :k] = c.multipliers
             self._ch_off[i, :k] = c.offsets
             self._ch_off_cos[i, :k] = np.cos(c.offsets)
             self._ch_off_sin[i, :k] = np.sin(c.offsets)
@@ -274,9 +277,9 @@ class RolloutPlan:
         out_err = np.empty((n_steps + 1, n_tasks))
         rollout_kernel(
             self.q0, self.dt, n_steps, self._lower, self._upper,
-            self._ch_fixed, self._ch_dh, self._ch_prism, self._ch_off, self._ch_off_cos, self._ch_off_sin,
-            self._ch_jidx, self._ch_len, self._ch_last_moves, self._task_chain, self._task_prefix, self.references,
-            self.feedforward, self.gains, self.tolerances, self.targets,
+            self._ch_fixed, self._ch_dh, self._ch_prism, self._ch_mult, self._ch_off, self._ch_off_cos,
+            self._ch_off_sin, self._ch_jidx, self._ch_len, self._ch_last_moves, self._task_chain, self._task_prefix,
+            self.references, self.feedforward, self.gains, self.tolerances, self.targets,
             self.structure.orders, self.structure.depths, np.ascontiguousarray(weights), self.form == "exact",
             self.damping, self._speed_ref, self._speed_scale, self.max_passes, out_q, out_qdot, out_x, out_err,
         )  # fmt: skip
@@ -287,8 +290,8 @@ class RolloutPlan:
         from softprio.rollout.kernel import points_and_jacobians
 
         return points_and_jacobians(
-            np.asarray(q, dtype=float), self._ch_fixed, self._ch_dh, self._ch_prism, self._ch_off, self._ch_off_cos,
-            self._ch_off_sin, self._ch_jidx, self._ch_len, self._ch_last_moves, self._task_chain,
+            np.asarray(q, dtype=float), self._ch_fixed, self._ch_dh, self._ch_prism, self._ch_mult, self._ch_off,
+            self._ch_off_cos, self._ch_off_sin, self._ch_jidx, self._ch_len, self._ch_last_moves, self._task_chain,
         )  # fmt: skip
 
 

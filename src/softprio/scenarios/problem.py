@@ -45,9 +45,10 @@ Array = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class Teaching:
-    """What was taught for one task: demonstrations, their GMR reference, and the path before teaching."""
+    """What was taught for one task: demonstrations, their GMR reference, and the path before teaching (None for a
+    task taught without a path of its own)."""
 
-    nominal: Array
+    nominal: Array | None
     demos: DemonstrationSet
     reference: Reference
 
@@ -237,7 +238,7 @@ def _teach(spec: TaskSpec, given: Array | None, scenario: Scenario) -> Teaching:
         raise ConfigError(f"task {spec.name!r}: teaching demonstrations must be 3-D, got {demos.dim}-D")
     ref = fit_reference(demos, scenario.n_steps + 1, seed=seed, max_components=t.max_components,
                         align=t.align == "dtw")
-    return Teaching(nominal=ref.mean if given is None else given, demos=demos, reference=ref)
+    return Teaching(nominal=given, demos=demos, reference=ref)
 
 
 def load_scenario_recordings(scenario: Scenario, robot: Robot) -> JointRecordings | None:
@@ -258,7 +259,7 @@ def _teach_from_recordings(spec: TaskSpec, nominal: Array | None, recordings: Jo
     demos = recordings.point_demonstrations(spec.point)
     ref = fit_reference(demos, scenario.n_steps + 1, seed=scenario.seed, max_components=table.max_components,
                         align=table.align == "dtw")
-    return Teaching(nominal=ref.mean if nominal is None else nominal, demos=demos, reference=ref)
+    return Teaching(nominal=nominal, demos=demos, reference=ref)
 
 
 def build_robot(scenario: Scenario) -> tuple[Robot, Array]:
@@ -369,7 +370,8 @@ def build_problem(scenario: Scenario) -> Problem:
             tasks.append(TrackingTask(spec.point, given, spec.gain, spec.name))
             continue
         teaching[spec.name] = taught
-        nominal[spec.name] = taught.nominal
+        if taught.nominal is not None:
+            nominal[spec.name] = taught.nominal
         ref = taught.reference.mean
         tasks.append(TrackingTask(spec.point, ref, spec.gain, spec.name))
     p = scenario.priorities
