@@ -228,7 +228,7 @@ def test_limits_are_checked_or_clamped(tmp_path: Path) -> None:
     q[12, 3] = PANDA.joint_limits[3, 1] + 0.2  # joint 4 well above its upper limit
     q[13, 3] = PANDA.joint_limits[3, 1] + 0.005  # within the tolerance
     path = save_recording_csv(tmp_path / "over.csv", t, q, NAMES)
-    with pytest.raises(DemonstrationError, match=r"over.csv', row 14: joint 'panda_joint4' = 0.1302 rad is outside "
+    with pytest.raises(DemonstrationError, match=r"over.csv', line 14: joint 'panda_joint4' = 0.1302 rad is outside "
                                                  r"its limits \[-3.0718, -0.0698\] by more than 0.01; pass clamp=True"):
         load_recordings(path, PANDA)
     rec = load_recordings(path, PANDA, clamp=True)
@@ -255,7 +255,7 @@ def test_broken_files_raise_demonstration_errors(tmp_path: Path) -> None:
         load_recordings(csv, PANDA)
     t3, q3 = joint_motion(n=5)
     q3[3, 0] = np.inf
-    with pytest.raises(DemonstrationError, match=r"row 5: non-finite joint values"):
+    with pytest.raises(DemonstrationError, match=r"line 5: non-finite joint values"):
         load_recordings(save_recording_csv(tmp_path / "inf.csv", t3, q3, NAMES), PANDA)
     np.savez(tmp_path / "bad.npz", q=q3)
     with pytest.raises(DemonstrationError, match="needs a 'joint_names' array"):
@@ -456,3 +456,46 @@ def test_recordings_benchmark_rows_and_table() -> None:
     assert "x goal" in table and "ros2-mcap" in table
     with pytest.raises(InputError, match="unknown format 'ros3'"):
         run_recordings_benchmark(formats=("ros3",))
+
+
+def test_messages_of_another_publisher_on_the_topic_are_skipped(tmp_path: Path) -> None:
+    t, q = joint_motion(n=40)
+    messages = []
+    for s, r, n, p in shuffled_messages(t, q):
+        messages.append((s, r, n, p))
+        messages.append((s, r + 0.0001, ["finger_left", "finger_right"], [0.01, 0.01]))  # the gripper's publisher
+    rec = load_recordings(write_messages(tmp_path / "mixed.bag", 1, "", messages), PANDA)
+    assert rec.skipped == (40,)
+    np.testing.assert_array_equal(rec.q[0], q)
+    only_gripper = [m for m in messages if m[2][0] == "finger_left"]
+    with pytest.raises(DemonstrationError, match=r"no message on '/joint_states' carries the robot's joints .*; they "
+                                                 r"carry \['finger_left', 'finger_right'\]"):
+        load_recordings(write_messages(tmp_path / "gripper.bag", 1, "", only_gripper), PANDA)
+
+
+def test_csv_errors_name_the_file_line_and_column(tmp_path: Path) -> None:
+    t, q = joint_motion(n=6)
+    good = save_recording_csv(tmp_path / "good.csv", t, q, NAMES)
+    lines = good.read_text().splitlines()
+
+    def variant(name: str, line: int, new: str) -> Path:
+        changed = list(lines)
+        changed[line - 1] = new
+        path = tmp_path / name
+        path.write_text("\n".join(changed) + "\n", encoding="utf-8")
+        return path
+
+    cells = lines[3].split(",")
+    text_cell = ",".join([*cells[:2], "abc", *cells[3:]])
+    empty_cell = ",".join([*cells[:4], "", *cells[5:]])
+    cases = [
+        (variant("text.csv", 4, text_cell), r"text.csv', line 4, column 'panda_joint2': cannot read 'abc'"),
+        (variant("empty.csv", 4, empty_cell), r"empty.csv', line 4, column 'panda_joint4': cannot read ''"),
+        (variant("short.csv", 5, ",".join(cells[:-1])), r"short.csv', line 5: 7 cells, the header has 8"),
+        (variant("long.csv", 6, lines[5] + ",1"), r"long.csv', line 6: 9 cells, the header has 8"),
+        (variant("dup.csv", 1, lines[0].replace("panda_joint7", "panda_joint3")),
+         r"columns \['panda_joint3'\] appear more than once"),
+    ]
+    for path, message in cases:
+        with pytest.raises(DemonstrationError, match=message):
+            load_recordings(path, PANDA)

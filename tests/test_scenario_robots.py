@@ -134,10 +134,19 @@ def test_bad_robot_files_and_starts(tmp_path: Path) -> None:
     with pytest.raises(ModelError, match=r"URDF file '.*nothere.urdf' does not exist"):
         build_robot(parse_scenario(scenario({"urdf": "nothere.urdf", "points": {"tip": "b"}}), base_dir=tmp_path))
     dh = {"dh": [[0, 0.3, 0], [0, 0.2, 0]], "points": {"tip": 2}, "joint_limits": [[-1, 1], [-1, 1]]}
-    with pytest.raises(ConfigError, match=r"outside the joint limits: q1 = 2 not in \[-1, 1\]"):
+    with pytest.raises(ConfigError, match=r"robot.start: outside the joint limits: q1 = 2 not in \[-1, 1\]"):
         build_robot(parse_scenario(scenario({**dh, "start": [0.0, 2.0]})))
-    with pytest.raises(ConfigError, match=r"start configuration: q must have shape \(2,\)"):
+    with pytest.raises(ConfigError, match=r"robot.start: q must have shape \(2,\)"):
         build_robot(parse_scenario(scenario({**dh, "start": [0.0]})))
+    with pytest.raises(ConfigError, match=r"q0: outside the joint limits: q0 = -3 not in \[-1, 1\]"):
+        build_robot(parse_scenario(scenario(dh, q0=[-3.0, 0.0])))
+    bad_limits = {**dh, "joint_limits": [[1, -1], [-1, 1]]}
+    message = r"robot \(DH table\): joint_limits need lower < upper; violated at joints \[0\]"
+    with pytest.raises(ConfigError, match=message):
+        build_robot(parse_scenario(scenario(bad_limits)))
+    typo = scenario({**dh}, tasks=[{"name": "tip", "point": "tpi", "type": "reaching", "target": [0.1, 0.1, 0]}])
+    with pytest.raises(ConfigError, match=r"tasks\[0\].point: unknown point 'tpi'.*did you mean 'tip'"):
+        build_problem(parse_scenario(typo))
 
 
 def _cli(*args: str, columns: int = 200) -> subprocess.CompletedProcess[str]:
@@ -172,4 +181,15 @@ def test_cli_robots_of_a_scenario_and_of_a_urdf(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stderr
     assert "panda_joint7" in proc.stdout and "ee          at q0: [+0.3069, -0.0000, +0.5903] m" in proc.stdout
     bad = _cli("robots", "README.md")
-    assert bad.returncode == 2 and "expected a scenario (.toml) or a URDF" in bad.stderr
+    assert bad.returncode == 2 and "expected a built-in robot" in bad.stderr and "a scenario (.toml)" in bad.stderr
+    # a built-in by name; --point chooses a URDF's points; markup-like text is printed as it is
+    proc = _cli("robots", "panda", columns=80)
+    assert proc.returncode == 0 and "panda_joint7" in proc.stdout and "kuka" not in proc.stdout
+    assert max(len(line) for line in proc.stdout.splitlines()) <= 80
+    proc = _cli("robots", str(DATA / "two_arm_torso.urdf"), "--point", "chest=chest", "--point", "hand=l_hand")
+    assert proc.returncode == 0 and "points chest, hand" in proc.stdout and "left out" not in proc.stdout
+    nan = tmp_path / "nan.urdf"
+    nan.write_text('<robot name="r"><link name="a"/><link name="b"/><joint name="j" type="continuous"><parent '
+                   'link="a"/><child link="b"/><origin xyz="nan 0 0"/></joint></robot>', encoding="utf-8")
+    bad = _cli("robots", str(nan))
+    assert bad.returncode == 2 and "has non-finite numbers: [nan, 0.0, 0.0]" in bad.stdout + bad.stderr

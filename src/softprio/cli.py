@@ -17,6 +17,7 @@ import numpy as np
 import typer
 from rich.console import Console
 from rich.table import Table
+from rich.text import Text
 
 from softprio.errors import SoftprioError
 
@@ -36,76 +37,90 @@ def _root() -> None:
 
 @app.command()
 def robots(
-    path: str | None = typer.Argument(None, help="a scenario TOML file or a URDF/xacro file (default: the built-ins)"),
+    path: str | None = typer.Argument(
+        None, help="a built-in robot's name, a scenario TOML file or a URDF/xacro file (default: every built-in)"),
+    point: list[str] = typer.Option([], "--point", help="NAME=LINK: a URDF point to show (default: the leaf links)"),
     package: list[str] = typer.Option([], "--package", help="NAME=FOLDER of a ROS package, for $(find NAME) in xacro"),
 ) -> None:
-    """Joints, limits, the start configuration and the points there: of the built-in robots, a scenario's robot,
-    or a URDF (whose leaf links are then the points)."""
+    """Joints, limits, the start configuration and the points there: of the built-in robots, a scenario's robot
+    (at the scenario's start), or a URDF (its leaf links, or --point, as the points)."""
     from softprio.robots import BUILTIN_ROBOTS, start_configuration
 
-    if path is None:
-        for factory in BUILTIN_ROBOTS.values():
-            robot = factory()
-            _print_robot(robot, start_configuration(robot))
+    if path is None or path in BUILTIN_ROBOTS:
+        for name, factory in BUILTIN_ROBOTS.items():
+            if path in (None, name):
+                robot = factory()
+                _print_robot(robot, start_configuration(robot))
         return
-    robot, q0 = _robot_of(path, _packages(package))
+    robot, q0 = _robot_of(path, _pairs(point, "--point", "NAME=LINK"), _pairs(package, "--package", "NAME=FOLDER"))
     _print_robot(robot, q0)
 
 
-def _packages(items: list[str]) -> dict[str, str]:
+def _pairs(items: list[str], option: str, form: str) -> dict[str, str]:
     from softprio.errors import ConfigError
 
     out: dict[str, str] = {}
     for item in items:
-        name, sep, folder = item.partition("=")
-        if not sep or not name or not folder:
-            raise ConfigError(f"--package {item!r}: expected NAME=FOLDER")
-        out[name] = folder
+        name, sep, value = item.partition("=")
+        if not sep or not name or not value:
+            raise ConfigError(f"{option} {item!r}: expected {form}")
+        out[name] = value
     return out
 
 
-def _robot_of(path: str, packages: dict[str, str] | None = None) -> tuple[Any, Any]:
-    """The robot and start configuration of a scenario file, or of a URDF/xacro file with its leaf links as points."""
+def _robot_of(path: str, points: dict[str, str], packages: dict[str, str]) -> tuple[Any, Any]:
+    """The robot and start configuration of a scenario file (as ``softprio run`` starts it, warnings included), or
+    of a URDF/xacro file with the given points or its leaf links."""
     from softprio.errors import ConfigError
-    from softprio.robots import Robot, start_configuration
+    from softprio.robots import BUILTIN_ROBOTS, Robot, start_configuration
     from softprio.robots.urdf import leaf_links
-    from softprio.scenarios import build_robot, load_scenario_file
+    from softprio.scenarios import load_scenario_file
+    from softprio.scenarios.problem import scenario_robot
 
     p = Path(path)
     if p.suffix.lower() == ".toml":
-        return build_robot(load_scenario_file(p))
+        sc = load_scenario_file(p)
+        robot, q0, _ = scenario_robot(sc, warn=True)
+        return robot, q0
     if p.suffix.lower() in (".urdf", ".xacro"):
+        if points:
+            robot = Robot.from_urdf(p, points, packages=packages)
+            return robot, start_configuration(robot)
         usable = []
         for link in leaf_links(p, packages):
             try:
                 Robot.from_urdf(p, {link: link}, packages=packages)
                 usable.append(link)
             except SoftprioError as exc:
-                console.print(f"[dim]leaf link {link!r} left out: {exc}[/dim]", highlight=False)
+                console.print(Text(f"leaf link {link!r} left out: {exc}", style="dim"))
         if not usable:
-            raise ConfigError(f"{path!r}: no leaf link of this URDF has a usable chain")
+            raise ConfigError(f"{path!r}: no leaf link of this URDF has a usable chain; name points with --point")
         robot = Robot.from_urdf(p, {link: link for link in usable}, packages=packages)
         return robot, start_configuration(robot)
-    raise ConfigError(f"{path!r}: expected a scenario (.toml) or a URDF (.urdf, .xacro) file")
+    raise ConfigError(f"{path!r}: expected a built-in robot {sorted(BUILTIN_ROBOTS)}, a scenario (.toml) or a URDF "
+                      "(.urdf, .xacro) file")
 
 
 def _print_robot(robot: Any, q0: Any) -> None:
-    table = Table(title=f"{robot.name}: {robot.n_joints} joints, points {', '.join(robot.point_names)}")
+    from rich import box
+
+    title = Text(f"{robot.name}: {robot.n_joints} joints, points {', '.join(robot.point_names)}")
+    table = Table(title=title, box=box.SIMPLE_HEAD, padding=(0, 1),
+                  caption="units: rad, rad/s (prismatic: m, m/s); ±inf: no limit")
     table.add_column("joint", no_wrap=True)
     table.add_column("type", no_wrap=True)
-    for col in ("lower", "upper", "max speed /s", "start q0"):
+    for col in ("lower", "upper", "max speed", "start q0"):
         table.add_column(col, justify="right", no_wrap=True)
-    table.add_column("unit", no_wrap=True)
     for j, jname in enumerate(robot.joint_names):
         lo, hi = robot.joint_limits[j]
         vel = robot.velocity_limits[j]
         speed = f"{vel:.4g}" if np.isfinite(vel) else "–"
-        unit = "m" if robot.joint_types[j] == "prismatic" else "rad"
-        table.add_row(jname, robot.joint_types[j], f"{lo:+.4f}", f"{hi:+.4f}", speed, f"{q0[j]:+.4f}", unit)
+        table.add_row(Text(jname), robot.joint_types[j], f"{lo:+.4f}", f"{hi:+.4f}", speed, f"{q0[j]:+.4f}")
     console.print(table)
     for point in robot.point_names:
         pos = robot.position(point, q0)
-        console.print(f"  {point:<11} at q0: [{pos[0]:+.4f}, {pos[1]:+.4f}, {pos[2]:+.4f}] m", highlight=False)
+        console.print(f"  {point:<11} at q0: [{pos[0]:+.4f}, {pos[1]:+.4f}, {pos[2]:+.4f}] m", highlight=False,
+                      markup=False)
 
 
 @app.command("list")
@@ -122,8 +137,8 @@ def list_scenarios() -> None:
         table.add_column("description", ratio=1)
     for name in scenario_names():
         sc = builtin_scenario(name)
-        cells = [name, sc.robot_name, sc.thesis.result or "–"]
-        table.add_row(*cells, *([sc.description] if wide else []))
+        cells = [Text(name), Text(sc.robot_name), Text(sc.thesis.result or "–")]
+        table.add_row(*cells, *([Text(sc.description)] if wide else []))
     console.print(table)
 
 
@@ -179,7 +194,7 @@ def _print_record(record: dict[str, Any]) -> None:
     violated = [c["name"] for c in record["constraints"] if not c["satisfied"]]
     extra = f" (violated: {', '.join(violated)})" if violated else ""
     console.print(f"{record['scenario']}: errors {errs}; cost {record['cost']:.5g}; {status}{extra}; "
-                  f"{record['evaluations']} evaluations in {record['seconds']:.2f} s", highlight=False)
+                  f"{record['evaluations']} evaluations in {record['seconds']:.2f} s", highlight=False, markup=False)
 
 
 @app.command()
@@ -210,7 +225,7 @@ def reproduce(
 
         summary = run_all(out, jobs=jobs, seed=seed, max_evals=max_evals, figures=not no_figures, on_done=on_done)
     console.print(f"{len(names)} scenarios in {summary['wall_seconds']:.1f} s; summary in {out / 'summary.md'}",
-                  highlight=False)
+                  highlight=False, markup=False)
 
 
 bench_app = typer.Typer(help="Speed benchmarks (ratios against peer libraries measured in the same run).",
@@ -226,7 +241,7 @@ def _bench_default(ctx: typer.Context) -> None:
 
 
 def _say(message: str) -> None:
-    console.print(message, highlight=False)
+    console.print(message, highlight=False, markup=False)
 
 
 def _report_rows(key: str, rows: list[dict[str, Any]], table: str, json_path: Path | None) -> None:
@@ -262,7 +277,7 @@ def bench_optim(
 
 def _show_warning(message: Warning | str, category: type[Warning], filename: str, lineno: int, file: Any = None,
                   line: str | None = None) -> None:
-    Console(stderr=True).print(f"[yellow]warning:[/yellow] {message}", highlight=False, soft_wrap=True)
+    Console(stderr=True).print(Text.assemble(("warning: ", "yellow"), str(message)), highlight=False, soft_wrap=True)
 
 
 @bench_app.command("recordings")
@@ -285,7 +300,7 @@ def main() -> None:
     try:
         app()
     except SoftprioError as exc:
-        Console(stderr=True).print(f"[red]error:[/red] {exc}", highlight=False, soft_wrap=True)
+        Console(stderr=True).print(Text.assemble(("error: ", "red"), str(exc)), highlight=False, soft_wrap=True)
         sys.exit(2)
 
 

@@ -13,7 +13,9 @@ Formats read by :func:`load_recordings`:
 - **ROS 1 bags** (``.bag``) and **ROS 2 bags** (a folder with ``metadata.yaml``, sqlite3 or MCAP storage), read with
   ``rosbags`` (pure Python, no ROS installation), from a topic of type ``sensor_msgs/msg/JointState``. Messages are
   matched to the robot's joints by name, in whatever order they list them; extra joints (fingers, a head) are
-  ignored. Time is the header stamp, or the bag's receive time where the stamp is zero.
+  ignored, and so are whole messages that carry none of the robot's joints (a gripper's own publisher on the same
+  topic; counted in ``skipped``). A message with some of the robot's joints but not all is an error. Time is the
+  header stamp, or the bag's receive time where the stamp is zero.
 
 Every recording's samples are sorted by time; samples with a repeated time stamp are dropped (the first is kept)
 and counted. With ``split_gap`` a recording is cut wherever it pauses longer than that, one demonstration per
@@ -63,6 +65,7 @@ class JointRecordings:
         sources: per recording, where it came from (the file, and the stretch when a bag was split).
         duplicates_dropped: per recording, samples dropped for a repeated time stamp.
         clamped: per recording, joint values clamped to the limits (only with ``clamp=True``).
+        skipped: per recording, bag messages skipped because they carry none of the robot's joints.
     """
 
     robot: Robot
@@ -71,12 +74,13 @@ class JointRecordings:
     sources: tuple[str, ...]
     duplicates_dropped: tuple[int, ...] = field(default=())
     clamped: tuple[int, ...] = field(default=())
+    skipped: tuple[int, ...] = field(default=())
 
     def __post_init__(self) -> None:
         n = len(self.times)
         if len(self.q) != n or len(self.sources) != n:
             raise DemonstrationError("recordings: times, q and sources need one entry per recording")
-        for name, default in (("duplicates_dropped", 0), ("clamped", 0)):
+        for name, default in (("duplicates_dropped", 0), ("clamped", 0), ("skipped", 0)):
             if not getattr(self, name):
                 object.__setattr__(self, name, (default,) * n)
 
@@ -182,8 +186,9 @@ class _Raw:
     source: str  # the file, for JointRecordings.sources
     t: FloatArray
     q: FloatArray
-    unit: str  # "row" or "message": how a sample is named in messages
-    first: int  # index of sample 0 in that unit (CSV rows count from 2, after the header)
+    unit: str  # "line", "row" or "message": how a sample is named in messages
+    labels: NDArray[np.int64]  # per sample, its number in that unit (a CSV file line, an NPZ row, a bag message)
+    skipped: int = 0
 
 
 def _column_map(names: Sequence[str], robot: Robot, where: str) -> list[int]:
@@ -195,20 +200,42 @@ def _column_map(names: Sequence[str], robot: Robot, where: str) -> list[int]:
 
 
 def _read_csv(path: Path, robot: Robot) -> list[_Raw]:
+    """A CSV recording; messages name file lines (the header is line 1)."""
     where = f"recording {str(path)!r}"
     try:
-        with path.open(encoding="utf-8") as fh:
-            header = [h.strip() for h in fh.readline().split(",")]
+        lines = path.read_text(encoding="utf-8").splitlines()
     except (OSError, UnicodeDecodeError) as exc:
         raise DemonstrationError(f"{where} cannot be read: {exc}") from None
+    if not lines:
+        raise DemonstrationError(f"{where} is empty; expected a header with 't' and the joint names")
+    header = [h.strip() for h in lines[0].split(",")]
+    repeated = sorted({h for h in header if header.count(h) > 1})
+    if repeated:
+        raise DemonstrationError(f"{where}: columns {repeated} appear more than once in the header")
     if "t" not in header:
-        raise DemonstrationError(f"{where}: the header needs a 't' column (time [s]); it has {header}")
+        raise DemonstrationError(f"{where}: the header needs a 't' column (time, s); it has {header}")
     cols = [header.index("t"), *_column_map(header, robot, where)]
+    numbers = np.array([k + 1 for k, line in enumerate(lines) if k > 0 and line.strip()], dtype=np.int64)
+    body = [lines[k - 1] for k in numbers]
+    for k, line in zip(numbers, body, strict=True):
+        if line.count(",") != len(header) - 1:
+            raise DemonstrationError(f"{where}, line {k}: {line.count(',') + 1} cells, the header has {len(header)}")
     try:
-        table = np.loadtxt(path, delimiter=",", skiprows=1, usecols=cols, ndmin=2, encoding="utf-8")
-    except ValueError as exc:
-        raise DemonstrationError(f"{where}: {' '.join(str(exc).split())}") from None
-    return [_Raw(where, str(path), table[:, 0].copy(), np.ascontiguousarray(table[:, 1:]), "row", 2)]
+        table = np.loadtxt(body, delimiter=",", usecols=cols, ndmin=2, dtype=float)
+    except ValueError:
+        names = ["t", *robot.joint_names]
+        for k, line in zip(numbers, body, strict=True):
+            cells = line.split(",")
+            for c, name in zip(cols, names, strict=True):
+                try:
+                    float(cells[c])
+                except ValueError:
+                    raise DemonstrationError(f"{where}, line {k}, column {name!r}: cannot read {cells[c].strip()!r} "
+                                             "as a number") from None
+        raise  # pragma: no cover - loadtxt failed on something every cell passed
+    if table.shape[0] == 0:
+        table = np.zeros((0, len(cols)))
+    return [_Raw(where, str(path), table[:, 0].copy(), np.ascontiguousarray(table[:, 1:]), "line", numbers)]
 
 
 def _read_npz(path: Path, robot: Robot) -> list[_Raw]:
@@ -240,7 +267,7 @@ def _read_npz(path: Path, robot: Robot) -> list[_Raw]:
                                          f"{t.shape[0]} times and {len(names)} joint names, got {q.shape}")
             label = where if len(keys) == 1 else f"{where} ({qk})"
             source = str(path) if len(keys) == 1 else f"{path}#{qk}"
-            out.append(_Raw(label, source, t, np.ascontiguousarray(q[:, cols]), "row", 0))
+            out.append(_Raw(label, source, t, np.ascontiguousarray(q[:, cols]), "row", np.arange(t.shape[0])))
         return out
 
 
@@ -270,16 +297,26 @@ def _read_bag(path: Path, robot: Robot, topic: str) -> list[_Raw]:
             raise DemonstrationError(f"{where}: topic {topic!r} carries {wrong[0]}, not {JOINT_STATE}")
         times: list[float] = []
         rows: list[FloatArray] = []
-        maps: dict[tuple[str, ...], list[int]] = {}
+        maps: dict[tuple[str, ...], list[int] | None] = {}
+        robot_joints = set(robot.joint_names)
+        seen: set[str] = set()
+        indices: list[int] = []  # message index of every kept sample, for messages
         index = 0
+        skipped = 0
         try:
             for conn, received_ns, raw in reader.messages(connections=conns):
                 msg: Any = reader.deserialize(raw, conn.msgtype)
                 names = tuple(msg.name)
-                cols = maps.get(names)
+                if names not in maps:
+                    # a message with none of the robot's joints is another publisher's (a gripper's): skipped
+                    maps[names] = _column_map(names, robot, f"{where}, message {index}") if robot_joints & set(
+                        names) else None
+                    seen.update(names)
+                cols = maps[names]
                 if cols is None:
-                    cols = _column_map(names, robot, f"{where}, message {index}")
-                    maps[names] = cols
+                    skipped += 1
+                    index += 1
+                    continue
                 position = np.asarray(msg.position, dtype=np.float64)
                 if position.shape[0] != len(names):
                     raise DemonstrationError(f"{where}, message {index}: {len(names)} joint names but "
@@ -288,6 +325,7 @@ def _read_bag(path: Path, robot: Robot, topic: str) -> list[_Raw]:
                 t = stamp.sec + 1e-9 * stamp.nanosec if (stamp.sec or stamp.nanosec) else 1e-9 * received_ns
                 times.append(float(t))
                 rows.append(position[cols])
+                indices.append(index)
                 index += 1
         except DemonstrationError:
             raise
@@ -296,8 +334,12 @@ def _read_bag(path: Path, robot: Robot, topic: str) -> list[_Raw]:
                                      f"{type(exc).__name__}: {exc}") from None
     finally:
         reader.close()
+    if not rows and skipped:
+        raise DemonstrationError(f"{where}: no message on {topic!r} carries the robot's joints {robot.joint_names}; "
+                                 f"they carry {sorted(seen)}")
     q = np.stack(rows) if rows else np.zeros((0, robot.n_joints))
-    return [_Raw(where, str(path), np.asarray(times, dtype=float), q, "message", 0)]
+    return [_Raw(where, str(path), np.asarray(times, dtype=float), q, "message", np.asarray(indices, dtype=np.int64),
+                 skipped)]
 
 
 def _read(path: Path, robot: Robot, topic: str) -> list[_Raw]:
@@ -316,7 +358,7 @@ def _read(path: Path, robot: Robot, topic: str) -> list[_Raw]:
 
 def _check_and_order(
     raw: _Raw, robot: Robot, limit_tolerance: float, clamp: bool, split_gap: float | None
-) -> list[tuple[str, FloatArray, FloatArray, int, int]]:
+) -> list[tuple[str, FloatArray, FloatArray, int, int, int]]:
     """Validate one raw recording; sort, drop repeated stamps, clamp or reject limits, split at gaps."""
     t, q = raw.t, raw.q
     bad_t = np.flatnonzero(~np.isfinite(t))
@@ -324,7 +366,7 @@ def _check_and_order(
     if bad_t.size or bad_q.size:
         k = int(min(bad_t.min(initial=t.size), bad_q.min(initial=t.size)))
         what = "time" if k in set(bad_t.tolist()) else "joint values"
-        raise DemonstrationError(f"{raw.where}, {raw.unit} {k + raw.first}: non-finite {what} (NaN or inf)")
+        raise DemonstrationError(f"{raw.where}, {raw.unit} {raw.labels[k]}: non-finite {what} (NaN or inf)")
     lo, hi = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
     over = (q < lo - limit_tolerance) | (q > hi + limit_tolerance)
     clamped = 0
@@ -333,7 +375,7 @@ def _check_and_order(
             k, j = (int(v[0]) for v in np.nonzero(over))
             unit = "m" if robot.joint_types[j] == "prismatic" else "rad"
             raise DemonstrationError(
-                f"{raw.where}, {raw.unit} {k + raw.first}: joint {robot.joint_names[j]!r} = {q[k, j]:.6g} {unit} is "
+                f"{raw.where}, {raw.unit} {raw.labels[k]}: joint {robot.joint_names[j]!r} = {q[k, j]:.6g} {unit} is "
                 f"outside its limits [{lo[j]:.6g}, {hi[j]:.6g}] by more than {limit_tolerance:g}; "
                 "pass clamp=True (teaching.clamp = true) to clamp"
             )
@@ -362,7 +404,7 @@ def _check_and_order(
         ts = t[a:b] - t[a]
         source = raw.source if len(pieces) == 1 else f"{raw.source}#{s}"
         out.append((source, np.ascontiguousarray(ts), np.ascontiguousarray(q[a:b]), dropped if s == 0 else 0,
-                    clamped if s == 0 else 0))
+                    clamped if s == 0 else 0, raw.skipped if s == 0 else 0))
     return out
 
 
@@ -403,6 +445,7 @@ def load_recordings(
         sources=tuple(p[0] for p in pieces),
         duplicates_dropped=tuple(p[3] for p in pieces),
         clamped=tuple(p[4] for p in pieces),
+        skipped=tuple(p[5] for p in pieces),
     )
 
 

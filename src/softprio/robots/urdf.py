@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import contextlib
 import difflib
+import io
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -151,10 +152,16 @@ def _expand_xacro(path: Path, packages: Mapping[str, str | Path] | None) -> str:
         if missing:
             raise ModelError(f"xacro file {str(path)!r}: package folders that do not exist: {missing}")
         xacro_packages.update_package_cache({k: str(Path(v).resolve()) for k, v in packages.items()})
+    errors = io.StringIO()
     try:
-        return str(XacroDoc.from_file(str(path)).to_urdf_string())
+        with contextlib.redirect_stderr(errors):  # xacro also prints its errors; they are in the message below
+            return str(XacroDoc.from_file(str(path)).to_urdf_string())
     except Exception as exc:  # xacro raises many types (XacroException, NameError, OSError, KeyError, ...)
-        raise ModelError(f"xacro file {str(path)!r} cannot be expanded: {type(exc).__name__}: {exc}") from None
+        hint = ""
+        if "package" in str(exc).lower() and "not found" in str(exc).lower():
+            hint = ("; give its folder: packages={'name': folder} in Python, robot.packages in a scenario, or "
+                    "--package NAME=FOLDER on the command line")
+        raise ModelError(f"xacro file {str(path)!r} cannot be expanded: {type(exc).__name__}: {exc}{hint}") from None
 
 
 @contextlib.contextmanager
@@ -278,6 +285,8 @@ def _joint_axis(joint: Any, where: str) -> Array:
 
 
 def _point_offset(spec: PointSpec, point: str) -> tuple[str, Array]:
+    from softprio.robots.chain import _as_transform
+
     if isinstance(spec, str):
         return spec, np.eye(4)
     try:
@@ -293,7 +302,7 @@ def _point_offset(spec: PointSpec, point: str) -> tuple[str, Array]:
         raise ModelError(f"point {point!r}: offset must be [x, y, z] [m] or a 4x4 transform, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ModelError(f"point {point!r}: offset has non-finite numbers")
-    return str(link), arr
+    return str(link), _as_transform(arr, f"point {point!r}: offset")
 
 
 def _limits(joint: Any, where: str) -> tuple[float, float, float, float]:
@@ -301,6 +310,9 @@ def _limits(joint: Any, where: str) -> tuple[float, float, float, float]:
     lim = joint.limit
     lower, upper = -np.inf, np.inf
     velocity = effort = np.inf
+    if lim is None and joint.type in ("revolute", "prismatic"):
+        raise ModelError(f"{where}: joint {joint.name!r} ({joint.type}) has no <limit>; URDF requires one with lower, "
+                         "upper, velocity and effort (a joint that turns without limits is 'continuous')")
     if lim is not None:
         for attr in ("lower", "upper", "velocity", "effort"):
             value = getattr(lim, attr)
@@ -348,6 +360,9 @@ def robot_from_urdf(
     continuous joints and for joints without ``<limit>``), ``velocity_limits`` and ``effort_limits`` the file's
     (inf where absent or zero).
     """
+    if not isinstance(points, Mapping):
+        raise ModelError(f"points must map point names to links, e.g. {{'ee': 'tool0'}}; got {type(points).__name__} "
+                         f"{points!r}")
     text = read_urdf_source(source, packages)
     where = text.where
     model = parse_urdf(text)
@@ -367,8 +382,8 @@ def robot_from_urdf(
         path = _path_to(tree, link, base, pname, where)
         for joint in path:
             if joint.type not in SUPPORTED_JOINTS:
-                raise ModelError(f"{where}: point {pname!r}'s chain uses joint {joint.name!r} of type {joint.type!r}; "
-                                 f"supported are {list(SUPPORTED_JOINTS)}")
+                raise ModelError(f"{where}: the chain of point {pname!r} uses joint {joint.name!r} of type "
+                                 f"{joint.type!r}; supported are {list(SUPPORTED_JOINTS)}")
             if joint.type in _MOVABLE and joint.mimic is not None:
                 _mimicked(tree, joint, pname, where)  # checks it
         if not any(j.type in _MOVABLE for j in path):
@@ -412,7 +427,7 @@ def leaf_links(source: str | Path, packages: Mapping[str, str | Path] | None = N
 def _mimicked(tree: _Tree, joint: Any, point: str, where: str) -> Any:
     """The joint a mimic joint on ``point``'s chain follows, checked."""
     target = tree.joints.get(joint.mimic.joint)
-    head = f"{where}: point {point!r}'s chain uses mimic joint {joint.name!r}"
+    head = f"{where}: the chain of point {point!r} uses mimic joint {joint.name!r}"
     if target is None:
         raise ModelError(f"{head}, which mimics {joint.mimic.joint!r}: no such joint" + _hint(str(joint.mimic.joint),
                                                                                                 list(tree.joints)))

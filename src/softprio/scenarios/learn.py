@@ -83,11 +83,16 @@ def learn(
         seed: optimiser seed (default: the scenario's).
         max_evals: rollout budget (default: the scenario's ``optimizer.max_evals``).
         progress: called as ``progress(evaluations, budget, best_cost)`` during the search.
+
+    ``seconds`` of the result is the learning's wall time, the one-off loading or compiling of the kernel excluded.
     """
     sc = problem.scenario
     seed = sc.seed if seed is None else int(seed)
     budget = sc.optimizer.max_evals if max_evals is None else int(max_evals)
     plan = problem.plan
+    # Load (or, on the first run after installing, compile) the rollout kernel before the clock starts, so that
+    # ``seconds`` is the learning alone.
+    plan.run(None if plan.n_params == 0 else np.zeros(plan.n_params))
     start = time.perf_counter()
     if plan.n_params == 0:
         params = np.zeros(0)

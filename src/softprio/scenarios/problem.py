@@ -31,7 +31,7 @@ from softprio.demos import (
 )
 from softprio.demos import load as load_demos
 from softprio.demos.recordings import JointRecordings, load_recordings
-from softprio.errors import ConfigError, StartConfigurationWarning
+from softprio.errors import ConfigError, ModelError, StartConfigurationWarning
 from softprio.priorities import PriorityProfile
 from softprio.robots import BUILTIN_ROBOTS, Robot, start_configuration
 from softprio.robots.rank import rank_deficient_points
@@ -270,24 +270,30 @@ def build_robot(scenario: Scenario) -> tuple[Robot, Array]:
     spec = scenario.robot
     if isinstance(spec, str):
         robot = BUILTIN_ROBOTS[spec]()
+    elif spec.urdf is not None:
+        robot = _user_robot(spec, Path(scenario.base_dir))  # a ModelError names the file and the element
     else:
-        robot = _user_robot(spec, Path(scenario.base_dir), scenario.robot_name)
+        try:
+            robot = _user_robot(spec, Path(scenario.base_dir))
+        except ModelError as exc:
+            raise ConfigError(f"robot (DH table): {exc}") from None
+    field = "q0" if scenario.q0 is not None else "robot.start"
     given = scenario.q0 if scenario.q0 is not None else (None if isinstance(spec, str) else spec.start)
     if given is None:
         return robot, start_configuration(robot)
     try:
         q0 = robot.check_q(given)
     except ValueError as exc:
-        raise ConfigError(f"start configuration: {exc}") from None
+        raise ConfigError(f"{field}: {exc}") from None
     lo, hi = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
     out = [f"{robot.joint_names[j]} = {q0[j]:.6g} not in [{lo[j]:.6g}, {hi[j]:.6g}]"
            for j in range(robot.n_joints) if not lo[j] <= q0[j] <= hi[j]]
     if out:
-        raise ConfigError(f"start configuration outside the joint limits: {'; '.join(out)}")
+        raise ConfigError(f"{field}: outside the joint limits: {'; '.join(out)}")
     return robot, q0
 
 
-def _user_robot(spec: RobotSpec, base: Path, name: str) -> Robot:
+def _user_robot(spec: RobotSpec, base: Path) -> Robot:
     if spec.urdf is not None:
         points: dict[str, str | tuple[str, Array]] = {}
         for pname, p in spec.points.items():
@@ -296,7 +302,7 @@ def _user_robot(spec: RobotSpec, base: Path, name: str) -> Robot:
             else:
                 points[pname] = str(p)
         packages = {k: base / v for k, v in spec.packages.items()}
-        return Robot.from_urdf(base / spec.urdf, points, root=spec.root, name=name, packages=packages or None)
+        return Robot.from_urdf(base / spec.urdf, points, root=spec.root, name=spec.name, packages=packages or None)
     assert spec.dh is not None
     rows = [list(r) for r in spec.dh]
     # The whole table is a point: the one the table names with all its rows, else "ee".
@@ -306,8 +312,9 @@ def _user_robot(spec: RobotSpec, base: Path, name: str) -> Robot:
     if end in extra:
         raise ConfigError(f"robot.points: 'ee' is the end of the DH table ({len(rows)} rows), not row {extra[end]}; "
                           "give the point on fewer rows another name")
-    return Robot.from_dh(rows, spec.convention, joint_limits=spec.joint_limits, name=name, point=end,
-                         extra_points=extra, joint_names=spec.joint_names, velocity_limits=spec.velocity_limits)
+    return Robot.from_dh(rows, spec.convention, joint_limits=spec.joint_limits, name=spec.name or "dh_robot",
+                         point=end, extra_points=extra, joint_names=spec.joint_names,
+                         velocity_limits=spec.velocity_limits)
 
 
 def warn_if_rank_deficient(robot: Robot, q0: Array, points: list[str]) -> list[str]:
@@ -322,11 +329,12 @@ def warn_if_rank_deficient(robot: Robot, q0: Array, points: list[str]) -> list[s
     return list(bad)
 
 
-def build_problem(scenario: Scenario) -> Problem:
-    """Resolve references, teach, extract feature points and compile the rollout of ``scenario``.
+def scenario_robot(scenario: Scenario, warn: bool = True) -> tuple[Robot, Array, JointRecordings | None]:
+    """The scenario's robot, its start configuration and its ``[teaching]`` recordings (or None).
 
-    With ``[teaching]`` recordings and no start configuration given, the robot starts at the mean of the
-    recordings' first samples (where the demonstrations started).
+    The start is ``q0`` or ``robot.start`` when given; else, with ``[teaching]`` recordings, the mean of the
+    recordings' first samples (where the demonstrations started); else the robot's default start. With ``warn``,
+    a :class:`StartConfigurationWarning` names every task point whose Jacobian has lost rank there.
     """
     robot, q0 = build_robot(scenario)
     recordings = load_scenario_recordings(scenario, robot)
@@ -334,11 +342,24 @@ def build_problem(scenario: Scenario) -> Problem:
     if recordings is not None and not start_given:
         first = np.mean([q[0] for q in recordings.q], axis=0)
         q0 = np.clip(first, robot.joint_limits[:, 0], robot.joint_limits[:, 1])
+    for i, t in enumerate(scenario.tasks):
+        try:
+            robot.chain(t.point)
+        except ValueError as exc:
+            raise ConfigError(f"tasks[{i}].point: {exc}") from None
+    if warn:
+        warn_if_rank_deficient(robot, q0, list(dict.fromkeys(t.point for t in scenario.tasks)))
+    return robot, q0, recordings
+
+
+def build_problem(scenario: Scenario) -> Problem:
+    """Resolve references, teach, extract feature points and compile the rollout of ``scenario``.
+
+    The robot and its start come from :func:`scenario_robot`.
+    """
+    robot, q0, recordings = scenario_robot(scenario)
     recorded = set(scenario.recorded_tasks)
     names = [t.name for t in scenario.tasks]
-    for t in scenario.tasks:
-        robot.chain(t.point)  # unknown point -> error naming the valid ones
-    warn_if_rank_deficient(robot, q0, list(dict.fromkeys(t.point for t in scenario.tasks)))
     tasks: list[Task] = []
     nominal: dict[str, Array] = {}
     teaching: dict[str, Teaching] = {}

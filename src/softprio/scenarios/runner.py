@@ -77,7 +77,7 @@ def _run(
     record: dict[str, Any] = {
         "scenario": scenario.name,
         "description": scenario.description,
-        "robot": scenario.robot_name,
+        "robot": problem.robot.name,
         "errors": result.errors(),
         "metrics": {n: float(m) for n, m in zip(names, result.evaluation.metrics, strict=True)},
         "cost_tasks": list(scenario.cost.tasks),

@@ -44,7 +44,7 @@ import tomllib
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError, model_validator
 
 from softprio.errors import ConfigError
 
@@ -81,13 +81,28 @@ class UrdfPointSpec(_Strict):
     offset: Vector3 = Field(default_factory=lambda: [0.0, 0.0, 0.0])
 
 
+def _point_kind(value: Any) -> str:
+    if isinstance(value, dict | UrdfPointSpec):
+        return "point-link"
+    return "point-rows" if isinstance(value, int) and not isinstance(value, bool) else "point-name"
+
+
+#: A point of a [robot] table: a link name, { link, offset } (URDF), or a number of leading rows (DH).
+_PointValue = Annotated[
+    Annotated[str, Tag("point-name")] | Annotated[UrdfPointSpec, Tag("point-link")]
+    | Annotated[int, Field(ge=1), Tag("point-rows")],
+    Discriminator(_point_kind),
+]
+_UNION_TAGS = {"robot-name", "robot-table", "point-name", "point-link", "point-rows"}
+
+
 class RobotSpec(_Strict):
     """A user's robot: a URDF/xacro file, or a DH table (exactly one of ``urdf`` and ``dh``)."""
 
     name: str | None = None
     urdf: str | None = None
     dh: Annotated[list[Annotated[list[float], Field(min_length=3, max_length=4)]], Field(min_length=1)] | None = None
-    points: Annotated[dict[str, str | UrdfPointSpec | Annotated[int, Field(ge=1)]], Field(min_length=1)]
+    points: Annotated[dict[str, _PointValue], Field(min_length=1)]
     root: str | None = None
     packages: dict[str, str] = Field(default_factory=dict)
     convention: Literal["standard", "modified"] = "standard"
@@ -301,7 +316,10 @@ class ThesisSpec(_Strict):
 class Scenario(_Strict):
     name: str
     description: str = ""
-    robot: str | RobotSpec
+    robot: Annotated[
+        Annotated[str, Tag("robot-name")] | Annotated[RobotSpec, Tag("robot-table")],
+        Discriminator(lambda v: "robot-table" if isinstance(v, dict | RobotSpec) else "robot-name"),
+    ]
     q0: list[float] | None = None
     dt: Annotated[float, Field(gt=0, le=10.0, allow_inf_nan=False)] = 0.01
     n_steps: Annotated[int, Field(ge=1, le=100_000)] = 200
@@ -338,7 +356,8 @@ class Scenario(_Strict):
 
     @property
     def robot_name(self) -> str:
-        """The robot's name: the built-in name, the table's ``name``, or the URDF file's stem."""
+        """The robot's name as the file gives it: the built-in name, the table's ``name``, else the URDF file's stem
+        (the loaded robot takes the URDF's own ``<robot name>`` then)."""
         if isinstance(self.robot, str):
             return self.robot
         if self.robot.name:
@@ -396,7 +415,9 @@ class Scenario(_Strict):
 def _format_validation_error(exc: ValidationError, source: str) -> str:
     lines = []
     for err in exc.errors():
-        loc = ".".join(str(p) for p in err["loc"]) or "scenario"
+        # drop pydantic's own steps (union tags, validator names) from the field path
+        parts = [str(p) for p in err["loc"] if str(p) not in _UNION_TAGS and not str(p).startswith("function-")]
+        loc = ".".join(parts) or "scenario"
         msg = err["msg"].removeprefix("Value error, ")
         if err["type"] == "missing":
             msg = "missing required field"
