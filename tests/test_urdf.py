@@ -15,6 +15,7 @@ from softprio.robots.builtin import PANDA_READY, panda_urdf_path
 from softprio.robots.urdf import axis_frame, origin_transform, rpy_matrix
 from softprio.rollout import RolloutPlan
 from softprio.tasks import TrackingTask
+from test_robots import numeric_geometric_jacobian
 
 DATA = Path(__file__).parent / "data" / "urdf"
 KUKA_URDF = DATA / "kuka_lwr4.urdf"
@@ -40,19 +41,6 @@ def random_q(robot: Robot, count: int, seed: int) -> np.ndarray:
     lo = np.where(np.isfinite(robot.joint_limits[:, 0]), robot.joint_limits[:, 0], -np.pi)
     hi = np.where(np.isfinite(robot.joint_limits[:, 1]), robot.joint_limits[:, 1], np.pi)
     return np.random.default_rng(seed).uniform(lo, hi, size=(count, robot.n_joints))
-
-
-def numeric_geometric_jacobian(robot: Robot, point: str, q: np.ndarray, h: float = 1e-6) -> np.ndarray:
-    jac = np.zeros((6, robot.n_joints))
-    rot = robot.pose(point, q)[:3, :3]
-    for j in range(robot.n_joints):
-        dq = np.zeros(robot.n_joints)
-        dq[j] = h
-        tp, tm = robot.pose(point, q + dq), robot.pose(point, q - dq)
-        jac[:3, j] = (tp[:3, 3] - tm[:3, 3]) / (2 * h)
-        omega = (tp[:3, :3] - tm[:3, :3]) / (2 * h) @ rot.T
-        jac[3:, j] = [omega[2, 1], omega[0, 2], omega[1, 0]]
-    return jac
 
 
 ALL_ROBOTS = {

@@ -177,6 +177,9 @@ class Robot:
             root: the link the chains start from (default: the tree's root link).
             name: the robot's name (default: the URDF's ``name`` attribute).
             packages: package name → folder, for ``$(find pkg)`` and ``package://`` in xacro files.
+
+        Supported joints: revolute, continuous, prismatic, fixed and mimic ones (:mod:`softprio.robots.urdf`); a bad
+        file raises :class:`~softprio.errors.ModelError` naming the file and the element.
         """
         from softprio.robots.urdf import robot_from_urdf
 

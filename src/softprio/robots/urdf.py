@@ -345,20 +345,12 @@ def robot_from_urdf(
     name: str | None = None,
     packages: Mapping[str, str | Path] | None = None,
 ) -> Robot:
-    """A :class:`Robot` whose points are links of a URDF (see the module docstring for the joint mapping).
+    """The implementation of :meth:`Robot.from_urdf` (same arguments; the module docstring gives the joint mapping).
 
-    Args:
-        source: path of a ``.urdf`` or ``.xacro`` file, or the URDF XML text itself.
-        points: point name → link name, or ``(link, offset)`` with an offset in that link's frame: a translation,
-            shape (3,) [m], or a 4×4 transform (a tool tip).
-        root: the link the chains start from, i.e. the robot's base frame (default: the tree's root link).
-        name: the robot's name (default: the URDF's ``name``).
-        packages: package name → folder, for ``$(find pkg)`` in xacro files.
-
-    The robot's joints are the movable joints on any point's chain, in the order the file lists them; their
-    names are the URDF joint names; ``joint_limits`` are the file's [rad, m for prismatic joints] (±inf for
-    continuous joints and for joints without ``<limit>``), ``velocity_limits`` and ``effort_limits`` the file's
-    (inf where absent or zero).
+    The robot's joints are the movable joints on any point's chain (a mimic joint counts as the joint it mimics), in
+    the order the file lists them; their names are the URDF joint names; ``joint_limits`` are the file's [rad, m for
+    prismatic joints] (±inf for continuous joints), ``velocity_limits`` and ``effort_limits`` the file's (inf where
+    absent or zero).
     """
     if not isinstance(points, Mapping):
         raise ModelError(f"points must map point names to links, e.g. {{'ee': 'tool0'}}; got {type(points).__name__} "
