@@ -228,7 +228,7 @@ def test_bad_paths(tmp_path: Path) -> None:
 
 
 def test_bad_npz_files(tmp_path: Path) -> None:
-    with pytest.raises(DemonstrationError, match=r"junk\.npz: not a readable \.npz archive"):
+    with pytest.raises(DemonstrationError, match=r"junk\.npz is not a readable NPZ archive"):
         load(_write(tmp_path / "junk.npz", "not a zip"))
     np.savez(tmp_path / "keys.npz", positions_0=_arc(6), positions_1=_arc(6), extra=np.zeros(3))
     with pytest.raises(DemonstrationError, match=r"keys\.npz: unknown array\(s\) 'extra'"):
@@ -242,7 +242,8 @@ def test_bad_npz_files(tmp_path: Path) -> None:
     with pytest.raises(DemonstrationError, match=r"inf\.npz: demonstration 1 \(id 'b'\): non-finite .* sample 2"):
         load(tmp_path / "inf.npz")
     np.savez(tmp_path / "obj.npz", positions_0=np.array([None, 1.0], dtype=object), positions_1=_arc(6))
-    with pytest.raises(DemonstrationError, match=r"obj\.npz: array 'positions_0' cannot be read without pickle"):
+    pickled = r"obj\.npz is not a readable NPZ archive .truncated, corrupt, or holding pickled"
+    with pytest.raises(DemonstrationError, match=pickled):
         load(tmp_path / "obj.npz")
 
 

@@ -81,7 +81,7 @@ def test_planar_feature_point_and_errors() -> None:
         extract_feature_point(ds, spread="agreemnt")  # type: ignore[arg-type]
     with pytest.raises(InputError, match=r"radius must be a finite number > 0"):
         extract_feature_point(ds, radius=-1.0)
-    with pytest.raises(InputError, match=r"n_clusters must be an integer in 1\.\.300"):
+    with pytest.raises(InputError, match=r"n_clusters must be an integer in \[1, 300\]"):
         extract_feature_point(ds, n_clusters=500)
     tiny = DemonstrationSet.from_arrays([ARC[:5, :2], ARC[:5, :2] + 0.001])
     assert extract_feature_point(tiny, n_clusters=2).radius >= DEFAULT_MIN_RADIUS

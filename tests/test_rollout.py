@@ -284,7 +284,7 @@ def test_profile_bounds_give_near_strict_priorities_and_constant_weights() -> No
     ("make", "message"),
     [
         (lambda: RolloutPlan(KUKA, kuka_tasks(), OTC(), Q0_KUKA, 0.0, N), r"dt must be a finite number > 0"),
-        (lambda: RolloutPlan(KUKA, kuka_tasks(), OTC(), Q0_KUKA, DT, 0), r"n_steps must be an integer >= 1"),
+        (lambda: RolloutPlan(KUKA, kuka_tasks(), OTC(), Q0_KUKA, DT, 0), r"n_steps must be an integer in \[1, inf\]"),
         (lambda: RolloutPlan(KUKA, kuka_tasks(n_steps=N - 1), OTC(), Q0_KUKA, DT, N),
          r"reference has 120 samples, the rollout needs n_steps \+ 1 = 121"),
         (lambda: TrackingTask("ee", np.zeros((10, 2))), r"reference must have shape \(n_steps \+ 1, 3\)"),

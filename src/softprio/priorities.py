@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from softprio.checks import as_float, as_int
 from softprio.errors import InputError
 
 Array = NDArray[np.float64]
@@ -49,6 +50,12 @@ class PriorityProfile:
     bound: float = PARAM_BOUND
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "n_tasks", as_int(self.n_tasks, "n_tasks", low=1))
+        object.__setattr__(self, "n_rbf", as_int(self.n_rbf, "n_rbf", low=1))
+        for name in ("scale", "shift", "bound"):
+            object.__setattr__(self, name, as_float(getattr(self, name), name, finite=False))
+        if self.width is not None:
+            object.__setattr__(self, "width", as_float(self.width, "width", finite=False))
         if self.n_tasks < 1:
             raise InputError(f"a priority profile needs n_tasks >= 1, got {self.n_tasks}")
         if self.n_rbf < 1:

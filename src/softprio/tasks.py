@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from softprio.checks import as_array, as_float
 from softprio.errors import InputError
 
 Array = NDArray[np.float64]
@@ -49,7 +50,7 @@ def min_jerk(start: ArrayLike, target: ArrayLike, n_steps: int) -> Array:
 
 
 def _check_point_vector(value: ArrayLike, what: str) -> Array:
-    arr = np.asarray(value, dtype=float)
+    arr = as_array(value, what)
     if arr.shape != (3,):
         raise InputError(f"{what} must be a 3-vector [m], got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
@@ -58,6 +59,7 @@ def _check_point_vector(value: ArrayLike, what: str) -> Array:
 
 
 def _check_gain(gain: float, name: str) -> float:
+    gain = as_float(gain, f"task {name!r}: gain", finite=False)
     if not np.isfinite(gain) or gain < 0:
         raise InputError(f"task {name!r}: gain must be a finite number >= 0 [1/s], got {gain}")
     return float(gain)
@@ -81,7 +83,9 @@ class TrackingTask:
     tolerance: float = field(default=0.0, init=False)
 
     def __post_init__(self) -> None:
-        ref = np.asarray(self.reference, dtype=float)
+        if not isinstance(self.point, str) or not self.point:
+            raise InputError(f"a task's point must be a point name, got {self.point!r}")
+        ref = as_array(self.reference, f"tracking task {self.point!r}: reference")
         if ref.ndim != 2 or ref.shape[1] != 3 or ref.shape[0] < 2:
             raise InputError(
                 f"tracking task {self.point!r}: reference must have shape (n_steps + 1, 3) with n_steps >= 1, "
@@ -131,7 +135,12 @@ class ReachingTask:
     arrival: float = 1.0
 
     def __post_init__(self) -> None:
+        if not isinstance(self.point, str) or not self.point:
+            raise InputError(f"a task's point must be a point name, got {self.point!r}")
         object.__setattr__(self, "target", _check_point_vector(self.target, f"reaching task {self.point!r}: target"))
+        object.__setattr__(self, "tolerance", as_float(self.tolerance, f"reaching task {self.point!r}: tolerance",
+                                                       finite=False))
+        object.__setattr__(self, "arrival", as_float(self.arrival, f"reaching task {self.point!r}: arrival"))
         object.__setattr__(self, "name", self.name or self.point)
         object.__setattr__(self, "gain", _check_gain(self.gain, self.name))
         if not np.isfinite(self.tolerance) or self.tolerance < 0:

@@ -37,6 +37,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from softprio.checks import as_float, as_int
 from softprio.errors import InputError
 
 Form = Literal["exact", "thesis"]
@@ -71,6 +72,8 @@ def _check_form(form: str) -> None:
 
 
 def _check_damping(damping: float, max_joint_speed: float) -> None:
+    damping = as_float(damping, "damping", finite=False)
+    max_joint_speed = as_float(max_joint_speed, "max_joint_speed", finite=False)
     if not (np.isfinite(damping) and damping > 0):
         raise InputError(f"damping must be a finite number > 0 [m/rad], got {damping}")
     if not max_joint_speed > 0:
@@ -78,7 +81,9 @@ def _check_damping(damping: float, max_joint_speed: float) -> None:
 
 
 def _check_order(order: Sequence[int], n_tasks: int, what: str) -> tuple[int, ...]:
-    o = tuple(int(i) for i in order)
+    if isinstance(order, str | bytes) or not isinstance(order, Sequence | range | np.ndarray):
+        raise InputError(f"{what} must be a sequence of task indices, got {order!r}")
+    o = tuple(as_int(i, f"{what} entries") for i in order)
     if sorted(o) != list(range(n_tasks)):
         raise InputError(f"{what} must be a permutation of the task indices 0..{n_tasks - 1}, got {list(o)}")
     return o
@@ -111,7 +116,12 @@ class StrictHierarchy:
     def __post_init__(self) -> None:
         _check_form(self.form)
         _check_damping(self.damping, self.max_joint_speed)
-        times = [float(t) for t, _ in self.switches]
+        if self.order is not None:
+            _check_order(self.order, len(self.order), "order")
+        try:
+            times = [as_float(t, "switch time [s]", finite=False) for t, _ in self.switches]
+        except (TypeError, ValueError):
+            raise InputError(f"switches must be (time [s], order) pairs, got {self.switches!r}") from None
         if any(not np.isfinite(t) for t in times) or times != sorted(times):
             raise InputError(f"switch times must be finite and increasing [s], got {times}")
 

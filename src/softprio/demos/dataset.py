@@ -36,6 +36,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from softprio.demos.phase import align_to_reference, dtw_path, resample
 from softprio.errors import DemonstrationError, InputError
+from softprio.npzio import read_npz
 
 FloatArray = NDArray[np.float64]
 
@@ -158,6 +159,9 @@ class DemonstrationSet:
             raise DemonstrationError(
                 f"<arrays>: got one array of shape {arrays.shape}; pass a list of arrays, one per demonstration"
             )
+        if arrays is None or isinstance(arrays, str | bytes) or not hasattr(arrays, "__iter__"):
+            raise DemonstrationError(f"<arrays>: expected a list of position arrays, one per demonstration, got "
+                                     f"{arrays!r}")
         arrays = list(arrays)
         n = len(arrays)
         if times is not None and len(times) != n:
@@ -312,6 +316,8 @@ def as_demonstration_set(demos: DemonstrationSet | Sequence[ArrayLike]) -> Demon
 
 # ------------------------------------------------------------------------------------------------- validation
 def _as_float_array(a: ArrayLike, where: str, what: str) -> FloatArray:
+    if a is None or isinstance(a, str | bytes):
+        raise DemonstrationError(f"{where}: {what} are not numeric arrays, got {a!r}")
     try:
         return np.asarray(a, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -503,19 +509,7 @@ _NPZ_KEY = re.compile(r"^(positions|times)_(\d+)$")
 
 def _read_npz(path: Path) -> list[_RawDemo]:
     source = str(path)
-    try:
-        archive = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as exc:
-        raise DemonstrationError(f"{source}: not a readable .npz archive ({exc})") from exc
-    if not hasattr(archive, "files"):
-        raise DemonstrationError(f"{source}: holds a single array, expected an .npz archive of positions_<i>")
-    with archive:
-        data: dict[str, np.ndarray] = {}
-        try:
-            for key in archive.files:
-                data[key] = archive[key]
-        except ValueError as exc:  # object arrays need pickle
-            raise DemonstrationError(f"{source}: array {key!r} cannot be read without pickle ({exc})") from exc
+    data = read_npz(path, source, DemonstrationError)
     unknown = [k for k in data if k != "ids" and not _NPZ_KEY.match(k)]
     if unknown:
         raise DemonstrationError(
@@ -569,6 +563,8 @@ def load_demonstrations(path: str | Path) -> DemonstrationSet:
         DemonstrationError: the path does not exist or has an unsupported type; a file is malformed (missing or
             unknown columns, non-numeric or non-finite cells, ...); the data fail validation.
     """
+    if not isinstance(path, str | Path):
+        raise DemonstrationError(f"a demonstration path must be a file or folder name, got {path!r}")
     path = Path(path)
     if path.is_dir():
         files = sorted((f for f in path.iterdir() if f.suffix.lower() == ".csv" and f.is_file()), key=_natural_key)

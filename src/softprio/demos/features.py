@@ -45,8 +45,10 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from softprio.checks import as_int
 from softprio.demos.dataset import DemonstrationSet, as_demonstration_set
 from softprio.errors import InputError
+from softprio.seeding import check_seed
 
 FloatArray = NDArray[np.float64]
 SpreadMeasure = Literal["agreement", "rms"]
@@ -192,10 +194,8 @@ def extract_feature_point(
     if not (np.isfinite(min_radius) and min_radius > 0):
         raise InputError(f"min_radius must be a finite number > 0 [m], got {min_radius!r}")
     samples = ds.resampled(samples_per_demo).reshape(-1, ds.dim)
-    if isinstance(n_clusters, bool) or int(n_clusters) != n_clusters or not 1 <= n_clusters <= samples.shape[0]:
-        raise InputError(f"n_clusters must be an integer in 1..{samples.shape[0]}, got {n_clusters!r}")
-    k_total = int(n_clusters)
-    km = KMeans(n_clusters=k_total, n_init=10, random_state=seed).fit(samples)
+    k_total = as_int(n_clusters, "n_clusters", low=1, high=samples.shape[0])
+    km = KMeans(n_clusters=k_total, n_init=10, random_state=check_seed(seed)).fit(samples)
     labels = np.asarray(km.labels_)
     centers = np.asarray(km.cluster_centers_, dtype=float)
     counts = np.bincount(labels, minlength=k_total)

@@ -30,9 +30,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from softprio.checks import as_float, as_int, check_allocation
 from softprio.demos.dataset import DemonstrationSet, as_demonstration_set
 from softprio.demos.phase import phase_grid
 from softprio.errors import InputError
+from softprio.seeding import check_seed
 
 FloatArray = NDArray[np.float64]
 
@@ -141,7 +143,8 @@ class GaussianMixtureRegression:
             candidates = [int(self.n_components)]
         else:
             n_inputs = n_distinct_inputs if n_distinct_inputs is not None else len(np.unique(x, axis=0))
-            k_max = max(1, min(int(self.max_components), n_inputs // _STEPS_PER_COMPONENT))
+            max_components = as_int(self.max_components, "max_components", low=1)
+            k_max = max(1, min(max_components, n_inputs // _STEPS_PER_COMPONENT))
             candidates = list(range(min(2, k_max), k_max + 1))
         from threadpoolctl import threadpool_limits
 
@@ -157,7 +160,7 @@ class GaussianMixtureRegression:
                     reg_covar=self.reg_covar,
                     n_init=self.n_init,
                     max_iter=self.max_iter,
-                    random_state=self.seed,
+                    random_state=check_seed(self.seed),
                 ).fit(data)
                 self.bic_[k] = float(gmm.bic(data))
                 if best is None or self.bic_[k] < self.bic_[best.n_components]:
@@ -275,7 +278,14 @@ def fit_reference(
         a :class:`Reference` with ``mean`` (n_steps, d) [m] and ``cov`` (n_steps, d, d) [m^2].
     """
     ds = as_demonstration_set(demos)
+    reg_covar = as_float(reg_covar, "reg_covar")
+    if not reg_covar > 0:
+        raise InputError(f"reg_covar must be a number > 0, got {reg_covar}")
     phase = phase_grid(n_steps)
+    # the stacked samples, the EM responsibilities of up to max_components components, and DTW's cost matrix
+    max_components = as_int(max_components, "max_components", low=1)
+    cells = len(ds) * n_steps * (ds.dim + 2 * max_components + 4) + (n_steps**2 if align else 0)
+    check_allocation(8.0 * cells, f"a reference of n_steps={n_steps} from {len(ds)} demonstrations")
     stack = ds.aligned(n_steps) if align else ds.resampled(n_steps)  # (n, n_steps, d)
     X = np.tile(phase, len(ds))[:, None]
     Y = stack.reshape(-1, ds.dim)

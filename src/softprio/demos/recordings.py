@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 
 from softprio.demos.dataset import MIN_DEMONSTRATIONS, DemonstrationSet
 from softprio.errors import DemonstrationError
+from softprio.npzio import read_npz
 from softprio.robots.robot import Robot
 
 FloatArray = NDArray[np.float64]
@@ -142,6 +143,8 @@ def expand_sources(sources: str | Path | Sequence[str | Path]) -> list[Path]:
     A folder with ``metadata.yaml`` is one ROS 2 bag; any other folder contributes its ``.csv``, ``.npz`` and
     ``.bag`` files and the ROS 2 bags directly inside it, in natural order.
     """
+    if sources is None or not isinstance(sources, str | Path | Sequence):
+        raise DemonstrationError(f"recordings must be a path, a glob, a folder or a list of them, got {sources!r}")
     items = [sources] if isinstance(sources, str | Path) else list(sources)
     if not items:
         raise DemonstrationError("no recordings given")
@@ -240,35 +243,34 @@ def _read_csv(path: Path, robot: Robot) -> list[_Raw]:
 
 def _read_npz(path: Path, robot: Robot) -> list[_Raw]:
     where = f"recording {str(path)!r}"
-    try:
-        data = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as exc:
-        raise DemonstrationError(f"{where} is not a readable NPZ file: {exc}") from None
-    with data:
-        if "joint_names" not in data:
-            raise DemonstrationError(f"{where}: needs a 'joint_names' array; it has {sorted(data.files)}")
-        names = [str(n) for n in np.asarray(data["joint_names"]).ravel()]
-        cols = _column_map(names, robot, where)
-        if "t" in data:
-            keys = [("t", "q")]
-        else:
-            count = len([k for k in data.files if re.fullmatch(r"t_\d+", k)])
-            keys = [(f"t_{i}", f"q_{i}") for i in range(count)]
-            if not keys:
-                raise DemonstrationError(f"{where}: needs 't' and 'q' (or t_0, q_0, …); it has {sorted(data.files)}")
-        out = []
-        for tk, qk in keys:
-            if qk not in data or tk not in data:
-                raise DemonstrationError(f"{where}: {tk!r} has no matching {qk!r}")
-            t = np.asarray(data[tk], dtype=float).ravel()
-            q = np.asarray(data[qk], dtype=float)
-            if q.ndim != 2 or q.shape != (t.shape[0], len(names)):
-                raise DemonstrationError(f"{where}: {qk!r} must have shape ({t.shape[0]}, {len(names)}) for "
-                                         f"{t.shape[0]} times and {len(names)} joint names, got {q.shape}")
-            label = where if len(keys) == 1 else f"{where} ({qk})"
-            source = str(path) if len(keys) == 1 else f"{path}#{qk}"
-            out.append(_Raw(label, source, t, np.ascontiguousarray(q[:, cols]), "row", np.arange(t.shape[0])))
-        return out
+    data = read_npz(path, where, DemonstrationError)
+    if "joint_names" not in data:
+        raise DemonstrationError(f"{where}: needs a 'joint_names' array; it has {sorted(data)}")
+    names = [str(n) for n in np.asarray(data["joint_names"]).ravel()]
+    cols = _column_map(names, robot, where)
+    if "t" in data:
+        keys = [("t", "q")]
+    else:
+        count = len([k for k in data if re.fullmatch(r"t_\d+", k)])
+        keys = [(f"t_{i}", f"q_{i}") for i in range(count)]
+        if not keys:
+            raise DemonstrationError(f"{where}: needs 't' and 'q' (or t_0, q_0, …); it has {sorted(data)}")
+    out = []
+    for tk, qk in keys:
+        if qk not in data or tk not in data:
+            raise DemonstrationError(f"{where}: {tk!r} has no matching {qk!r}")
+        for key in (tk, qk):
+            if data[key].dtype.kind not in "fiu":
+                raise DemonstrationError(f"{where}: {key!r} must be numbers, got dtype {data[key].dtype}")
+        t = np.asarray(data[tk], dtype=float).ravel()
+        q = np.asarray(data[qk], dtype=float)
+        if q.ndim != 2 or q.shape != (t.shape[0], len(names)):
+            raise DemonstrationError(f"{where}: {qk!r} must have shape ({t.shape[0]}, {len(names)}) for "
+                                     f"{t.shape[0]} times and {len(names)} joint names, got {q.shape}")
+        label = where if len(keys) == 1 else f"{where} ({qk})"
+        source = str(path) if len(keys) == 1 else f"{path}#{qk}"
+        out.append(_Raw(label, source, t, np.ascontiguousarray(q[:, cols]), "row", np.arange(t.shape[0])))
+    return out
 
 
 def _read_bag(path: Path, robot: Robot, topic: str) -> list[_Raw]:

@@ -26,6 +26,7 @@ from softprio.demos.teacher import push_bump
 from softprio.errors import InputError
 from softprio.robots.robot import Robot
 from softprio.rollout import RolloutPlan
+from softprio.seeding import make_rng
 from softprio.tasks import TrackingTask
 
 FloatArray = NDArray[np.float64]
@@ -113,7 +114,7 @@ def simulate_teaching(
     base = (i_top, *[i for i in range(len(tasks)) if i != i_top])
     switched = (i_pushed, *[i for i in range(len(tasks)) if i != i_pushed])
 
-    rng = np.random.default_rng(seed)
+    rng = make_rng(seed)
     times_out: list[FloatArray] = []
     q_out: list[FloatArray] = []
     lo, hi = robot.joint_limits[:, 0], robot.joint_limits[:, 1]

@@ -32,6 +32,7 @@ from numpy.typing import ArrayLike, NDArray
 from softprio.demos.dataset import DEFAULT_DT, MIN_DEMONSTRATIONS, MIN_SAMPLES, DemonstrationSet
 from softprio.demos.phase import path_at_phase
 from softprio.errors import InputError
+from softprio.seeding import make_rng
 
 FloatArray = NDArray[np.float64]
 
@@ -141,7 +142,7 @@ def synthesize_demonstrations(
     if not nominal_duration > 0:
         raise InputError(f"duration must be > 0 [s], got {duration!r}")
 
-    rng = np.random.default_rng(seed)
+    rng = make_rng(seed)
     modes = np.arange(1, int(n_modes) + 1)
     arrays, times = [], []
     for _ in range(int(n_demos)):

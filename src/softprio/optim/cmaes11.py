@@ -54,6 +54,7 @@ from numpy.typing import ArrayLike, NDArray
 from softprio.errors import OptimizationError
 from softprio.optim.linalg import constraint_update, rank_one_update
 from softprio.optim.options import CMAES11Options, StrategyParameters, as_options
+from softprio.seeding import make_rng
 
 __all__ = ["CMAES11", "CMAES11State", "Outcome", "as_sigma0", "as_vector", "is_feasible"]
 
@@ -78,6 +79,8 @@ def as_vector(x: ArrayLike, name: str, n: int | None = None) -> FloatArray:
 
 def as_sigma0(sigma0: ArrayLike, n: int) -> FloatArray:
     """The initial step size per coordinate, shape (n,), from a scalar or an array of shape (n,); all > 0."""
+    if sigma0 is None or isinstance(sigma0, str | bytes | bool):
+        raise OptimizationError(f"sigma0 must be a number or an array of shape ({n},), got {sigma0!r}")
     try:
         arr = np.array(sigma0, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -173,7 +176,7 @@ class CMAES11:
         self.params: StrategyParameters = self.options.resolve(n)
         self.n = n
         self.m = n_constraints
-        self.rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        self.rng = seed if isinstance(seed, np.random.Generator) else make_rng(seed, error=OptimizationError)
         sigma = float(np.max(self.sigma0))
         f_parent = _as_value(f0)
         self._a0_norm_sq = float(np.sum((self.sigma0 / sigma) ** 2))

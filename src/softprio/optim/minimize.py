@@ -48,6 +48,7 @@ from softprio.optim.constraints import (
 )
 from softprio.optim.options import CMAES11Options, as_options
 from softprio.optim.result import OptimizeResult, Progress
+from softprio.seeding import make_rng
 
 __all__ = ["minimize"]
 
@@ -206,7 +207,7 @@ def minimize(
     if f_target is not None and not (isinstance(f_target, int | float) and not math.isnan(f_target)):
         raise OptimizationError(f"f_target must be None or a number, got {f_target!r}")
     opts = as_options(options)
-    rng = np.random.default_rng(seed)
+    rng = make_rng(seed, error=OptimizationError) if seed is not None else np.random.default_rng()
     ev = _Evaluator(f, constraints, fg, box)
     constrained = constraints is not None or fg is not None or box is not None
 

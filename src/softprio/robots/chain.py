@@ -25,6 +25,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from softprio.checks import as_array
 from softprio.errors import ModelError
 from softprio.robots.transforms import rot_x, rot_z, trans
 
@@ -54,7 +55,7 @@ class DHLink:
 def _as_transform(value: ArrayLike | None, what: str) -> Array:
     if value is None:
         return np.eye(4)
-    t = np.asarray(value, dtype=float)
+    t = as_array(value, what, ModelError)
     if t.shape != (4, 4):
         raise ModelError(f"{what} must be a 4x4 homogeneous transform, got shape {t.shape}")
     if not np.all(np.isfinite(t)):
@@ -71,7 +72,7 @@ def _parse_link(row: DHLink | Sequence[float] | ArrayLike, index: int) -> DHLink
     if isinstance(row, DHLink):
         values = [row.d, row.a, row.alpha, row.offset]
     else:
-        arr = np.asarray(row, dtype=float).ravel()
+        arr = as_array(row, f"DH row {index}", ModelError).ravel()
         if arr.shape[0] not in (3, 4):
             raise ModelError(
                 f"DH row {index} must have 3 values (d, a, alpha) or 4 (d, a, alpha, offset), got {arr.shape[0]}"
@@ -164,6 +165,8 @@ class SerialChain:
         """
         if convention not in ("standard", "modified"):
             raise ModelError(f"unknown DH convention {convention!r}; expected 'standard' or 'modified'")
+        if table is None or isinstance(table, str | bytes) or not hasattr(table, "__iter__"):
+            raise ModelError(f"a DH table must be rows (d, a, alpha[, offset]), got {table!r}")
         rows = list(table)
         if len(rows) == 0:
             raise ModelError("DH table is empty; expected at least one row (d, a, alpha[, offset])")

@@ -16,6 +16,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from softprio.checks import as_array
 from softprio.errors import InputError, ModelError
 from softprio.robots.chain import Convention, DHTable, SerialChain
 
@@ -148,6 +149,8 @@ class Robot:
             joint_names: one name per row (default ``q0 …``).
             velocity_limits: joint speed limits, shape (n,) [rad/s] (default none).
         """
+        if table is None or isinstance(table, str | bytes) or not hasattr(table, "__iter__"):
+            raise ModelError(f"a DH table must be rows (d, a, alpha[, offset]), got {table!r}")
         rows = list(table)
         points = {point: SerialChain.from_dh(rows, convention, base, tool)}
         for pname, spec in (extra_points or {}).items():
@@ -199,7 +202,7 @@ class Robot:
 
     def check_q(self, q: ArrayLike) -> Array:
         """``q`` as a float array of shape (n,), or :class:`InputError` if its length or values are wrong."""
-        arr = np.asarray(q, dtype=float)
+        arr = as_array(q, "q")
         if arr.shape != (self.n_joints,):
             raise InputError(
                 f"q must have shape ({self.n_joints},) for robot {self.name!r}, got shape {arr.shape}"
@@ -229,7 +232,7 @@ class Robot:
         :meth:`SerialChain.poses`; both equal :meth:`position` per sample to rounding.
         """
         chain = self.chain(point)
-        arr = np.asarray(q, dtype=float)
+        arr = as_array(q, "q")
         if arr.ndim != 2 or arr.shape[1] != self.n_joints:
             raise InputError(f"q must have shape (N, {self.n_joints}) for robot {self.name!r}, got shape {arr.shape}")
         if not np.all(np.isfinite(arr)):

@@ -126,6 +126,8 @@ def read_urdf_source(source: str | Path, packages: Mapping[str, str | Path] | No
 
     ``packages`` maps ROS package names to folders, for ``$(find pkg)`` in xacro files.
     """
+    if not isinstance(source, str | Path):
+        raise ModelError(f"a URDF source must be a file path or URDF text, got {source!r}")
     if isinstance(source, str) and _looks_like_xml(source):
         return UrdfText(source, "URDF text")
     path = Path(source)

@@ -9,13 +9,14 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from softprio.control.controllers import Controller, StrictHierarchy, Structure
+from softprio.checks import as_float, as_int, check_allocation
+from softprio.control.controllers import OTC, Controller, SoftWeighted, StrictHierarchy, Structure
 from softprio.control.solve import joint_speed_bounds, speed_weights
 from softprio.errors import InputError
 from softprio.priorities import PriorityProfile, check_simplex
 from softprio.robots.chain import SerialChain
 from softprio.robots.robot import Robot
-from softprio.tasks import Task, feedforward_velocity
+from softprio.tasks import ReachingTask, Task, TrackingTask, feedforward_velocity
 
 Array = NDArray[np.float64]
 Implementation = Literal["compiled", "numpy"]
@@ -126,10 +127,23 @@ class RolloutPlan:
         n_steps: int,
         profile: PriorityProfile | None = None,
     ) -> None:
-        if not (np.isfinite(dt) and dt > 0):
+        dt = as_float(dt, "dt [s]")
+        if not dt > 0:
             raise InputError(f"dt must be a finite number > 0 [s], got {dt}")
-        if int(n_steps) != n_steps or n_steps < 1:
-            raise InputError(f"n_steps must be an integer >= 1, got {n_steps}")
+        n_steps = as_int(n_steps, "n_steps", low=1)
+        if isinstance(tasks, str | bytes) or not isinstance(tasks, Sequence):
+            raise InputError(f"tasks must be a list of tasks, got {tasks!r}")
+        bad = [t for t in tasks if not isinstance(t, TrackingTask | ReachingTask)]
+        if bad:
+            raise InputError(f"tasks must be TrackingTask or ReachingTask objects, got {bad[0]!r}")
+        if not isinstance(controller, StrictHierarchy | OTC | SoftWeighted):
+            raise InputError(f"controller must be a StrictHierarchy, OTC or SoftWeighted, got {controller!r}")
+        if not isinstance(robot, Robot):
+            raise InputError(f"robot must be a Robot, got {robot!r}")
+        n_tasks_given = len(tasks)
+        # outputs, references, feed-forward, basis, priorities and weights: about this many floats
+        check_allocation(8.0 * (n_steps + 1) * (2 * robot.n_joints + 12 * max(n_tasks_given, 1) + 60),
+                         f"a rollout of n_steps={n_steps}")
         if len(tasks) == 0:
             raise InputError("a rollout needs at least one task")
         self.robot = robot

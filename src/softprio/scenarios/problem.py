@@ -32,6 +32,7 @@ from softprio.demos import (
 from softprio.demos import load as load_demos
 from softprio.demos.recordings import JointRecordings, load_recordings
 from softprio.errors import ConfigError, ModelError, StartConfigurationWarning
+from softprio.npzio import read_npz
 from softprio.priorities import PriorityProfile
 from softprio.robots import BUILTIN_ROBOTS, Robot, start_configuration
 from softprio.robots.rank import rank_deficient_points
@@ -169,18 +170,24 @@ def load_path_file(path: Path, n_steps: int) -> Array:
     times: Array | None = None
     try:
         if path.suffix.lower() == ".npz":
-            with np.load(path, allow_pickle=False) as data:
-                if "positions" not in data:
-                    raise ConfigError(f"{where} has no 'positions' array (has {sorted(data.files)})")
-                pos = np.asarray(data["positions"], dtype=float)
-                if "times" in data:
-                    times = np.asarray(data["times"], dtype=float)
+            data = read_npz(path, where, ConfigError)
+            if "positions" not in data:
+                raise ConfigError(f"{where} has no 'positions' array (has {sorted(data)})")
+            unknown = sorted(set(data) - {"positions", "times"})
+            if unknown:
+                raise ConfigError(f"{where}: unknown arrays {unknown}; expected 'positions' and optionally 'times'")
+            pos = np.asarray(data["positions"], dtype=float)
+            if "times" in data:
+                times = np.asarray(data["times"], dtype=float)
         else:
             with path.open(encoding="utf-8") as fh:
                 header = [h.strip().lower() for h in fh.readline().split(",")]
             missing = [c for c in ("x", "y", "z") if c not in header]
             if missing:
                 raise ConfigError(f"{where}: missing columns {missing}; header is {header}")
+            unknown = [c for c in header if c not in ("t", "x", "y", "z")]
+            if unknown or len(set(header)) != len(header):
+                raise ConfigError(f"{where}: the header must name t (optional), x, y, z once each; it has {header}")
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", UserWarning)  # an empty file: reported below
                 table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)

@@ -47,12 +47,14 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError, model_validator
 
 from softprio.errors import ConfigError
+from softprio.seeding import MAX_SEED
 
 
 class _Strict(BaseModel):
     """Base model: frozen, and unknown keys rejected with a suggestion."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # strict: no silent conversions (a string "0.01" is not a number, true is not 1); ints are accepted as floats
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
     @model_validator(mode="before")
     @classmethod
@@ -67,7 +69,10 @@ class _Strict(BaseModel):
         return data
 
 
-Vector3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+Vector3 = Annotated[list[FiniteFloat], Field(min_length=3, max_length=3)]
+Name = Annotated[str, Field(min_length=1)]
+Seed = Annotated[int, Field(ge=0, le=MAX_SEED)]
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 
@@ -77,7 +82,7 @@ BUILTIN_ROBOT_NAMES: tuple[str, ...] = ("kuka_lwr4", "nao_two_arms", "panda")
 
 
 class UrdfPointSpec(_Strict):
-    link: str
+    link: Name
     offset: Vector3 = Field(default_factory=lambda: [0.0, 0.0, 0.0])
 
 
@@ -93,23 +98,24 @@ _PointValue = Annotated[
     | Annotated[int, Field(ge=1), Tag("point-rows")],
     Discriminator(_point_kind),
 ]
+_DHRow = Annotated[list[FiniteFloat], Field(min_length=3, max_length=4)]  # d, a, alpha[, offset]
 _UNION_TAGS = {"robot-name", "robot-table", "point-name", "point-link", "point-rows"}
 
 
 class RobotSpec(_Strict):
     """A user's robot: a URDF/xacro file, or a DH table (exactly one of ``urdf`` and ``dh``)."""
 
-    name: str | None = None
-    urdf: str | None = None
-    dh: Annotated[list[Annotated[list[float], Field(min_length=3, max_length=4)]], Field(min_length=1)] | None = None
+    name: Name | None = None
+    urdf: Name | None = None
+    dh: Annotated[list[_DHRow], Field(min_length=1)] | None = None
     points: Annotated[dict[str, _PointValue], Field(min_length=1)]
-    root: str | None = None
+    root: Name | None = None
     packages: dict[str, str] = Field(default_factory=dict)
     convention: Literal["standard", "modified"] = "standard"
     joint_names: list[str] | None = None
-    joint_limits: list[Annotated[list[float], Field(min_length=2, max_length=2)]] | None = None
+    joint_limits: list[Annotated[list[float], Field(min_length=2, max_length=2)]] | None = None  # ±inf: no limit
     velocity_limits: list[PositiveFloat] | None = None
-    start: list[float] | None = None
+    start: list[FiniteFloat] | None = None
 
     @model_validator(mode="after")
     def _check_kind(self) -> RobotSpec:
@@ -174,7 +180,7 @@ class TeachingSpec(_Strict):
     any other source is a path (CSV file, directory of CSV files, or NPZ), relative to the scenario file.
     """
 
-    source: str = "synthetic"
+    source: Name = "synthetic"
     n_demos: Annotated[int, Field(ge=2, le=50)] = 3
     push: Vector3 = Field(default_factory=lambda: [0.0, 0.0, 0.0])
     push_phase: Annotated[float, Field(gt=0, lt=1)] = 0.5
@@ -182,7 +188,7 @@ class TeachingSpec(_Strict):
     bottleneck: Annotated[float, Field(gt=0, lt=1)] | None = 0.5
     deviation: NonNegFloat = 0.01
     noise: NonNegFloat = 0.0005
-    seed_offset: int = 0
+    seed_offset: Seed = 0
     max_components: Annotated[int, Field(ge=1, le=50)] = 15  # GMR components, chosen by BIC up to this many
     # how demonstrations of different speeds are put on one time axis before GMR: "phase" (normalised time) or
     # "dtw" (dynamic time warping onto the medoid demonstration)
@@ -204,8 +210,8 @@ class RecordingsSpec(_Strict):
     ``feature_point`` constraint on it uses them); see :func:`softprio.demos.load_recordings`.
     """
 
-    recordings: str | Annotated[list[str], Field(min_length=1)]  # path, glob or folder, relative to the file
-    topic: str = "/joint_states"
+    recordings: Name | Annotated[list[Name], Field(min_length=1)]  # path, glob or folder, relative to the file
+    topic: Name = "/joint_states"
     tasks: list[str] | None = None  # default: every tracking task
     align: Literal["phase", "dtw"] = "phase"
     split_gap: PositiveFloat | None = None  # [s]: one demonstration per stretch between longer pauses
@@ -215,12 +221,12 @@ class RecordingsSpec(_Strict):
 
 
 class TaskSpec(_Strict):
-    name: str
-    point: str
+    name: Name
+    point: Name
     type: Literal["tracking", "reaching"]
     gain: NonNegFloat = 10.0
     # tracking
-    reference: str | None = None
+    reference: Name | None = None
     waypoints: list[Vector3] | None = None
     teaching: TeachingSpec | None = None
     # reaching
@@ -268,7 +274,7 @@ class ConstraintSpec(_Strict):
     """
 
     type: Literal["feature_point", "pass_through", "tolerance", "max_error", "joint_limits"]
-    task: str | None = None
+    task: Name | None = None
     radius: PositiveFloat | None = None
     center: Vector3 | None = None
     max: NonNegFloat | None = None
@@ -292,7 +298,7 @@ class ConstraintSpec(_Strict):
 
 class CostSpec(_Strict):
     tasks: Annotated[list[str], Field(min_length=1)]
-    weights: list[NonNegFloat] | None = None
+    weights: list[PositiveFloat] | None = None  # a task not to cost is left out of 'tasks'; 0 is refused
     aggregate: Literal["sum", "balanced"] = "sum"
 
     @model_validator(mode="after")
@@ -305,25 +311,25 @@ class CostSpec(_Strict):
 class OptimizerSpec(_Strict):
     max_evals: Annotated[int, Field(ge=1)] = 1500
     sigma0: PositiveFloat = 3.0
-    x0: list[float] | None = None
+    x0: list[FiniteFloat] | None = None
 
 
 class ThesisSpec(_Strict):
     result: str = ""
-    errors: dict[str, float] = Field(default_factory=dict)
+    errors: dict[str, FiniteFloat] = Field(default_factory=dict)
 
 
 class Scenario(_Strict):
-    name: str
+    name: Name
     description: str = ""
     robot: Annotated[
         Annotated[str, Tag("robot-name")] | Annotated[RobotSpec, Tag("robot-table")],
         Discriminator(lambda v: "robot-table" if isinstance(v, dict | RobotSpec) else "robot-name"),
     ]
-    q0: list[float] | None = None
+    q0: list[FiniteFloat] | None = None
     dt: Annotated[float, Field(gt=0, le=10.0, allow_inf_nan=False)] = 0.01
     n_steps: Annotated[int, Field(ge=1, le=100_000)] = 200
-    seed: int = 0
+    seed: Seed = 0
     controller: ControllerSpec = Field(default_factory=ControllerSpec)
     priorities: PrioritySpec = Field(default_factory=PrioritySpec)
     tasks: Annotated[list[TaskSpec], Field(min_length=1)]
@@ -427,6 +433,8 @@ def _format_validation_error(exc: ValidationError, source: str) -> str:
 
 def parse_scenario(data: dict[str, Any], source: str = "<mapping>", base_dir: str | Path = ".") -> Scenario:
     """Validate a scenario mapping; :class:`ConfigError` names every wrong field."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"invalid scenario {source}: expected a mapping of scenario keys, got {type(data).__name__}")
     try:
         return Scenario.model_validate({**data, "base_dir": str(base_dir)})
     except ValidationError as exc:
