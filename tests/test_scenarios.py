@@ -140,7 +140,7 @@ def test_contradicting_constraints_end_infeasible_within_budget(tmp_path: Path) 
          "--no-figures"],
         capture_output=True, text=True, timeout=300,
     )  # fmt: skip
-    assert proc.returncode == 0, proc.stderr
+    assert proc.returncode == 1, proc.stderr  # an infeasible result exits 1
     assert "Traceback" not in proc.stderr + proc.stdout
     assert "INFEASIBLE" in proc.stdout
     result = json.loads((out / "result.json").read_text())

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import sys
 import warnings
-from collections.abc import Callable
 from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
@@ -150,42 +150,56 @@ def show(name: str = typer.Argument(..., help="a built-in scenario name (see 'so
     sys.stdout.write(builtin_scenario_text(name))
 
 
-def _progress_bar(quiet: bool, stack: ExitStack, what: str, total: int) -> Callable[[int, int, float], None] | None:
-    if quiet:
-        return None
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+class _Display:
+    """The progress display of a run: a bar for the learning and a line naming the current phase."""
 
-    bar = stack.enter_context(
-        Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                 TextColumn("best {task.fields[best]}"), console=console, transient=False)
-    )
-    task = bar.add_task(what, total=total, best="–")
+    def __init__(self, quiet: bool, stack: ExitStack, what: str, total: int) -> None:
+        self.bar: Any = None
+        if quiet:
+            return
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    def update(done: int, budget: int, best: float) -> None:
-        bar.update(task, completed=min(done, budget), total=budget,
-                   best=f"{best:.5g}" if np.isfinite(best) else "infeasible")
+        self.bar = stack.enter_context(
+            Progress(TextColumn("{task.description}", markup=False), BarColumn(), MofNCompleteColumn(),
+                     TimeElapsedColumn(), TextColumn("{task.fields[phase]}", markup=False),
+                     TextColumn("best {task.fields[best]}", markup=False), console=console, transient=False)
+        )
+        self.task = self.bar.add_task(what, total=total, best="–", phase="")
 
-    return update
+    def progress(self, done: int, budget: int, best: float) -> None:
+        if self.bar is not None:
+            self.bar.update(self.task, completed=min(done, budget), total=budget,
+                            best=f"{best:.5g}" if np.isfinite(best) else "infeasible")
+
+    def phase(self, name: str) -> None:
+        if self.bar is not None:
+            self.bar.update(self.task, phase=name)
 
 
 @app.command()
 def run(
     scenario: str = typer.Argument(..., help="a built-in scenario name (see 'softprio list') or a scenario TOML file"),
     out: Path = typer.Option(..., "--out", help="output directory"),
-    seed: int | None = typer.Option(None, "--seed", help="optimiser seed (default: the scenario's)"),
+    seed: int | None = typer.Option(None, "--seed", min=0, max=2**32 - 1,
+                                    help="optimiser seed (default: the scenario's)"),
     max_evals: int | None = typer.Option(None, "--max-evals", min=1, help="rollout budget of the learning"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar, only the result line"),
     no_figures: bool = typer.Option(False, "--no-figures", help="skip the PNG figures and report.html"),
 ) -> None:
-    """Learn the priorities of one scenario; write result.json, trajectory.npz, figures and report.html."""
+    """Learn the priorities of one scenario; write result.json, trajectory.npz, run.log, figures and report.html.
+
+    Exit status: 0 for a feasible result, 1 for an infeasible one, 2 for bad input, 130 after Ctrl-C.
+    """
     from softprio.scenarios import load_scenario
     from softprio.scenarios.runner import run_scenario
 
     sc = load_scenario(scenario)
     with ExitStack() as stack:
-        progress = _progress_bar(quiet, stack, sc.name, max_evals or sc.optimizer.max_evals)
-        record = run_scenario(sc, out, seed=seed, max_evals=max_evals, progress=progress, figures=not no_figures)
+        display = _Display(quiet, stack, sc.name, max_evals or sc.optimizer.max_evals)
+        record = run_scenario(sc, out, seed=seed, max_evals=max_evals, progress=display.progress,
+                              figures=not no_figures, phase=display.phase)
     _print_record(record)
+    raise typer.Exit(code=0 if record["feasible"] else 1)
 
 
 def _print_record(record: dict[str, Any]) -> None:
@@ -201,31 +215,36 @@ def _print_record(record: dict[str, Any]) -> None:
 def reproduce(
     out: Path = typer.Option(..., "--out", help="output directory: one folder per scenario, summary.json/.md"),
     jobs: int | None = typer.Option(None, "--jobs", min=1, help="worker processes (default: CPUs)"),
-    seed: int | None = typer.Option(None, "--seed", help="optimiser seed for every scenario (default: each one's)"),
+    seed: int | None = typer.Option(None, "--seed", min=0, max=2**32 - 1,
+                                    help="optimiser seed for every scenario (default: each one's)"),
     max_evals: int | None = typer.Option(None, "--max-evals", min=1, help="rollout budget per scenario"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
     no_figures: bool = typer.Option(False, "--no-figures", help="skip the PNG figures and report.html"),
 ) -> None:
     """Run every built-in scenario (the thesis's chapter 3, and the Panda's) and summarise them beside the thesis
-    and the bounds."""
+    and the bounds.
+
+    Exit status: 0 when every result is feasible, 1 when one is not, 2 for bad input, 130 after Ctrl-C (the
+    scenarios that finished are summarised, marked partial).
+    """
     from softprio.scenarios import scenario_names
     from softprio.scenarios.runner import reproduce as run_all
 
     names = scenario_names()
     with ExitStack() as stack:
-        update = _progress_bar(quiet, stack, "scenarios", len(names))
+        display = _Display(quiet, stack, "scenarios", len(names))
         done = [0]
 
         def on_done(record: dict[str, Any]) -> None:
             done[0] += 1
-            if update is not None:
-                update(done[0], len(names), float("nan"))
+            display.progress(done[0], len(names), float("nan"))
             if not quiet:
                 _print_record(record)
 
         summary = run_all(out, jobs=jobs, seed=seed, max_evals=max_evals, figures=not no_figures, on_done=on_done)
     console.print(f"{len(names)} scenarios in {summary['wall_seconds']:.1f} s; summary in {out / 'summary.md'}",
                   highlight=False, markup=False)
+    raise typer.Exit(code=0 if all(r["feasible"] for r in summary["scenarios"]) else 1)
 
 
 bench_app = typer.Typer(help="Speed benchmarks (ratios against peer libraries measured in the same run).",
@@ -244,6 +263,21 @@ def _say(message: str) -> None:
     console.print(message, highlight=False, markup=False)
 
 
+def _check_json_path(json_path: Path | None) -> None:
+    """Refuse a --json path that cannot be written, before a benchmark runs."""
+    from softprio.errors import ConfigError
+
+    if json_path is None:
+        return
+    if json_path.is_dir():
+        raise ConfigError(f"--json {str(json_path)!r} is a folder; give a file name")
+    parent = json_path.parent
+    if not parent.is_dir():
+        raise ConfigError(f"--json {str(json_path)!r}: the folder {str(parent)!r} does not exist")
+    if not os.access(parent, os.W_OK):
+        raise ConfigError(f"--json {str(json_path)!r}: the folder {str(parent)!r} is not writable")
+
+
 def _report_rows(key: str, rows: list[dict[str, Any]], table: str, json_path: Path | None) -> None:
     """Print a benchmark's table; with ``--json``, also write ``{key: rows}``."""
     console.print(table, highlight=False, soft_wrap=True, markup=False)
@@ -259,6 +293,7 @@ def bench_rollout(
     """KUKA two-task OTC rollout, 200 steps: compiled kernel, numpy reference, Pinocchio and RTB loops."""
     from softprio.bench.rollout import format_rollout_table, run_rollout_benchmark
 
+    _check_json_path(json_path)
     rows = run_rollout_benchmark(repeats=repeats, progress=_say)
     _report_rows("rollout", rows, format_rollout_table(rows), json_path)
 
@@ -271,6 +306,7 @@ def bench_optim(
     """The eight constrained problems: our (1+1)-CMA-ES against pycma's fmin_con2, same starts."""
     from softprio.bench.optim import format_optim_table, run_optim_benchmark
 
+    _check_json_path(json_path)
     rows = run_optim_benchmark(seeds=seeds, progress=_say)
     _report_rows("optim", rows, format_optim_table(rows), json_path)
 
@@ -290,18 +326,39 @@ def bench_recordings(
     """Load + forward kinematics of Panda joint-state recordings at 1 kHz, per format (NPZ, CSV, ROS 1/2 bags)."""
     from softprio.bench.recordings import format_recordings_table, run_recordings_benchmark
 
+    _check_json_path(json_path)
     rows = run_recordings_benchmark(n_recordings=n_recordings, seconds=seconds, repeats=repeats, progress=_say)
     _report_rows("recordings", rows, format_recordings_table(rows), json_path)
 
 
+def _interrupted() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C during the shutdown: no traceback
+    Console(stderr=True).print(Text("interrupted", style="yellow"), highlight=False)
+    sys.exit(130)
+
+
 def main() -> None:
-    """Console-script entry point: a package error becomes a one-line message and exit status 2; a warning a line."""
+    """Console-script entry point.
+
+    Exit status: 0 success (``run``/``reproduce``: feasible), 1 an infeasible result, 2 bad input (a package error
+    or a usage error, as a one-line message), 130 after Ctrl-C (one line, "interrupted").
+    """
     warnings.showwarning = _show_warning
     try:
-        app()
+        code = app(standalone_mode=False)
+    except KeyboardInterrupt:
+        _interrupted()
     except SoftprioError as exc:
         Console(stderr=True).print(Text.assemble(("error: ", "red"), str(exc)), highlight=False, soft_wrap=True)
         sys.exit(2)
+    except Exception as exc:
+        if hasattr(exc, "show") and hasattr(exc, "exit_code"):  # a usage error of the command line parser
+            exc.show()
+            sys.exit(int(exc.exit_code))
+        raise
+    if code == 130:  # the parser turned a Ctrl-C into its exit status
+        _interrupted()
+    sys.exit(code if isinstance(code, int) else 0)
 
 
 if __name__ == "__main__":

@@ -3,27 +3,33 @@
 For one scenario, ``DIR`` receives
 
 - ``result.json``: scenario, errors per task, cost, feasible, constraints (name, value, satisfied), evaluations,
-  seconds, seed; plus the B-level metrics, the TTC baseline, the lower bound, the thesis's numbers and the learned
-  parameters;
+  seconds, seed; plus the B-level metrics, the TTC baseline, the lower bound, the thesis's numbers, the learned
+  parameters and ``files``, the names of every file of the run (strict JSON: non-finite numbers are ``null``);
 - ``trajectory.npz``: times, joint trajectory q, task point trajectories, references, priorities α and the learned
   parameters, to replay on a robot;
+- ``run.log``: the phases with their durations, and every warning raised on the way (numerical warnings from
+  numpy or scikit-learn go here, not to the terminal);
 - figures (PNG) and ``report.html`` (see :mod:`softprio.report`).
+
+The folder is checked before learning and written as one consistent run (see :mod:`softprio.outputs`): an
+interrupted run leaves the previous one in place; a rerun replaces only the files softprio wrote.
 """
 
 from __future__ import annotations
 
-import json
 import os
+import signal
 import time
+import warnings
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from softprio.errors import ConfigError
+from softprio.outputs import commit, json_text, prepare_output_dir, staging
 from softprio.scenarios.bounds import lower_bound
 from softprio.scenarios.learn import learn, ttc_baseline
 from softprio.scenarios.library import load_scenario, scenario_names
@@ -31,6 +37,19 @@ from softprio.scenarios.problem import build_problem
 from softprio.scenarios.schema import Scenario
 
 Progress = Callable[[int, int, float], None]
+#: Called with the name of each phase as it starts ("teaching and setup", "learning", "TTC baseline", ...).
+Phase = Callable[[str], None]
+
+
+def planned_files(scenario: Scenario, figures: bool) -> list[str]:
+    """The names of the files a run of ``scenario`` writes (``result.json`` last)."""
+    from softprio.report.figures import figure_filename
+
+    names = ["trajectory.npz", "run.log"]
+    if figures:
+        names += [figure_filename("trajectory", t.name) for t in scenario.tasks]
+        names += [figure_filename(k) for k in ("priorities", "learning_curve", "errors")] + ["report.html"]
+    return [*names, "result.json"]
 
 
 def _floats(d: dict[str, float]) -> dict[str, float]:
@@ -45,20 +64,57 @@ def run_scenario(
     progress: Progress | None = None,
     figures: bool = True,
     bound: bool = True,
+    phase: Phase | None = None,
 ) -> dict[str, Any]:
     """Learn ``scenario``, compare with the TTC baseline and the lower bound, write the outputs to ``out_dir``.
 
-    Returns the content of ``result.json``.
+    The folder is checked first (a :class:`ConfigError` before any learning); the run is written into a staging
+    folder and moved into place when complete (:mod:`softprio.outputs`). Returns the content of ``result.json``.
     """
-    out = _output_dir(out_dir)
+    out = prepare_output_dir(out_dir, planned_files(scenario, figures))
     t0 = time.perf_counter()
-    # All the linear algebra here is on tiny matrices: one BLAS thread is fastest, and leaves the other cores to
-    # the other scenarios of a reproduction (multi-threaded BLAS made a bound computation 7x slower there).
-    with threadpool_limits(limits=1):
-        record = _run(scenario, out, seed, max_evals, progress, figures, bound)
-    record["wall_seconds"] = float(time.perf_counter() - t0)
-    (out / "result.json").write_text(json.dumps(record, indent=2, default=_json_default) + "\n", encoding="utf-8")
+    log: list[str] = []
+    say = _phase_logger(log, phase, t0)
+    with staging(out) as stage, warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        # All the linear algebra here is on tiny matrices: one BLAS thread is fastest, and leaves the other cores to
+        # the other scenarios of a reproduction (multi-threaded BLAS made a bound computation 7x slower there).
+        with threadpool_limits(limits=1):
+            record = _run(scenario, stage, seed, max_evals, progress, figures, bound, say)
+        say("writing")
+        record["wall_seconds"] = float(time.perf_counter() - t0)
+        _log_warnings(caught, log)
+        (stage / "run.log").write_text("\n".join(log) + "\n", encoding="utf-8")
+        files = sorted(p.name for p in stage.iterdir() if p.is_file())
+        record["files"] = [*files, "result.json"]
+        (stage / "result.json").write_text(json_text(record), encoding="utf-8")
+        commit(stage, out, record["files"])
     return record
+
+
+def _phase_logger(log: list[str], phase: Phase | None, t0: float) -> Phase:
+    current = [""]
+    started = [t0]
+
+    def say(name: str) -> None:
+        now = time.perf_counter()
+        if current[0]:
+            log.append(f"{current[0]}: {now - started[0]:.2f} s")
+        current[0], started[0] = name, now
+        if phase is not None:
+            phase(name)
+
+    return say
+
+
+def _log_warnings(caught: list[warnings.WarningMessage], log: list[str]) -> None:
+    """Warnings into the log, one line each; softprio's own (documented) warnings are shown as well."""
+    from softprio.errors import StartConfigurationWarning
+
+    for w in caught:
+        log.append(f"warning: {w.category.__name__}: {w.message}")
+        if issubclass(w.category, StartConfigurationWarning):
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
 
 
 def _run(
@@ -69,9 +125,13 @@ def _run(
     progress: Progress | None,
     figures: bool,
     bound: bool,
+    say: Phase,
 ) -> dict[str, Any]:
+    say("teaching and setup")
     problem = build_problem(scenario)
+    say("learning")
     result = learn(problem, seed=seed, max_evals=max_evals, progress=progress)
+    say("TTC baseline")
     baseline = ttc_baseline(problem)
     names = problem.task_names
     record: dict[str, Any] = {
@@ -99,6 +159,8 @@ def _run(
         "thesis": {"result": scenario.thesis.result, "errors": _floats(scenario.thesis.errors)},
         "trajectory_file": "trajectory.npz",
     }
+    if bound:
+        say("lower bound")
     lb = lower_bound(problem, result.rollout.q) if bound else None
     if lb is not None:
         record["lower_bound"] = {"cost": float(lb.cost), "kind": lb.kind, "errors": _floats(lb.errors)}
@@ -111,32 +173,41 @@ def _run(
     if figures:
         from softprio.report import write_figures, write_html_report
 
+        say("figures")
         record["figures"] = [p.name for p in write_figures(out, problem, result, baseline)]
+        say("report")
         write_html_report(out / "report.html", problem, result, baseline, summary=None)
         record["report"] = "report.html"
     return record
 
 
-def _output_dir(path: str | Path) -> Path:
-    out = Path(path)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ConfigError(f"cannot use {str(out)!r} as output directory: {exc.strerror or exc}") from None
-    return out
-
-
-def _json_default(obj: Any) -> Any:
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
-
-
 def _run_named(name: str, out_dir: str, seed: int | None, max_evals: int | None, figures: bool) -> dict[str, Any]:
     os.environ.setdefault("MPLBACKEND", "Agg")
     return run_scenario(load_scenario(name), Path(out_dir) / name, seed=seed, max_evals=max_evals, figures=figures)
+
+
+def _worker_init() -> None:
+    """Workers leave Ctrl-C to the main process, which stops them (a terminal sends SIGINT to every process)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _stop_pool(pool: ProcessPoolExecutor) -> None:
+    """Stop a pool at once: cancel queued scenarios and terminate the running ones."""
+    processes = list(getattr(pool, "_processes", {}).values())
+    for proc in processes:
+        proc.terminate()
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in processes:
+        proc.join(timeout=5)
+
+
+def _remove_staging(out: Path, names: Sequence[str]) -> None:
+    """Staging folders of terminated workers (they had no chance to remove their own)."""
+    import shutil
+
+    for name in names:
+        for stage in (out / name).glob(".softprio-partial-*"):
+            shutil.rmtree(stage, ignore_errors=True)
 
 
 def _expected_cost(name: str) -> int:
@@ -155,35 +226,60 @@ def reproduce(
     figures: bool = True,
     on_done: Callable[[dict[str, Any]], None] | None = None,
 ) -> dict[str, Any]:
-    """Run the built-in scenarios (thesis chapter 3) into ``out_dir/<scenario>/`` and write the summary.
+    """Run the built-in scenarios into ``out_dir/<scenario>/`` and write the summary.
 
     Args:
         jobs: worker processes (default: the number of CPUs, at most the number of scenarios).
         on_done: called with each scenario's record as it finishes.
-    Returns the content of ``summary.json``.
+
+    Returns the content of ``summary.json``. On Ctrl-C (KeyboardInterrupt) the workers are stopped at once, the
+    scenarios that finished are summarised (``"partial": true``, ``"missing"`` names the others) and the
+    KeyboardInterrupt is raised again.
     """
     from softprio.scenarios.summary import write_summary
 
-    out = _output_dir(out_dir)
+    out = prepare_output_dir(out_dir, ["summary.json", "summary.md"])
     todo = list(names) if names is not None else scenario_names()
     for name in todo:
         load_scenario(name)  # fail fast, before any work, on a bad name
     n_jobs = max(1, min(jobs or os.cpu_count() or 1, len(todo)))
     t0 = time.perf_counter()
     records: dict[str, dict[str, Any]] = {}
-    if n_jobs == 1:
-        for name in todo:
-            records[name] = _run_named(name, str(out), seed, max_evals, figures)
-            if on_done is not None:
-                on_done(records[name])
-    else:
-        with ProcessPoolExecutor(max_workers=n_jobs) as pool:
-            slow_first = sorted(todo, key=_expected_cost, reverse=True)
-            futures = {pool.submit(_run_named, name, str(out), seed, max_evals, figures): name for name in slow_first}
-            for fut in as_completed(futures):
-                rec = fut.result()
-                records[futures[fut]] = rec
-                if on_done is not None:
-                    on_done(rec)
+
+    def finished(name: str, rec: dict[str, Any]) -> None:
+        records[name] = rec
+        if on_done is not None:
+            on_done(rec)
+
+    try:
+        if n_jobs == 1:
+            for name in todo:
+                finished(name, _run_named(name, str(out), seed, max_evals, figures))
+        else:
+            pool = ProcessPoolExecutor(max_workers=n_jobs, initializer=_worker_init)
+            try:
+                slow_first = sorted(todo, key=_expected_cost, reverse=True)
+                futures: dict[Future[dict[str, Any]], str] = {
+                    pool.submit(_run_named, name, str(out), seed, max_evals, figures): name for name in slow_first
+                }
+                pending = set(futures)
+                while pending:
+                    done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                    for fut in done:
+                        finished(futures[fut], fut.result())
+            except BaseException:
+                _stop_pool(pool)
+                _remove_staging(out, todo)
+                raise
+            pool.shutdown()
+    except KeyboardInterrupt:
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut the summary short
+        try:
+            ordered = [records[name] for name in todo if name in records]
+            missing = [name for name in todo if name not in records]
+            write_summary(out, ordered, wall_seconds=time.perf_counter() - t0, jobs=n_jobs, missing=missing)
+        finally:
+            signal.signal(signal.SIGINT, previous)
+        raise
     ordered = [records[name] for name in todo]
     return write_summary(out, ordered, wall_seconds=time.perf_counter() - t0, jobs=n_jobs)

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
-import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+from softprio.outputs import json_text, write_atomic
 
 
 def _fmt_errors(errors: dict[str, float]) -> str:
@@ -49,14 +51,22 @@ def summary_rows(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return rows
 
 
-def write_summary(out_dir: Path, records: list[dict[str, Any]], wall_seconds: float, jobs: int) -> dict[str, Any]:
-    """Write ``summary.json`` and ``summary.md`` into ``out_dir``; return the summary."""
+def write_summary(out_dir: Path, records: list[dict[str, Any]], wall_seconds: float, jobs: int,
+                  missing: Sequence[str] = ()) -> dict[str, Any]:
+    """Write ``summary.json`` and ``summary.md`` into ``out_dir`` (each atomically; strict JSON); return the summary.
+
+    ``missing``: scenarios that did not finish (an interrupted reproduction); the summary is then marked
+    ``"partial": true``.
+    """
     rows = summary_rows(records)
-    summary = {"scenarios": rows, "wall_seconds": wall_seconds, "jobs": jobs}
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    summary = {"scenarios": rows, "wall_seconds": wall_seconds, "jobs": jobs, "partial": bool(missing),
+               "missing": list(missing)}
+    write_atomic(out_dir / "summary.json", json_text(summary))
+    note = [f"**Partial (interrupted):** not run to the end: {', '.join(missing)}.", ""] if missing else []
     lines = [
         "# softprio reproduce: the thesis's chapter 3, and the Panda",
         "",
+        *note,
         f"{len(rows)} scenarios in {wall_seconds:.1f} s wall ({jobs} worker processes).",
         "Errors: tracking tasks — sum over steps of the position error [m]; reaching tasks — final distance [m].",
         "TTC: the best fixed-order strict hierarchy (no learning). Bound: a cost no controller can beat (final",
@@ -78,5 +88,5 @@ def write_summary(out_dir: Path, records: list[dict[str, Any]], wall_seconds: fl
             f"{_fmt_errors(r['thesis_errors'])} | {_fmt_errors(r['baseline_errors'])} | {r['cost']:.4g} | {bound} | "
             f"{ratio} | {cons or 'none'} | {r['evaluations']} | {r['seconds']:.1f} |"
         )
-    (out_dir / "summary.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    write_atomic(out_dir / "summary.md", "\n".join(lines) + "\n")
     return summary
