@@ -341,3 +341,23 @@ def test_phases_are_reported_and_logged_and_warnings_go_to_the_log(tmp_path: Pat
 def test_model_errors_still_name_the_file(tmp_path: Path) -> None:
     with pytest.raises(ModelError, match="does not exist"):
         Robot.from_urdf(tmp_path / "none.urdf", {"a": "b"})
+
+
+def test_nonsense_gains_and_start_parameters_are_refused() -> None:
+    tasks = [{**SMALL["tasks"][0], "gain": 1e9}, SMALL["tasks"][1]]
+    with pytest.raises(ConfigError, match=r"tasks\[0\].gain: 1e\+09 1/s × dt 0.01 s = 1e\+07 >= 2.*below 200 1/s"):
+        parse_scenario({**SMALL, "tasks": tasks})
+    from softprio.scenarios import build_problem, learn
+
+    problem = build_problem(parse_scenario({**SMALL, "optimizer": {"max_evals": 10, "x0": [50.0] * 10}}))
+    with pytest.raises(ConfigError, match=r"optimizer.x0 must lie in the parameter box \[-10, 10\]"):
+        learn(problem)
+
+
+def test_reproduce_checks_every_scenario_folder_first(tmp_path: Path) -> None:
+    from softprio.scenarios.runner import reproduce
+
+    (tmp_path / "nao-balanced" / "trajectory.npz").mkdir(parents=True)
+    with pytest.raises(ConfigError, match=r"nao-balanced' has folders where output files go: \['trajectory.npz'\]"):
+        reproduce(tmp_path, names=["nao-ttc-left", "nao-balanced"], jobs=1, figures=False)
+    assert not (tmp_path / "nao-ttc-left" / "result.json").exists()  # nothing ran

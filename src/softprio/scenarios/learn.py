@@ -111,6 +111,12 @@ def learn(
 
         raise ConfigError(f"optimizer.x0 must have {plan.n_params} values (n_tasks × n_rbf), got {x0.shape[0]}")
     lo, hi = plan.profile.bounds
+    outside = np.flatnonzero((x0 < lo) | (x0 > hi))
+    if outside.size:
+        from softprio.errors import ConfigError
+
+        raise ConfigError(f"optimizer.x0 must lie in the parameter box [-{plan.profile.bound:g}, "
+                          f"{plan.profile.bound:g}] (priorities.bound); entries {outside.tolist()} are outside")
     best = [np.inf]
     # Restarts: the first run starts from x0 (default: equal priorities); when a run stops early (step size or
     # stagnation) with budget left, the next one starts from the next strict-hierarchy corner of the box

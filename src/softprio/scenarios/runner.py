@@ -240,8 +240,8 @@ def reproduce(
 
     out = prepare_output_dir(out_dir, ["summary.json", "summary.md"])
     todo = list(names) if names is not None else scenario_names()
-    for name in todo:
-        load_scenario(name)  # fail fast, before any work, on a bad name
+    for name in todo:  # fail fast, before any work, on a bad name or an unusable scenario folder
+        prepare_output_dir(out / name, planned_files(load_scenario(name), figures))
     n_jobs = max(1, min(jobs or os.cpu_count() or 1, len(todo)))
     t0 = time.perf_counter()
     records: dict[str, dict[str, Any]] = {}

@@ -341,6 +341,17 @@ class Scenario(_Strict):
     base_dir: str = Field(default=".", exclude=True)
 
     @model_validator(mode="after")
+    def _check_gains(self) -> Scenario:
+        for i, task in enumerate(self.tasks):
+            if task.gain * self.dt >= 2.0:
+                raise ValueError(
+                    f"tasks[{i}].gain: {task.gain:g} 1/s × dt {self.dt:g} s = {task.gain * self.dt:g} >= 2, where the "
+                    f"discrete tracking loop (error × (1 − gain·dt) per step) diverges; use a gain below "
+                    f"{2.0 / self.dt:g} 1/s"
+                )
+        return self
+
+    @model_validator(mode="after")
     def _check_robot(self) -> Scenario:
         if isinstance(self.robot, str) and self.robot not in BUILTIN_ROBOT_NAMES:
             close = difflib.get_close_matches(self.robot, BUILTIN_ROBOT_NAMES, n=1)
