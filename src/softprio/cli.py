@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import sys
@@ -282,7 +281,9 @@ def _report_rows(key: str, rows: list[dict[str, Any]], table: str, json_path: Pa
     """Print a benchmark's table; with ``--json``, also write ``{key: rows}``."""
     console.print(table, highlight=False, soft_wrap=True, markup=False)
     if json_path is not None:
-        json_path.write_text(json.dumps({key: rows}, indent=2) + "\n", encoding="utf-8")
+        from softprio.outputs import json_text
+
+        json_path.write_text(json_text({key: rows}), encoding="utf-8")
 
 
 @bench_app.command("rollout")
