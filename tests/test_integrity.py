@@ -361,3 +361,19 @@ def test_reproduce_checks_every_scenario_folder_first(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"nao-balanced' has folders where output files go: \['trajectory.npz'\]"):
         reproduce(tmp_path, names=["nao-ttc-left", "nao-balanced"], jobs=1, figures=False)
     assert not (tmp_path / "nao-ttc-left" / "result.json").exists()  # nothing ran
+
+
+def test_a_summary_takes_records_read_back_from_strict_json(tmp_path: Path) -> None:
+    from softprio.scenarios.runner import _finished_on_disk
+    from softprio.scenarios.summary import write_summary
+
+    record = run_scenario(parse_scenario(SMALL), tmp_path / "small", figures=False, bound=False)
+    again = _finished_on_disk(tmp_path / "small", since=0.0)
+    assert again is not None and again["files"] == record["files"]
+    assert _finished_on_disk(tmp_path / "small", since=time.time() + 60) is None  # from an earlier reproduction
+    again["cost"] = None  # what a non-finite cost reads back as
+    again["lower_bound"] = {"cost": None, "kind": "x", "errors": {}}
+    again["errors"] = {"left": None, "right": 0.1}
+    summary = write_summary(tmp_path, [again], wall_seconds=1.0, jobs=1, missing=["other"])
+    assert summary["partial"] and summary["missing"] == ["other"]
+    assert "| small | – | left –, right 0.1 |" in (tmp_path / "summary.md").read_text()

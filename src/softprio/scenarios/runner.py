@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from softprio.outputs import commit, json_text, prepare_output_dir, staging
+from softprio.outputs import INCOMPLETE_MARKER, commit, json_text, prepare_output_dir, staging
 from softprio.scenarios.bounds import lower_bound
 from softprio.scenarios.learn import learn, ttc_baseline
 from softprio.scenarios.library import load_scenario, scenario_names
@@ -210,6 +210,20 @@ def _remove_staging(out: Path, names: Sequence[str]) -> None:
             shutil.rmtree(stage, ignore_errors=True)
 
 
+def _finished_on_disk(folder: Path, since: float) -> dict[str, Any] | None:
+    """The record of a run committed into ``folder`` after ``since`` (a wall-clock time), or None."""
+    import json
+
+    result = folder / "result.json"
+    try:
+        if (folder / INCOMPLETE_MARKER).exists() or result.stat().st_mtime < since:
+            return None
+        record = json.loads(result.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return record if isinstance(record, dict) else None
+
+
 def _expected_cost(name: str) -> int:
     """Rough relative run time, to start the slow scenarios first (balanced tracking bounds take longest)."""
     sc = load_scenario(name)
@@ -244,6 +258,7 @@ def reproduce(
         prepare_output_dir(out / name, planned_files(load_scenario(name), figures))
     n_jobs = max(1, min(jobs or os.cpu_count() or 1, len(todo)))
     t0 = time.perf_counter()
+    started = time.time()
     records: dict[str, dict[str, Any]] = {}
 
     def finished(name: str, rec: dict[str, Any]) -> None:
@@ -275,6 +290,9 @@ def reproduce(
     except KeyboardInterrupt:
         previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut the summary short
         try:
+            for name in todo:  # finished in a worker, but not yet reported when Ctrl-C came
+                if name not in records and (rec := _finished_on_disk(out / name, started)) is not None:
+                    records[name] = rec
             ordered = [records[name] for name in todo if name in records]
             missing = [name for name in todo if name not in records]
             write_summary(out, ordered, wall_seconds=time.perf_counter() - t0, jobs=n_jobs, missing=missing)

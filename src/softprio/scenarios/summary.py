@@ -10,13 +10,17 @@ from softprio.outputs import json_text, write_atomic
 
 
 def _fmt_errors(errors: dict[str, float]) -> str:
-    return ", ".join(f"{k} {v:.4g}" for k, v in errors.items()) if errors else "–"
+    return ", ".join(f"{k} {v:.4g}" if v is not None else f"{k} –" for k, v in errors.items()) if errors else "–"
+
+
+def _fmt_value(value: float | None) -> str:
+    return f"{value:+.2g}" if value is not None else "–"
 
 
 def _gap(record: dict[str, Any]) -> tuple[float | None, bool | None]:
     """(cost / bound, within goal) with the goal: within 1.5× of the bound or within 1 mm of it."""
     lb = record.get("lower_bound")
-    if not lb:
+    if not lb or lb.get("cost") is None or record.get("cost") is None:  # null: not finite (strict JSON)
         return None, None
     cost, bound = float(record["cost"]), float(lb["cost"])
     ratio = cost / bound if bound > 0 else None
@@ -78,14 +82,16 @@ def write_summary(out_dir: Path, records: list[dict[str, Any]], wall_seconds: fl
     ]
     for r in rows:
         lb = r["lower_bound"]
-        bound = f"{lb['cost']:.4g}" if lb else "–"
+        bound = f"{lb['cost']:.4g}" if lb and lb.get("cost") is not None else "–"
+        cost = f"{r['cost']:.4g}" if r["cost"] is not None else "–"
         ratio = f"{r['cost_over_bound']:.2f}" if r["cost_over_bound"] is not None else "–"
         if r["within_goal"] is not None:
             ratio += " ✓" if r["within_goal"] else " ✗"
-        cons = "; ".join(f"{c['name']} {'✓' if c['satisfied'] else '✗'} ({c['value']:+.2g})" for c in r["constraints"])
+        cons = "; ".join(f"{c['name']} {'✓' if c['satisfied'] else '✗'} ({_fmt_value(c['value'])})"
+                         for c in r["constraints"])
         lines.append(
             f"| {r['scenario']} | {r['thesis_result'] or '–'} | {_fmt_errors(r['errors'])} | "
-            f"{_fmt_errors(r['thesis_errors'])} | {_fmt_errors(r['baseline_errors'])} | {r['cost']:.4g} | {bound} | "
+            f"{_fmt_errors(r['thesis_errors'])} | {_fmt_errors(r['baseline_errors'])} | {cost} | {bound} | "
             f"{ratio} | {cons or 'none'} | {r['evaluations']} | {r['seconds']:.1f} |"
         )
     write_atomic(out_dir / "summary.md", "\n".join(lines) + "\n")
