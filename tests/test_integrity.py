@@ -377,3 +377,38 @@ def test_a_summary_takes_records_read_back_from_strict_json(tmp_path: Path) -> N
     summary = write_summary(tmp_path, [again], wall_seconds=1.0, jobs=1, missing=["other"])
     assert summary["partial"] and summary["missing"] == ["other"]
     assert "| small | – | left –, right 0.1 |" in (tmp_path / "summary.md").read_text()
+
+
+def test_a_singular_start_warns_once_and_the_run_completes(tmp_path: Path) -> None:
+    from softprio import StartConfigurationWarning
+
+    data = {**SMALL, "robot": "kuka_lwr4", "q0": [0.0] * 7,
+            "tasks": [{"name": "ee", "point": "ee", "type": "reaching", "target": [0.3, 0.2, 0.9]},
+                      {"name": "elbow", "point": "elbow", "type": "reaching", "target": [0.1, 0.1, 0.7]}],
+            "cost": {"tasks": ["ee", "elbow"]}}
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        record = run_scenario(parse_scenario(data), tmp_path / "out", figures=False, bound=True)
+    shown = [w for w in caught if issubclass(w.category, StartConfigurationWarning)]
+    assert len(shown) == 2 and record["evaluations"] > 0  # ee and elbow, once each
+    assert (tmp_path / "out" / "run.log").read_text().count("StartConfigurationWarning") == 2
+
+
+def test_joints_without_limits_get_a_reaching_bound(tmp_path: Path) -> None:
+    dh = {"dh": [[0.1, 0.0, 1.5708], [0.0, 0.3, 0.0], [0.0, 0.25, 0.0]], "points": {"ee": 3}, "name": "free"}
+    data = {**SMALL, "robot": dh, "q0": [0.1, 0.5, 0.8],
+            "tasks": [{"name": "ee", "point": "ee", "type": "reaching", "target": [0.2, 0.2, 0.3]}],
+            "cost": {"tasks": ["ee"]}}
+    record = run_scenario(parse_scenario(data), tmp_path / "out", figures=False, bound=True)
+    assert record["lower_bound"]["cost"] <= record["cost"] + 1e-9
+
+
+def test_a_result_json_softprio_did_not_write_deletes_nothing(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "data.csv").write_text("mine", encoding="utf-8")
+    for forged in ('{"files": ["data.csv"]}', '{"files": "data.csv", "written_by": "softprio"}'):
+        (out / "result.json").write_text(forged, encoding="utf-8")
+        run_scenario(parse_scenario(SMALL), out, figures=False, bound=False)
+        assert (out / "data.csv").read_text() == "mine"
+        (out / "result.json").unlink()

@@ -102,8 +102,10 @@ def previous_files(out: Path) -> list[str]:
     """The files the run now in ``out`` wrote (its ``result.json``'s ``files``), or [] without a readable one."""
     try:
         record = json.loads((out / "result.json").read_text(encoding="utf-8"))
-        files = record.get("files", [])
+        files = record.get("files", []) if record.get("written_by") == "softprio" else []
     except (OSError, ValueError, AttributeError):
+        return []
+    if not isinstance(files, list):
         return []
     return [f for f in files if isinstance(f, str) and f == Path(f).name and not f.startswith(".")]
 

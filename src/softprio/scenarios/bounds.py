@@ -123,8 +123,12 @@ def reaching_bound(problem: Problem, n_starts: int = 12, q_hint: Array | None = 
         return all(fn(x)[0] >= -1e-9 for fn in ineqs)
 
     rng = np.random.default_rng(sc.seed)
-    starts = [problem.q0, *([q_hint] if q_hint is not None else []), *rng.uniform(lo, hi, size=(n_starts, n))]
-    bnds = [(a, b) for a, b in zip(lo, hi, strict=True)] + ([(0.0, None)] if balanced else [])
+    # random starts inside the limits; a joint without limits (continuous) is sampled over one turn
+    lo_s = np.where(np.isfinite(lo), lo, np.maximum(-np.pi, np.minimum(hi, np.pi) - 2 * np.pi))
+    hi_s = np.where(np.isfinite(hi), hi, lo_s + 2 * np.pi)
+    starts = [problem.q0, *([q_hint] if q_hint is not None else []), *rng.uniform(lo_s, hi_s, size=(n_starts, n))]
+    bnds = [(a if np.isfinite(a) else None, b if np.isfinite(b) else None) for a, b in zip(lo, hi, strict=True)]
+    bnds += [(0.0, None)] if balanced else []
     best_val, best_q = np.inf, problem.q0
     for q_start in starts:
         x0 = np.r_[q_start, cost_of(q_start)] if balanced else np.asarray(q_start, dtype=float)

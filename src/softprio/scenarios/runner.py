@@ -83,12 +83,15 @@ def run_scenario(
             record = _run(scenario, stage, seed, max_evals, progress, figures, bound, say)
         say("writing")
         record["wall_seconds"] = float(time.perf_counter() - t0)
-        _log_warnings(caught, log)
+        shown = _log_warnings(caught, log)
+        record["written_by"] = "softprio"
         (stage / "run.log").write_text("\n".join(log) + "\n", encoding="utf-8")
         files = sorted(p.name for p in stage.iterdir() if p.is_file())
         record["files"] = [*files, "result.json"]
         (stage / "result.json").write_text(json_text(record), encoding="utf-8")
         commit(stage, out, record["files"])
+    for w in shown:  # outside the recording block: re-issued inside it, they would be recorded again
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     return record
 
 
@@ -107,14 +110,13 @@ def _phase_logger(log: list[str], phase: Phase | None, t0: float) -> Phase:
     return say
 
 
-def _log_warnings(caught: list[warnings.WarningMessage], log: list[str]) -> None:
-    """Warnings into the log, one line each; softprio's own (documented) warnings are shown as well."""
+def _log_warnings(caught: list[warnings.WarningMessage], log: list[str]) -> list[warnings.WarningMessage]:
+    """Warnings into the log, one line each; returns softprio's own (documented) warnings, to be shown as well."""
     from softprio.errors import StartConfigurationWarning
 
     for w in caught:
         log.append(f"warning: {w.category.__name__}: {w.message}")
-        if issubclass(w.category, StartConfigurationWarning):
-            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    return [w for w in caught if issubclass(w.category, StartConfigurationWarning)]
 
 
 def _run(
