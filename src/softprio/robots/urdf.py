@@ -385,7 +385,7 @@ def robot_from_urdf(
                              f"link {base!r}")
         paths[pname] = (path, offset)
 
-    used = {_driver(tree, j, where).name for path, _ in paths.values() for j in path if j.type in _MOVABLE}
+    used = {_driver(tree, j).name for path, _ in paths.values() for j in path if j.type in _MOVABLE}
     joint_names = [n for n, j in tree.joints.items() if n in used]
     index = {n: i for i, n in enumerate(joint_names)}
     limits = np.empty((len(joint_names), 2))
@@ -436,7 +436,7 @@ def _mimicked(tree: _Tree, joint: Any, point: str, where: str) -> Any:
     return target
 
 
-def _driver(tree: _Tree, joint: Any, where: str) -> Any:
+def _driver(tree: _Tree, joint: Any) -> Any:
     """The robot joint that drives a movable chain joint: itself, or the joint it mimics."""
     return joint if joint.mimic is None else tree.joints[joint.mimic.joint]
 
@@ -456,7 +456,7 @@ def _chain(tree: _Tree, path: list[Any], offset: Array, index: dict[str, int], w
         fixed.append(current @ a)
         current = a.T.copy()
         prismatic.append(joint.type == "prismatic")
-        jidx.append(index[_driver(tree, joint, where).name])
+        jidx.append(index[_driver(tree, joint).name])
         m = 1.0 if joint.mimic is None or joint.mimic.multiplier is None else float(joint.mimic.multiplier)
         o = 0.0 if joint.mimic is None or joint.mimic.offset is None else float(joint.mimic.offset)
         if not (np.isfinite(m) and np.isfinite(o)) or m == 0.0:
