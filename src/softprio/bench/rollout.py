@@ -24,7 +24,11 @@ takes the mean; the reported time is the **best (minimum) repeat**. ``us_per_rol
 200-step rollout; ``us_per_step`` is it divided by the number of control steps N (the N + 1-th kinematics
 evaluation for the final errors is included in the rollout time).
 
-A second robot row times the compiled kernel on the Franka Emika Panda loaded from its URDF
+The ``"online"`` row times :meth:`softprio.deploy.LearnedController.step`, the online controller, called once per
+control step on the compiled rollout's joint states (a Python loop, as in a user's control loop): ``us_per_step`` is
+the time of one call, the figure to compare with a control period.
+
+A further robot row times the compiled kernel on the Franka Emika Panda loaded from its URDF
 (:func:`panda_benchmark_plan`: the same controller, tasks ``"ee"`` and ``"elbow"``, references of the same kind
 from the Panda's ready pose), so a URDF arm's speed can be read beside the DH KUKA's from the same run. Every row
 carries a ``robot`` field.
@@ -202,10 +206,10 @@ def run_rollout_benchmark(
         n_steps: control steps per rollout (default the benchmark's 200).
 
     Returns:
-        rows ``{"robot": "kuka_lwr4" | "panda", "implementation": "compiled" | "numpy" | "pinocchio" | "rtb",
-        "form": "thesis" | "exact", "us_per_step": float [µs], "us_per_rollout": float [µs]}``, grouped by form:
-        the KUKA in :data:`IMPLEMENTATIONS` order, then the Panda's compiled row; peers that are not importable
-        have no rows (``progress`` is told why).
+        rows ``{"robot": "kuka_lwr4" | "panda", "implementation": "compiled" | "numpy" | "pinocchio" | "rtb" |
+        "online", "form": "thesis" | "exact", "us_per_step": float [µs], "us_per_rollout": float [µs]}``,
+        grouped by form: the KUKA in :data:`IMPLEMENTATIONS` order, the KUKA's online controller, then the Panda's
+        compiled row; peers that are not importable have no rows (``progress`` is told why).
 
     Raises:
         BenchmarkMismatchError: a peer's joint trajectory differs from the compiled kernel's by more than
@@ -243,8 +247,37 @@ def run_rollout_benchmark(
             }
             rows.append(row)
             say(f"{impl} ({form}): {row['us_per_step']:.3f} us/step, {row['us_per_rollout']:.1f} us/rollout")
+        rows.append(_online_row(form, plan, params, int(repeats), say))
         rows.append(_panda_row(form, n_steps, int(repeats), say))
     return rows
+
+
+def _online_row(form: str, plan: RolloutPlan, params: Array, repeats: int, say: Progress) -> dict[str, Any]:
+    """The online controller (:class:`~softprio.deploy.LearnedController`) stepped on the compiled rollout's own
+    joint states, one call per control step; checked against the rollout's joint velocities before timing."""
+    from softprio.deploy import LearnedController
+
+    result = plan.run(params)
+    ctrl = LearnedController(plan, params)
+    out = np.empty(plan.robot.n_joints)
+    states = [np.ascontiguousarray(q) for q in result.q[:-1]]
+    times = [float(t) for t in result.times[:-1]]
+    dq = max(float(np.max(np.abs(ctrl.step(q, t) - result.qdot[k])))
+             for k, (q, t) in enumerate(zip(states, times, strict=True)))
+    if dq > AGREEMENT_TOL:
+        raise BenchmarkMismatchError(f"online step ({form}) disagrees with the rollout: max |dqdot| = {dq:.3e} rad/s")
+    step = ctrl.step
+
+    def call() -> None:
+        for q, t in zip(states, times, strict=True):
+            step(q, t, out)
+
+    seconds = _best_time(call, repeats)
+    row = {"robot": "kuka_lwr4", "implementation": "online", "form": form,
+           "us_per_step": seconds * 1e6 / plan.n_steps, "us_per_rollout": seconds * 1e6}
+    say(f"online LearnedController.step ({form}): {row['us_per_step']:.3f} us/call, "
+        f"q̇ agrees with the rollout to {dq:.1e} rad/s")
+    return row
 
 
 def _panda_row(form: str, n_steps: int, repeats: int, say: Progress) -> dict[str, Any]:

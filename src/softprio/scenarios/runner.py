@@ -4,7 +4,9 @@ For one scenario, ``DIR`` receives
 
 - ``result.json``: scenario, errors per task, cost, feasible, constraints (name, value, satisfied), evaluations,
   seconds, seed; plus the B-level metrics, the TTC baseline, the lower bound, the thesis's numbers, the learned
-  parameters and ``files``, the names of every file of the run (strict JSON: non-finite numbers are ``null``);
+  parameters, ``spec`` (the scenario itself, so that the run can be loaded again, e.g. by
+  :meth:`softprio.deploy.LearnedController.load`) and ``files``, the names of every file of the run (strict JSON:
+  non-finite numbers are ``null``);
 - ``trajectory.npz``: times, joint trajectory q, task point trajectories, references, priorities α and the learned
   parameters, to replay on a robot;
 - ``run.log``: the phases with their durations, and every warning raised on the way (numerical warnings from
@@ -52,6 +54,34 @@ def planned_files(scenario: Scenario, figures: bool) -> list[str]:
     return [*names, "result.json"]
 
 
+def scenario_spec(scenario: Scenario) -> dict[str, Any]:
+    """The validated scenario as JSON data (the keys it was given, after any overrides) and ``base_dir``, the
+    absolute folder its relative paths start from: what :func:`spec_scenario` reads back."""
+    import json
+
+    return {**json.loads(scenario.model_dump_json(exclude_unset=True)),
+            "base_dir": str(Path(scenario.base_dir).resolve())}
+
+
+def spec_scenario(spec: Any, where: str) -> Scenario:
+    """The scenario of a run's ``result.json`` ``"spec"`` (see :func:`scenario_spec`); a ConfigError naming
+    ``where`` if it is not a valid scenario."""
+    import json
+
+    from pydantic import ValidationError
+
+    from softprio.errors import ConfigError
+
+    if not isinstance(spec, dict):
+        raise ConfigError(f"{where}: 'spec' must be the run's scenario (a table), got {type(spec).__name__}")
+    try:
+        return Scenario.model_validate_json(json.dumps(spec))
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        loc = ".".join(str(x) for x in first["loc"]) or "scenario"
+        raise ConfigError(f"{where}: the stored scenario is not valid: {loc}: {first['msg']}") from None
+
+
 def _floats(d: dict[str, float]) -> dict[str, float]:
     return {k: float(v) for k, v in d.items()}
 
@@ -70,7 +100,14 @@ def run_scenario(
 
     The folder is checked first (a :class:`ConfigError` before any learning); the run is written into a staging
     folder and moved into place when complete (:mod:`softprio.outputs`). Returns the content of ``result.json``.
+
+    ``seed`` replaces the scenario's ``seed``, which seeds everything random in a run: the synthetic teacher, GMR,
+    k-means, the optimiser and the lower bound's random starts (None: the scenario's own).
     """
+    if seed is not None:
+        from softprio.scenarios.overrides import with_seed
+
+        scenario, seed = with_seed(scenario, seed), None
     out = prepare_output_dir(out_dir, planned_files(scenario, figures))
     t0 = time.perf_counter()
     log: list[str] = []
@@ -160,6 +197,7 @@ def _run(
         },
         "thesis": {"result": scenario.thesis.result, "errors": _floats(scenario.thesis.errors)},
         "trajectory_file": "trajectory.npz",
+        "spec": scenario_spec(scenario),
     }
     if bound:
         say("lower bound")

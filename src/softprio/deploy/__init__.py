@@ -1,0 +1,5 @@
+"""Deploying a learned result: the learned controller, one control step at a time, for a user's own loop."""
+
+from softprio.deploy.controller import LearnedController, load_run
+
+__all__ = ["LearnedController", "load_run"]

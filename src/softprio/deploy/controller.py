@@ -1,0 +1,233 @@
+"""The learned controller q̇ = Σ_h w_h(t) h_h(q, t), online: what the rollout simulates, for a real control loop.
+
+A learned run is a controller, not only the joint trajectory it produced: stepped on the *measured* joints, it
+corrects tracking errors and recovers from pushes, where replaying ``trajectory.npz`` cannot. A typical loop::
+
+    from softprio.deploy import LearnedController
+
+    ctrl = LearnedController.load("out/nao-balanced")      # a `softprio run` output folder
+    ctrl.reset(t0=clock())                                 # the motion starts now
+    while not done:
+        q = read_joint_positions()                         # (n,) [rad, m], in ctrl.joint_names order
+        qdot = ctrl.step(q, clock())                       # (n,) [rad/s, m/s]
+        send_joint_velocities(qdot)
+        sleep_until_next_period()
+
+Each step is the rollout's own control step (:mod:`softprio.rollout.step`, the functions the compiled rollout calls):
+the same controller, priorities, references, gains, joint limits and speed bound. Between the control grid's
+instants the references are interpolated and the priorities evaluated at the exact time; after the horizon the final
+references hold; ``speed`` < 1 plays the motion slower (the references and priorities run on τ = speed · t). The
+joint limits are enforced with the scenario's control period dt as look-ahead (q + dt q̇ stays inside them).
+"""
+
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from softprio.checks import as_float
+from softprio.errors import ConfigError, InputError
+from softprio.rollout.plan import RolloutPlan
+from softprio.rollout.step import PackedStep, alpha_of, online_step, pack_plan, points_of
+
+Array = NDArray[np.float64]
+
+#: Largest joint difference [rad, m] between a run's trajectory.npz and the same scenario rolled out again with the
+#: stored parameters for the run to be loaded: a larger one means the scenario or its files changed since the run.
+REPLAY_TOLERANCE = 1e-6
+
+
+class LearnedController:
+    """The learned controller of a rollout plan, stepped online.
+
+    Args:
+        plan: the compiled rollout problem (robot, tasks, controller, dt, horizon, priority profile).
+        params: the learned priority parameters (n_tasks × n_rbf,); None for a strict hierarchy.
+        speed: playback speed (> 0): 1 plays the motion as learned, 0.5 at half speed (twice as long).
+    """
+
+    def __init__(self, plan: RolloutPlan, params: ArrayLike | None = None, speed: float = 1.0) -> None:
+        speed = as_float(speed, "speed")
+        p = None if params is None or (not plan.controller.uses_priorities and np.size(params) == 0) else params
+        self.plan = plan
+        self.params: Array | None = None if p is None else plan.profile.check_params(p)
+        self.speed = speed
+        self._packed: PackedStep = pack_plan(plan, self.params, speed)
+        self._n = plan.robot.n_joints
+        self._t0 = 0.0
+        self._q = np.zeros(self._n)
+
+    # -- construction ------------------------------------------------------------------------------------------
+
+    @classmethod
+    def from_problem(cls, problem: Any, params: ArrayLike | None, speed: float = 1.0) -> LearnedController:
+        """The controller of a :class:`~softprio.scenarios.problem.Problem` with learned ``params`` (e.g.
+        ``learn(problem).params``; None or empty for a strict hierarchy)."""
+        from softprio.scenarios.problem import Problem
+
+        if not isinstance(problem, Problem):
+            raise InputError(f"problem must be a softprio Problem (build_problem), got {problem!r}")
+        return cls(problem.plan, params, speed)
+
+    @classmethod
+    def load(cls, run_dir: str | Path, speed: float = 1.0) -> LearnedController:
+        """The controller of a ``softprio run`` output folder (its ``result.json``: scenario and parameters).
+
+        The scenario is built again (teaching included) and rolled out with the stored parameters; it must
+        reproduce the run's ``trajectory.npz`` (to :data:`REPLAY_TOLERANCE`), else a :class:`ConfigError` says the
+        scenario or its files changed since the run.
+        """
+        problem, params, _ = load_run(run_dir)
+        return cls.from_problem(problem, params, speed)
+
+    # -- properties --------------------------------------------------------------------------------------------
+
+    @property
+    def joint_names(self) -> list[str]:
+        """The joint order of ``q`` and ``q̇``."""
+        return list(self.plan.robot.joint_names)
+
+    @property
+    def task_names(self) -> list[str]:
+        return list(self.plan.task_names)
+
+    @property
+    def dt(self) -> float:
+        """The scenario's control period [s] (the joint-limit look-ahead; the loop may run faster)."""
+        return self.plan.dt
+
+    @property
+    def duration(self) -> float:
+        """Length of the motion at this speed, T / speed [s]; the final references hold afterwards."""
+        return self.plan.horizon / self.speed
+
+    # -- the loop ----------------------------------------------------------------------------------------------
+
+    def reset(self, t0: float = 0.0) -> None:
+        """Start the motion at time ``t0`` [s] of the caller's clock: later :meth:`step` times are taken from it."""
+        self._t0 = as_float(t0, "t0 [s]")
+
+    def step(self, q: ArrayLike, t: float, out: Array | None = None) -> Array:
+        """The joint velocity command q̇ (n,) [rad/s, m/s for prismatic joints] for measured joints ``q`` (n,)
+        [rad, m] at time ``t`` [s] of the caller's clock (see :meth:`reset`).
+
+        ``out`` (n,) float64, if given, receives q̇ (and is returned), so a loop allocates nothing.
+        """
+        qa = q if type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (self._n,) else self._check_q(q)
+        if out is None:
+            out = np.empty(self._n)
+        elif type(out) is not np.ndarray or out.dtype != np.float64 or out.shape != (self._n,):
+            raise InputError(f"out must be a float64 array of shape ({self._n},), got {out!r}")
+        p = self._packed
+        if online_step(p.floats, p.ints, p.work, p.locked, qa, float(t) - self._t0, out) < 0:
+            if not np.all(np.isfinite(qa)):
+                raise InputError("q must be finite")
+            raise InputError(f"t must be a finite time [s], got {t}")
+        return out
+
+    def _check_q(self, q: ArrayLike) -> Array:
+        qa = np.ascontiguousarray(q, dtype=float)
+        if qa.shape != (self._n,):
+            raise InputError(f"q must have shape ({self._n},) for joints {self.joint_names}, got {qa.shape}")
+        if not np.all(np.isfinite(qa)):
+            raise InputError("q must be finite")
+        return qa
+
+    def alpha(self, t: float) -> Array:
+        """Task priorities α (n_tasks,) at time ``t`` [s] (one-hot for a strict hierarchy: the top task)."""
+        tau, k = self._instant(t)
+        plan = self.plan
+        if self.params is None:
+            _, a = plan.weights()
+            return a[min(k, plan.n_steps - 1)].copy()
+        basis = plan.profile.basis(np.array([min(tau, plan.horizon)]), plan.horizon)
+        return plan.profile.alpha_from_basis(self.params, basis)[0]
+
+    def references(self, t: float) -> Array:
+        """Task reference positions (n_tasks, 3) [m] at time ``t`` [s]: interpolated on the control grid, the final
+        ones after the motion."""
+        tau, k = self._instant(t)
+        refs = self.plan.references
+        if k >= self.plan.n_steps:
+            return refs[:, -1].copy()
+        frac = max(tau / self.plan.dt - k, 0.0)
+        return refs[:, k] + frac * (refs[:, k + 1] - refs[:, k])
+
+    def _instant(self, t: float) -> tuple[float, int]:
+        tau = max(self.speed * (as_float(t, "t [s]") - self._t0), 0.0)
+        if tau >= self.plan.horizon:
+            return tau, self.plan.n_steps
+        return tau, min(int(np.floor(tau / self.plan.dt + 1e-9)), self.plan.n_steps)
+
+    def last_points(self) -> Array:
+        """Task point positions (n_tasks, 3) [m] at the last :meth:`step`'s q."""
+        return points_of(self._packed)
+
+    def last_alpha(self) -> Array:
+        """The priorities (n_tasks,) the last :meth:`step` used."""
+        return alpha_of(self._packed)
+
+
+def load_run(run_dir: str | Path) -> tuple[Any, Array | None, dict[str, Any]]:
+    """The :class:`~softprio.scenarios.problem.Problem`, learned parameters (None for a strict hierarchy) and
+    ``result.json`` record of a ``softprio run`` output folder, checked against its ``trajectory.npz``."""
+    from softprio.npzio import read_npz
+    from softprio.scenarios.library import BUILTIN_SCENARIOS, builtin_scenario
+    from softprio.scenarios.problem import build_problem
+    from softprio.scenarios.runner import spec_scenario
+
+    folder = Path(run_dir)
+    where = f"run folder {str(folder)!r}"
+    if not folder.is_dir():
+        raise ConfigError(f"{where} does not exist or is not a folder")
+    result = folder / "result.json"
+    if not result.is_file():
+        raise ConfigError(f"{where} is not a softprio run's output: it has no result.json (run 'softprio run' first)")
+    try:
+        record = json.loads(result.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise ConfigError(f"{where}: result.json is not readable JSON: {exc}") from None
+    if not isinstance(record, dict) or record.get("written_by") != "softprio" or "params" not in record:
+        raise ConfigError(f"{where}: result.json was not written by 'softprio run' (no written_by/params)")
+    if "spec" in record:
+        scenario = spec_scenario(record["spec"], f"{where}: result.json")
+    elif record.get("scenario") in BUILTIN_SCENARIOS:
+        scenario = builtin_scenario(str(record["scenario"]))
+    else:
+        raise ConfigError(f"{where}: result.json does not hold its scenario ('spec'); run it again with this version")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the run itself reported them
+        problem = build_problem(scenario)
+    raw = record["params"]
+    if not isinstance(raw, list) or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in raw):
+        raise ConfigError(f"{where}: result.json 'params' must be a list of numbers")
+    params = np.asarray(raw, dtype=float)
+    plan = problem.plan
+    if plan.controller.uses_priorities:
+        if params.shape != (plan.n_params,):
+            raise ConfigError(
+                f"{where}: the stored parameters have shape {params.shape}, but scenario {scenario.name!r} needs "
+                f"({plan.n_params},) = {len(plan.tasks)} tasks × n_rbf {plan.profile.n_rbf}")
+        if not np.all(np.isfinite(params)):
+            raise ConfigError(f"{where}: the stored parameters are not all finite")
+    elif params.size:
+        raise ConfigError(f"{where}: the stored parameters have shape {params.shape}, but scenario "
+                          f"{scenario.name!r} is a strict hierarchy (no parameters)")
+    p = params if plan.controller.uses_priorities else None
+    traj = folder / "trajectory.npz"
+    if traj.is_file():
+        data = read_npz(traj, f"{where}: trajectory.npz", ConfigError)
+        stored = data.get("q")
+        replay = plan.run(p).q
+        if stored is None or stored.shape != replay.shape:
+            raise ConfigError(f"{where}: trajectory.npz has no joint trajectory 'q' of shape {replay.shape}")
+        gap = float(np.max(np.abs(np.asarray(stored, dtype=float) - replay)))
+        if not gap <= REPLAY_TOLERANCE:
+            raise ConfigError(f"{where}: scenario {scenario.name!r} rolled out with the stored parameters differs "
+                              f"from trajectory.npz by {gap:.3g} rad: the scenario or its files changed since the run")
+    return problem, p, record

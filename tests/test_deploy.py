@@ -1,0 +1,186 @@
+"""The online controller: the rollout's own step at any instant, loaded from a run folder."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from softprio import ConfigError, InputError
+from softprio.control import OTC, SoftWeighted, StrictHierarchy
+from softprio.deploy import LearnedController
+from softprio.priorities import PriorityProfile
+from softprio.robots import Robot, kuka_lwr4, nao_two_arms, start_configuration
+from softprio.rollout import RolloutPlan
+from softprio.scenarios.library import load_scenario
+from softprio.scenarios.problem import build_problem
+from softprio.scenarios.runner import run_scenario
+from softprio.tasks import ReachingTask, TrackingTask
+
+KUKA = kuka_lwr4()
+Q0 = np.deg2rad([0, 30, 0, -60, 0, 45, 0])
+_TIGHT = KUKA.joint_limits.copy()
+_TIGHT[[0, 3]] = np.c_[Q0[[0, 3]] - 0.05, Q0[[0, 3]] + 0.05]
+KUKA_TIGHT = Robot("kuka_tight", KUKA.points, joint_limits=_TIGHT)
+
+
+def kuka_plan(controller, robot: Robot = KUKA, n_steps: int = 80, n_rbf: int = 5) -> RolloutPlan:
+    tau = np.linspace(0, 1, n_steps + 1)[:, None]
+    tasks = [TrackingTask("ee", robot.position("ee", Q0) + np.array([0.1, 0.1, -0.1]) * tau),
+             TrackingTask("elbow", robot.position("elbow", Q0) + np.array([-0.1, 0.05, 0.05]) * tau)]
+    return RolloutPlan(robot, tasks, controller, Q0, 0.01, n_steps, PriorityProfile(2, n_rbf))
+
+
+def params_for(plan: RolloutPlan, seed: int = 0):
+    return np.random.default_rng(seed).uniform(-5, 5, plan.n_params) if plan.n_params else None
+
+
+def assert_steps_match(ctrl: LearnedController, plan: RolloutPlan, params) -> None:
+    r = plan.run(params)
+    for k in range(plan.n_steps):
+        np.testing.assert_allclose(ctrl.step(r.q[k], r.times[k]), r.qdot[k], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(ctrl.last_alpha(), r.alpha[k], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(ctrl.last_points(), r.points[:, k], rtol=0, atol=1e-12)
+
+
+CONTROLLERS = [OTC("exact"), OTC("thesis"), SoftWeighted(), StrictHierarchy(), StrictHierarchy(order=(1, 0)),
+               StrictHierarchy(switches=((0.4, (1, 0)),)), OTC(max_joint_speed=0.3)]
+
+
+@pytest.mark.parametrize("controller", CONTROLLERS, ids=lambda c: f"{type(c).__name__}-{c.form}")
+def test_fed_the_rollout_states_the_step_returns_the_rollout_velocities(controller) -> None:
+    plan = kuka_plan(controller)
+    params = params_for(plan)
+    assert_steps_match(LearnedController(plan, params), plan, params)
+
+
+def test_joint_limits_and_tolerances_match_the_rollout() -> None:
+    plan = kuka_plan(OTC(), robot=KUKA_TIGHT)
+    params = params_for(plan, 3)
+    r = plan.run(params)
+    assert np.any(np.isclose(r.q, KUKA_TIGHT.joint_limits[:, 1]) | np.isclose(r.q, KUKA_TIGHT.joint_limits[:, 0]))
+    assert_steps_match(LearnedController(plan, params), plan, params)
+    nao = nao_two_arms()
+    tasks = [ReachingTask("left_hand", [-0.0293, 0.2254, 0.2783], tolerance=0.05),
+             ReachingTask("right_hand", [0.0635, -0.3107, 0.0100])]
+    plan = RolloutPlan(nao, tasks, OTC(), start_configuration(nao), 0.02, 100, PriorityProfile(2, 4))
+    params = params_for(plan, 1)
+    assert_steps_match(LearnedController(plan, params), plan, params)
+
+
+@pytest.mark.parametrize("name", ["nao-balanced", "kuka-balanced-ee-teach", "panda-balanced", "kuka-ttc-elbow"])
+def test_built_in_scenarios_step_as_they_roll_out(name: str) -> None:
+    problem = build_problem(load_scenario(name))
+    params = params_for(problem.plan, 2)
+    assert_steps_match(LearnedController.from_problem(problem, params), problem.plan, params)
+
+
+def test_references_and_priorities_between_and_after_the_grid() -> None:
+    plan = kuka_plan(OTC(), n_steps=40)
+    params = params_for(plan)
+    ctrl = LearnedController(plan, params)
+    refs, dt, horizon = plan.references, plan.dt, plan.horizon
+    np.testing.assert_allclose(ctrl.references(0.25 * dt), refs[:, 0] + 0.25 * (refs[:, 1] - refs[:, 0]), atol=1e-15)
+    np.testing.assert_allclose(ctrl.references(horizon + 3.0), refs[:, -1], atol=0)
+    np.testing.assert_allclose(ctrl.alpha(horizon + 3.0), plan.profile.alpha(params, [horizon], horizon)[0],
+                               atol=1e-15)
+    np.testing.assert_allclose(ctrl.alpha(0.37), plan.profile.alpha(params, [0.37], horizon)[0], atol=1e-15)
+    q = plan.run(params).q[7]
+    ctrl.step(q, 7.5 * dt)  # the compiled step uses the same references and priorities
+    np.testing.assert_allclose(ctrl.last_alpha(), ctrl.alpha(7.5 * dt), atol=1e-14)
+    # after the horizon the references hold: at the final references' configuration the command is ~0
+    final = plan.run(params).q[-1]
+    late = [np.abs(ctrl.step(final, horizon + s)).max() for s in (1.0, 2.0)]
+    assert late[0] == late[1]
+
+
+def test_a_closed_loop_at_half_speed_follows_the_same_path() -> None:
+    plan = kuka_plan(OTC(), n_steps=80)
+    params = params_for(plan)
+    r = plan.run(params)
+    slow = LearnedController(plan, params, speed=0.5)
+    assert slow.duration == pytest.approx(2 * plan.horizon)
+    np.testing.assert_allclose(slow.references(2 * 0.33), LearnedController(plan, params).references(0.33),
+                               atol=1e-15)
+    # an Euler loop at 2 ms (the controller's period is the plan's 10 ms) over the doubled duration
+    q = plan.q0.copy()
+    h = 0.002
+    for i in range(round(slow.duration / h)):
+        q = q + h * slow.step(q, i * h)
+    err = np.linalg.norm(KUKA.position("ee", q) - r.points[0, -1])
+    assert err < 2e-3
+
+
+def test_reset_moves_the_time_origin_and_bad_input_is_refused() -> None:
+    plan = kuka_plan(OTC())
+    params = params_for(plan)
+    ctrl = LearnedController(plan, params)
+    a = ctrl.step(Q0, 0.25).copy()
+    ctrl.reset(t0=100.0)
+    np.testing.assert_array_equal(ctrl.step(Q0, 100.25), a)
+    out = np.empty(7)
+    assert ctrl.step(list(Q0), 100.2, out) is out
+    with pytest.raises(InputError, match=r"shape \(7,\)"):
+        ctrl.step(np.zeros(6), 0.0)
+    with pytest.raises(InputError, match="finite"):
+        ctrl.step(np.full(7, np.nan), 0.0)
+    with pytest.raises(InputError, match="finite time"):
+        ctrl.step(Q0, float("inf"))
+    with pytest.raises(InputError, match="speed"):
+        LearnedController(plan, params, speed=0.0)
+    with pytest.raises(InputError, match="parameters"):
+        LearnedController(plan, None)
+    with pytest.raises(InputError, match="shape"):
+        LearnedController(plan, np.zeros(3))
+    with pytest.raises(InputError, match="strict"):
+        LearnedController(kuka_plan(StrictHierarchy()), np.zeros(10))
+
+
+@pytest.fixture(scope="module")
+def nao_run(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("run") / "nao"
+    run_scenario(load_scenario("nao-balanced"), out, max_evals=40, figures=False, bound=False)
+    return out
+
+
+def test_load_a_run_folder(nao_run: Path) -> None:
+    ctrl = LearnedController.load(nao_run)
+    traj = np.load(nao_run / "trajectory.npz")
+    for k in range(0, ctrl.plan.n_steps, 7):
+        np.testing.assert_allclose(ctrl.step(traj["q"][k], traj["times"][k]), traj["qdot"][k], atol=1e-9)
+    assert ctrl.joint_names == list(traj["joint_names"])
+    assert ctrl.task_names == list(traj["task_names"])
+
+
+def _copy_run(src: Path, dst: Path) -> Path:
+    import shutil
+
+    shutil.copytree(src, dst)
+    return dst
+
+
+def test_bad_run_folders_are_refused(nao_run: Path, tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="does not exist"):
+        LearnedController.load(tmp_path / "nowhere")
+    with pytest.raises(ConfigError, match=r"no result\.json"):
+        LearnedController.load(tmp_path)
+    bad = _copy_run(nao_run, tmp_path / "shape")
+    rec = json.loads((bad / "result.json").read_text())
+    rec["params"] = rec["params"][:-2]
+    (bad / "result.json").write_text(json.dumps(rec))
+    with pytest.raises(ConfigError, match=r"stored parameters have shape \(8,\).*needs \(10,\)"):
+        LearnedController.load(bad)
+    changed = _copy_run(nao_run, tmp_path / "changed")
+    data = dict(np.load(changed / "trajectory.npz"))
+    data["q"] = data["q"] + 1e-3
+    np.savez(changed / "trajectory.npz", **data)
+    with pytest.raises(ConfigError, match="changed since the run"):
+        LearnedController.load(changed)
+    (changed / "result.json").write_text("{not json")
+    with pytest.raises(ConfigError, match="not readable JSON"):
+        LearnedController.load(changed)
+    (changed / "result.json").write_text(json.dumps({"hello": 1}))
+    with pytest.raises(ConfigError, match="not written by"):
+        LearnedController.load(changed)
