@@ -59,16 +59,15 @@ def test_run_benchmark_rows_schema() -> None:
     messages: list[str] = []
     rows = run_rollout_benchmark(repeats=1, progress=messages.append, n_steps=20)
     available = [i for i in IMPLEMENTATIONS if i not in missing_implementations()]
-    expected = [("kuka_lwr4", i, f) for f in ("thesis", "exact") for i in available]
-    expected.insert(len(available), ("panda", "compiled", "thesis"))
-    expected.append(("panda", "compiled", "exact"))
+    expected = [row for f in ("thesis", "exact") for row in (
+        *[("kuka_lwr4", i, f) for i in available], ("kuka_lwr4", "online", f), ("panda", "compiled", f))]
     assert [(r["robot"], r["implementation"], r["form"]) for r in rows] == expected
     for r in rows:
         assert set(r) == ROW_KEYS
         assert isinstance(r["us_per_step"], float) and isinstance(r["us_per_rollout"], float)
         assert r["us_per_step"] > 0 and r["us_per_rollout"] == pytest.approx(20 * r["us_per_step"])
     json.dumps({"rollout": rows})  # JSON-serialisable as is
-    assert messages
+    assert messages and any("online LearnedController.step" in m and "agrees with the rollout" in m for m in messages)
     table = format_rollout_table(rows)
     assert "x compiled" in table and "compiled" in table
     for peer in missing_implementations():
