@@ -1,0 +1,226 @@
+"""Running a sweep's runs on Dask distributed, resumably.
+
+- **The cluster.** By default an embedded ``distributed.LocalCluster`` with N worker processes of one thread each
+  (N: the number of cores), started and closed here. With ``scheduler="tcp://HOST:8786"`` the runs go to an existing
+  Dask cluster instead (``dask scheduler`` and ``dask worker``, or dask-jobqueue on SLURM); its workers need
+  softprio installed, in the same version.
+- **One task per run** (:func:`~softprio.sweep.task.execute_run`); the client writes each run's folder as its
+  result comes in (:class:`~softprio.sweep.store.RunStore`), so a sweep killed with SIGKILL loses at most the runs in
+  flight, and a rerun computes only the runs without a finished folder.
+- **Failures.** A run that raises is stored as failed (``error.txt``) and the sweep goes on. A run whose worker
+  process dies is tried again by Dask, on the embedded cluster at most ``retries`` times (an external scheduler
+  follows its own ``distributed.scheduler.allowed-failures``), then stored as failed.
+- **Interrupts.** SIGINT (Ctrl-C) and SIGTERM stop the sweep: a run folder being written is finished first, the
+  runs in flight are cancelled, the cluster is closed, and :class:`KeyboardInterrupt` is raised.
+- Dask's own log lines go to ``DIR/sweep.log``, not to the terminal.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from softprio.errors import SoftprioError
+from softprio.sweep.spec import PlannedRun, RunOptions
+from softprio.sweep.store import RunStore
+from softprio.sweep.task import RunOutput, error_message, execute_run
+
+#: Called with each run and its output as the client has stored it.
+OnRun = Callable[[PlannedRun, RunOutput], None]
+
+
+class SweepError(SoftprioError):
+    """A sweep cannot start: no Dask scheduler at the address given."""
+
+
+@dataclass
+class SweepProgress:
+    """Counts of a sweep: planned runs, finished before this call, computed now, failed now."""
+
+    total: int
+    done_before: int
+    to_compute: int
+    computed: int = 0
+    failed: list[str] = field(default_factory=list)
+    workers: int = 0
+    wall_seconds: float = 0.0
+
+
+class _Interrupts:
+    """SIGINT and SIGTERM raise :class:`KeyboardInterrupt` in the main thread, but wait until the end of a
+    ``protected()`` block (a run folder being written)."""
+
+    def __init__(self) -> None:
+        self._depth = 0
+        self._pending = False
+        self._previous: dict[int, Any] = {}
+
+    def __enter__(self) -> _Interrupts:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
+        if self._depth:
+            self._pending = True
+            return
+        raise KeyboardInterrupt
+
+    @contextlib.contextmanager
+    def protected(self) -> Iterator[None]:
+        self._depth += 1
+        try:
+            yield
+        finally:
+            self._depth -= 1
+        if self._pending and not self._depth:
+            self._pending = False
+            raise KeyboardInterrupt
+
+    @contextlib.contextmanager
+    def ignored(self) -> Iterator[None]:
+        """No interrupt at all (the shutdown and the summary after an interrupt)."""
+        if threading.current_thread() is not threading.main_thread():
+            yield
+            return
+        saved = {sig: signal.signal(sig, signal.SIG_IGN) for sig in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield
+        finally:
+            for sig, handler in saved.items():
+                signal.signal(sig, handler)
+
+
+@contextlib.contextmanager
+def _dask_log(path: Path) -> Iterator[None]:
+    """Dask's log records (the scheduler's, the nannies') into ``path`` instead of the terminal."""
+    logger = logging.getLogger("distributed")
+    saved = list(logger.handlers), logger.propagate
+    handler = logging.FileHandler(path, encoding="utf-8")
+    handler.setFormatter(logging.Formatter("%(asctime)s %(name)s %(levelname)s %(message)s"))
+    for h in saved[0]:
+        logger.removeHandler(h)
+    logger.addHandler(handler)
+    logger.propagate = False
+    try:
+        yield
+    finally:
+        logger.removeHandler(handler)
+        handler.close()
+        for h in saved[0]:
+            logger.addHandler(h)
+        logger.propagate = saved[1]
+
+
+@contextlib.contextmanager
+def dask_client(workers: int | None = None, scheduler: str | None = None, retries: int = 2) -> Iterator[Any]:
+    """A ``distributed.Client``: of an embedded ``LocalCluster`` (``workers`` processes, one thread each; a run
+    whose worker dies is tried again at most ``retries`` times), or of the cluster at ``scheduler``."""
+    from distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        try:
+            client = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError) as exc:
+            raise SweepError(f"--scheduler {scheduler!r}: no Dask scheduler answers there ({exc})") from None
+        with client:
+            yield client
+        return
+    n = workers or os.cpu_count() or 1
+    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                      silence_logs=logging.CRITICAL, scheduler_kwargs={"allowed_failures": retries},
+                      preload=["softprio.sweep.worker"]) as cluster, \
+            Client(cluster) as client:
+        yield client
+
+
+def _output_of(future: Any, run: PlannedRun) -> RunOutput:
+    from distributed import KilledWorker
+
+    try:
+        output = future.result()
+    except KilledWorker as exc:
+        return RunOutput(run.run_id, None, error=f"the worker process computing this run died, each time it was "
+                         f"tried ({exc.allowed_failures + 1} times); its last worker was {exc.last_worker.address}")
+    except Exception as exc:
+        return RunOutput(run.run_id, None, error=f"the cluster lost this run: {error_message(exc)}")
+    assert isinstance(output, RunOutput)
+    return output
+
+
+def run_sweep(
+    runs: list[PlannedRun],
+    out: Path,
+    options: RunOptions,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    on_start: Callable[[SweepProgress], None] | None = None,
+    on_run: OnRun | None = None,
+) -> SweepProgress:
+    """Compute every run of ``runs`` without a finished folder under ``out/runs`` (see the module docstring).
+
+    ``on_start`` is called once the cluster is up (``to_compute`` 0: at once, no cluster is started); ``on_run``
+    with each run as it is stored. On an interrupt, :class:`KeyboardInterrupt` is raised once the cluster is closed.
+    """
+    store = RunStore(out)
+    store.remove_staging([r.run_id for r in runs])
+    todo = [r for r in runs if store.status(r.run_id) != "done"]
+    progress = SweepProgress(total=len(runs), done_before=len(runs) - len(todo), to_compute=len(todo))
+    t0 = time.perf_counter()
+    if not todo:
+        if on_start is not None:
+            on_start(progress)
+        return progress
+    out.mkdir(parents=True, exist_ok=True)
+    with _Interrupts() as interrupts, _dask_log(out / "sweep.log"), contextlib.ExitStack() as stack:
+        try:
+            client = stack.enter_context(dask_client(workers, scheduler, options.retries))
+            _compute(client, todo, store, options, progress, interrupts, on_start, on_run)
+        except BaseException:
+            with interrupts.ignored():  # cancel the runs in flight and close the cluster, uninterrupted
+                stack.close()
+            raise
+        finally:
+            progress.wall_seconds = time.perf_counter() - t0
+    return progress
+
+
+def _compute(client: Any, todo: list[PlannedRun], store: RunStore, options: RunOptions, progress: SweepProgress,
+             interrupts: _Interrupts, on_start: Callable[[SweepProgress], None] | None, on_run: OnRun | None) -> None:
+    from distributed import as_completed
+
+    progress.workers = len(client.scheduler_info().get("workers", {}))
+    if on_start is not None:
+        on_start(progress)
+    futures = {client.submit(execute_run, run, options, key=f"softprio-run-{run.run_id}", pure=False): run
+               for run in todo}
+    try:
+        for future in as_completed(futures):
+            run = futures[future]
+            output = _output_of(future, run)
+            with interrupts.protected():
+                store.write(run, output)
+            future.release()
+            progress.computed += 1
+            if not output.ok:
+                progress.failed.append(run.run_id)
+            if on_run is not None:
+                on_run(run, output)
+    except BaseException:
+        with interrupts.ignored():
+            client.cancel(list(futures), force=True)
+        raise

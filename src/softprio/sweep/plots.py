@@ -1,0 +1,56 @@
+"""Box plots of a sweep: per scenario, the cost over the seeds, one box per setting (``sweep_<scenario>.png``)."""
+
+from __future__ import annotations
+
+import re
+import textwrap
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from softprio.sweep.stats import groups
+
+
+def plot_filename(scenario: str) -> str:
+    """``sweep_<scenario>.png``, the name made safe for any file system."""
+    return f"sweep_{re.sub(r'[^A-Za-z0-9_.-]+', '_', scenario)}.png"
+
+
+def write_box_plots(out: Path, rows: list[dict[str, Any]]) -> list[Path]:
+    """One PNG per scenario with a finished run; returns their paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from softprio.sweep.results import save_figure_atomic
+
+    by_scenario: dict[str, list[tuple[str, list[float]]]] = {}
+    for scenario, setting, rs in groups(rows):
+        costs = [float(r["cost"]) for r in rs if r["status"] == "done" and r["cost"] is not None
+                 and np.isfinite(r["cost"])]
+        by_scenario.setdefault(scenario, []).append((setting, costs))
+    paths = []
+    for scenario, boxes in by_scenario.items():
+        if not any(costs for _, costs in boxes):
+            continue
+        fig, ax = plt.subplots(figsize=(max(4.0, 1.3 * len(boxes) + 2.0), 4.2))
+        positions = np.arange(1, len(boxes) + 1)
+        kept = [(p, costs) for p, (_, costs) in zip(positions, boxes, strict=True) if costs]
+        ax.boxplot([c for _, c in kept], positions=[p for p, _ in kept], widths=0.5)
+        for p, costs in kept:  # the runs themselves, over the boxes
+            ax.plot(np.full(len(costs), p), costs, "o", color="tab:blue", alpha=0.5, markersize=3)
+        labels = ["\n".join(line for part in s.split(", ") for line in textwrap.wrap(part, 24)) for s, _ in boxes]
+        ax.set_xticks(positions, labels, fontsize=7)
+        ax.set_xlim(0.4, len(boxes) + 0.6)
+        ax.set_ylabel("cost (B-level) [m]")
+        n = max(len(c) for _, c in boxes)
+        ax.set_title(f"{scenario}: cost over seeds (up to {n} per setting)", fontsize=9)
+        ax.grid(True, axis="y", alpha=0.3)
+        fig.tight_layout()
+        path = out / plot_filename(scenario)
+        save_figure_atomic(fig, path)
+        plt.close(fig)
+        paths.append(path)
+    return paths
