@@ -180,23 +180,30 @@ def run(
     scenario: str = typer.Argument(..., help="a built-in scenario name (see 'softprio list') or a scenario TOML file"),
     out: Path = typer.Option(..., "--out", help="output directory"),
     seed: int | None = typer.Option(None, "--seed", min=0, max=2**32 - 1,
-                                    help="optimiser seed (default: the scenario's)"),
+                                    help="seed of everything random: teacher, k-means, GMR, optimiser, the bound's "
+                                         "starts (default: the scenario's seed)"),
     max_evals: int | None = typer.Option(None, "--max-evals", min=1, help="rollout budget of the learning"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar, only the result line"),
     no_figures: bool = typer.Option(False, "--no-figures", help="skip the PNG figures and report.html"),
+    sets: list[str] = typer.Option([], "--set", help="KEY=VALUE: set a scenario key (dotted, e.g. "
+                                   "priorities.n_rbf=8 or tasks.ee.gain=5), validated like the file; repeatable"),
+    no_bound: bool = typer.Option(False, "--no-bound", help="skip the lower bound (about 1.5 s a tracking run)"),
 ) -> None:
     """Learn the priorities of one scenario; write result.json, trajectory.npz, run.log, figures and report.html.
 
     Exit status: 0 for a feasible result, 1 for an infeasible one, 2 for bad input, 130 after Ctrl-C.
     """
     from softprio.scenarios import load_scenario
+    from softprio.scenarios.overrides import apply_overrides, parse_assignment
     from softprio.scenarios.runner import run_scenario
 
     sc = load_scenario(scenario)
+    overrides = dict(parse_assignment(item) for item in sets)
+    sc = apply_overrides(sc, overrides, source=f"{scenario!r} with --set {' --set '.join(sets)}")
     with ExitStack() as stack:
         display = _Display(quiet, stack, sc.name, max_evals or sc.optimizer.max_evals)
         record = run_scenario(sc, out, seed=seed, max_evals=max_evals, progress=display.progress,
-                              figures=not no_figures, phase=display.phase)
+                              figures=not no_figures, bound=not no_bound, phase=display.phase)
     _print_record(record)
     raise typer.Exit(code=0 if record["feasible"] else 1)
 
@@ -215,20 +222,24 @@ def reproduce(
     out: Path = typer.Option(..., "--out", help="output directory: one folder per scenario, summary.json/.md"),
     jobs: int | None = typer.Option(None, "--jobs", min=1, help="worker processes (default: CPUs)"),
     seed: int | None = typer.Option(None, "--seed", min=0, max=2**32 - 1,
-                                    help="optimiser seed for every scenario (default: each one's)"),
+                                    help="seed of everything random, for every scenario (default: each one's)"),
     max_evals: int | None = typer.Option(None, "--max-evals", min=1, help="rollout budget per scenario"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
     no_figures: bool = typer.Option(False, "--no-figures", help="skip the PNG figures and report.html"),
+    seeds: int = typer.Option(1, "--seeds", min=1, help="seeds per scenario: with N > 1, a sweep of N seeds each "
+                              "(the scenario's seed and the next N - 1) and a summary of medians and spreads"),
 ) -> None:
     """Run every built-in scenario (the thesis's chapter 3, and the Panda's) and summarise them beside the thesis
     and the bounds.
 
-    Exit status: 0 when every result is feasible, 1 when one is not, 2 for bad input, 130 after Ctrl-C (the
-    scenarios that finished are summarised, marked partial).
+    Exit status: 0 when every result is feasible, 1 when one is not (or a run failed), 2 for bad input, 130 after
+    Ctrl-C (the scenarios that finished are summarised, marked partial).
     """
     from softprio.scenarios import scenario_names
     from softprio.scenarios.runner import reproduce as run_all
 
+    if seeds > 1:
+        _reproduce_seeds(out, seeds, jobs, seed, max_evals, quiet, not no_figures)
     names = scenario_names()
     with ExitStack() as stack:
         display = _Display(quiet, stack, "scenarios", len(names))
@@ -244,6 +255,128 @@ def reproduce(
     console.print(f"{len(names)} scenarios in {summary['wall_seconds']:.1f} s; summary in {out / 'summary.md'}",
                   highlight=False, markup=False)
     raise typer.Exit(code=0 if all(r["feasible"] for r in summary["scenarios"]) else 1)
+
+
+def _reproduce_seeds(out: Path, seeds: int, jobs: int | None, seed: int | None, max_evals: int | None, quiet: bool,
+                     figures: bool) -> None:
+    """``reproduce --seeds N``: the built-in scenarios as a sweep of N seeds each (see softprio.sweep.reproduce)."""
+    from softprio.sweep.reproduce import reproduce_seeds
+
+    with ExitStack() as stack:
+        display = _SweepDisplay(quiet, stack)
+        outcome, summary = reproduce_seeds(out, seeds, seed=seed, max_evals=max_evals, workers=jobs, figures=figures,
+                                           on_start=display.start, on_run=display.run)
+    _print_sweep_end(outcome, out, "summary.md")
+    infeasible = sum(s["runs"] - s["feasible"] for s in summary["scenarios"])
+    raise typer.Exit(code=0 if not outcome.failed and not infeasible else 1)
+
+
+class _SweepDisplay:
+    """The progress of a sweep: a bar over the runs to compute, with the number of failures."""
+
+    def __init__(self, quiet: bool, stack: ExitStack) -> None:
+        self.quiet, self.stack, self.done, self.failed = quiet, stack, 0, 0
+        self.bar: Any = None
+
+    def start(self, progress: Any) -> None:
+        if progress.done_before:
+            _say(f"{progress.done_before} of {progress.total} runs were finished before; computing the other "
+                 f"{progress.to_compute}" if progress.to_compute else
+                 f"all {progress.total} runs were finished before: nothing to compute")
+        if self.quiet or not progress.to_compute:
+            return
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+        self.bar = self.stack.enter_context(
+            Progress(TextColumn("{task.description}", markup=False), BarColumn(), MofNCompleteColumn(),
+                     TimeElapsedColumn(), TextColumn("{task.fields[failed]}", markup=False), console=console,
+                     transient=False)
+        )
+        self.task = self.bar.add_task(f"runs on {progress.workers} workers", total=progress.to_compute, failed="")
+
+    def run(self, run: Any, output: Any) -> None:
+        self.done += 1
+        if not output.ok:
+            self.failed += 1
+            if not self.quiet:
+                console.print(Text(f"failed: {run.scenario} ({run.setting}), seed {run.seed}: {output.error}"),
+                              highlight=False)
+        if self.bar is not None:
+            self.bar.update(self.task, completed=self.done, failed=f"{self.failed} failed" if self.failed else "")
+
+
+def _print_sweep_end(outcome: Any, out: Path, results: str) -> None:
+    p = outcome.progress
+    if p.to_compute:
+        _say(f"{p.total} runs: {p.done_before} finished before, {p.computed} computed in {p.wall_seconds:.1f} s on "
+             f"{p.workers} workers; results in {out / results}")
+    failed = outcome.failed
+    if failed:
+        _say(f"{len(failed)} failed runs (their messages are in RUN_FOLDER/error.txt; a rerun tries them again):")
+        for r in failed:
+            _say(f"  {out / r['folder']}: {r['scenario']} ({r['setting']}), seed {r['seed']}: {r['error']}")
+
+
+@app.command()
+def sweep(
+    spec: Path = typer.Argument(..., help="the sweep file (TOML): scenarios, seeds, [grid], [run]"),
+    out: Path = typer.Option(..., "--out", help="output directory: runs/<run-id>/, sweep.json/.md/.csv, box plots"),
+    workers: int | None = typer.Option(None, "--workers", min=1,
+                                       help="worker processes of the embedded Dask cluster (default: CPUs)"),
+    scheduler: str | None = typer.Option(None, "--scheduler",
+                                         help="the address of a running Dask scheduler, e.g. tcp://HOST:8786, "
+                                              "instead of an embedded cluster"),
+    quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
+) -> None:
+    """Run every scenario x grid setting x seed of a sweep file on Dask; resume where a previous call stopped.
+
+    Exit status: 0 when every run finished (feasible or not), 1 when a run failed, 2 for bad input, 130 after
+    Ctrl-C or SIGTERM (the finished runs stay and are summarised, marked partial).
+    """
+    from softprio.errors import ConfigError
+    from softprio.sweep import sweep_file
+
+    if workers is not None and scheduler is not None:
+        raise ConfigError("give --workers (an embedded cluster) or --scheduler (an existing one), not both")
+    with ExitStack() as stack:
+        display = _SweepDisplay(quiet, stack)
+        outcome = sweep_file(spec, out, workers=workers, scheduler=scheduler, on_start=display.start,
+                             on_run=display.run)
+    _print_sweep_end(outcome, out, "sweep.md")
+    raise typer.Exit(code=1 if outcome.failed else 0)
+
+
+@app.command()
+def execute(
+    run_dir: Path = typer.Argument(..., help="a 'softprio run' output folder (result.json, trajectory.npz)"),
+    out: Path = typer.Option(..., "--out", help="output directory: execution.json, figures, report.html, motion.gif"),
+    push: str | None = typer.Option(None, "--push", help="POINT:FORCE_N@START_S+DURATION_S, e.g. ee:20@0.5+0.3 "
+                                    "(a force pointing down) or ee:0,20,0@0.5+0.3 (a vector [N])"),
+    no_video: bool = typer.Option(False, "--no-video", help="skip motion.gif"),
+    quiet: bool = typer.Option(False, "--quiet", help="only the result lines"),
+) -> None:
+    """Execute a learned run in MuJoCo: its controller in closed loop on the simulated joints, and the open-loop
+    replay of its trajectory; with --push, both again under a push. Needs pip install 'softprio[sim]'.
+
+    Exit status: 0 when done, 2 for bad input (or without MuJoCo), 130 after Ctrl-C.
+    """
+    from softprio.sim import execute_run, mujoco_version
+
+    mujoco_version()  # says how to install MuJoCo, before any work
+    doc = execute_run(run_dir, out, push=push, video=not no_video, say=None if quiet else _say)
+    rows = [("kinematic", doc["kinematic"]), ("closed loop", doc["closed_loop"]), ("open loop", doc["open_loop"])]
+    if doc["push"] is not None:
+        rows += [("pushed, closed loop", doc["push"]["closed_loop"]),
+                 ("pushed, open loop", doc["push"]["open_loop"])]
+    for label, e in rows:
+        errs = ", ".join(f"{k} {v:.5g}" for k, v in e["errors"].items())
+        final = ", ".join(f"{k} {1000 * v:.3g} mm" for k, v in e["final_distance"].items())
+        held = all(c["satisfied"] for c in e["constraints"])
+        cons = "" if not e["constraints"] else ("; constraints hold" if held else "; a constraint is violated")
+        _say(f"{label}: errors {errs}; final distance {final}{cons}")
+    if doc["video_note"] and doc["video_note"] != "video not requested":
+        _say(doc["video_note"])
+    _say(f"MuJoCo {doc['mujoco_version']}; written to {out / 'execution.json'} in {doc['seconds']:.1f} s")
 
 
 bench_app = typer.Typer(help="Speed benchmarks (ratios against peer libraries measured in the same run).",
@@ -330,6 +463,22 @@ def bench_recordings(
     _check_json_path(json_path)
     rows = run_recordings_benchmark(n_recordings=n_recordings, seconds=seconds, repeats=repeats, progress=_say)
     _report_rows("recordings", rows, format_recordings_table(rows), json_path)
+
+
+@bench_app.command("sweep")
+def bench_sweep(
+    json_path: Path | None = typer.Option(None, "--json", help="also write the rows as JSON"),
+    n_runs: int = typer.Option(40, "--runs", min=2, help="runs per measurement"),
+    scenario: str = typer.Option("nao-balanced", "--scenario", help="the built-in scenario to run"),
+    workers: int = typer.Option(2, "--workers", min=2, help="workers to compare with 1"),
+) -> None:
+    """Sweeps on the embedded Dask cluster: throughput on 1 and N workers, and the overhead per run against the
+    same runs in this process."""
+    from softprio.bench.sweep import format_sweep_table, run_sweep_benchmark
+
+    _check_json_path(json_path)
+    rows = run_sweep_benchmark(n_runs=n_runs, scenario=scenario, workers=workers, progress=_say)
+    _report_rows("sweep", rows, format_sweep_table(rows), json_path)
 
 
 def _interrupted() -> None:

@@ -56,6 +56,9 @@ class Robot:
             The controllers bound each joint's speed by the smaller of this and their own ``max_joint_speed``.
         effort_limits: joint torque/force limits, shape (n,) [N·m, N]; default inf (unknown).
         source: where the model came from (a file path), for messages.
+        inertials: per robot joint, the mass [kg], centre of mass (3,) [m] and inertia about it (3, 3) [kg m²] of
+            the body it moves, in the frame of that joint in its chains (z along the joint axis, the origin on
+            it) — from a URDF's ``<inertial>`` elements; None where unknown (the physics model then uses defaults).
     """
 
     def __init__(
@@ -68,6 +71,7 @@ class Robot:
         velocity_limits: ArrayLike | None = None,
         effort_limits: ArrayLike | None = None,
         source: str | None = None,
+        inertials: Mapping[int, tuple[float, Array, Array]] | None = None,
     ) -> None:
         if not points:
             raise ModelError("a robot needs at least one point")
@@ -113,6 +117,7 @@ class Robot:
         for a in (self.velocity_limits, self.effort_limits):
             a.setflags(write=False)
         self.source = source
+        self.inertials: dict[int, tuple[float, Array, Array]] = dict(inertials or {})
 
     def __repr__(self) -> str:
         return f"Robot({self.name!r}, n_joints={self.n_joints}, points={self.point_names})"

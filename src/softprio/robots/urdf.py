@@ -398,6 +398,8 @@ def robot_from_urdf(
         effort[index[n]] = eff
 
     chains = {pname: _chain(tree, path, offset, index, where) for pname, (path, offset) in paths.items()}
+    movers = {j.name: j for path, _ in paths.values() for j in path if j.type in _MOVABLE and j.mimic is None}
+    inertials = {index[n]: body for n, j in movers.items() if (body := _body_inertial(model, tree, j, where))}
     return Robot(
         name or str(model.name),
         chains,
@@ -407,7 +409,59 @@ def robot_from_urdf(
         velocity_limits=velocity,
         effort_limits=effort,
         source=where,
+        inertials=inertials or None,
     )
+
+
+def _link_inertial(link: Any, where: str) -> tuple[float, Array, Array] | None:
+    """(mass [kg], centre of mass (3,) [m], inertia about it (3, 3) [kg m²]) of a link in its own frame, or None."""
+    inertial = getattr(link, "inertial", None)
+    if inertial is None or inertial.mass is None or not inertial.mass > 0:
+        return None
+    o = inertial.origin
+    frame = origin_transform(_finite(None if o is None else o.xyz, [0.0, 0.0, 0.0], f"{where}: link {link.name!r} "
+                                     "<inertial><origin xyz>"),
+                             _finite(None if o is None else o.rpy, [0.0, 0.0, 0.0], f"{where}: link {link.name!r} "
+                                     "<inertial><origin rpy>"))
+    i = inertial.inertia
+    tensor = np.zeros((3, 3)) if i is None else np.array(
+        [[i.ixx, i.ixy, i.ixz], [i.ixy, i.iyy, i.iyz], [i.ixz, i.iyz, i.izz]], dtype=float)
+    if not (np.isfinite(inertial.mass) and np.all(np.isfinite(tensor))):
+        raise ModelError(f"{where}: link {link.name!r} has a non-finite <inertial>")
+    r = frame[:3, :3]
+    return float(inertial.mass), frame[:3, 3].copy(), r @ tensor @ r.T
+
+
+def _body_inertial(model: Any, tree: _Tree, joint: Any, where: str) -> tuple[float, Array, Array] | None:
+    """The mass, centre of mass and inertia (about it) of everything a movable joint moves rigidly — its child link
+    and the links hanging from it by fixed joints — in the joint's frame A_iᵀ·(child link frame) of the chain form
+    (:func:`_chain`: the frame after F_i, whose z axis is the joint axis), or None without any <inertial>."""
+    links = {lk.name: lk for lk in model.links}
+    a = axis_frame(_joint_axis(joint, where))
+    children: dict[str, list[Any]] = {}
+    for j in tree.joints.values():
+        children.setdefault(j.parent, []).append(j)
+    parts: list[tuple[float, Array, Array]] = []
+    stack = [(joint.child, a.T.copy())]
+    while stack:
+        name, frame = stack.pop()
+        part = _link_inertial(links[name], where)
+        if part is not None:
+            m, com, inertia = part
+            r = frame[:3, :3]
+            parts.append((m, frame[:3, :3] @ com + frame[:3, 3], r @ inertia @ r.T))
+        for j in children.get(name, []):
+            if j.type == "fixed":
+                stack.append((j.child, frame @ _joint_origin(j, where)))
+    if not parts:
+        return None
+    mass = sum(m for m, _, _ in parts)
+    com = sum((m * c for m, c, _ in parts), np.zeros(3)) / mass
+    total = np.zeros((3, 3))
+    for m, c, inertia in parts:  # parallel axis theorem, to the common centre of mass
+        d = c - com
+        total += inertia + m * (float(d @ d) * np.eye(3) - np.outer(d, d))
+    return float(mass), com, total
 
 
 def leaf_links(source: str | Path, packages: Mapping[str, str | Path] | None = None) -> list[str]:

@@ -1,0 +1,270 @@
+"""``softprio execute``: a run's learned controller and its trajectory replay, executed in MuJoCo, written out.
+
+``DIR`` receives ``execution.json`` (see :func:`execute_run`), one figure per task (``execution_<task>.png``: the
+task point's error over time and its path, kinematic beside executed), ``report.html`` (the same as a page) and,
+where MuJoCo can render offscreen (``MUJOCO_GL=egl`` or ``osmesa``), ``motion.gif`` of the closed-loop execution
+(pushed, when there is a push). The run's own ``report.html``, if it has one, gains an "Execution in MuJoCo" section
+(replaced on every execution). The folder is written as one consistent set (:mod:`softprio.outputs`).
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from softprio.errors import ConfigError
+
+Array = NDArray[np.float64]
+Say = Callable[[str], None]
+
+SECTION_START = "<!-- softprio:execution -->"
+SECTION_END = "<!-- /softprio:execution -->"
+#: Video: frames per second, size [px], and the longest motion it shows at that rate [s].
+VIDEO_FPS = 20
+VIDEO_SIZE = (320, 400)
+INSTALL_HINT = "MuJoCo is not installed: pip install 'softprio[sim]'"
+
+
+def mujoco_version() -> str:
+    """The installed MuJoCo's version, or a ConfigError saying how to install it."""
+    try:
+        import mujoco
+    except ImportError:
+        raise ConfigError(INSTALL_HINT) from None
+    return str(mujoco.__version__)
+
+
+def execute_run(run_dir: str | Path, out_dir: str | Path, push: str | None = None, video: bool = True,
+                say: Say | None = None) -> dict[str, Any]:
+    """Execute the run in ``run_dir`` in MuJoCo (closed loop, open loop, and both pushed with ``push``, a
+    :func:`~softprio.sim.execute.parse_push` string); write the outputs to ``out_dir``; return ``execution.json``::
+
+        {"simulator": "mujoco", "mujoco_version": str, "scenario": str, "run": str,
+         "model": {"mass_source", "masses", "servo_kv", "torque_limits", "physics_dt", "servo_time_constant"},
+         "kinematic": E, "closed_loop": E, "open_loop": E, "push": {"force", ..., "closed_loop": E, "open_loop": E}
+         | null, "video": "motion.gif" | null, "video_note": str | null, "files": [...]}
+
+    with every E ``{"errors": {task: m}, "constraints": [{"name", "value", "satisfied"}], "cost",
+    "final_distance": {task: m}, "peak_torque": [N m]}`` (the kinematic one without torques).
+    """
+    from softprio.deploy import LearnedController
+    from softprio.deploy.controller import load_run
+    from softprio.outputs import commit, json_text, prepare_output_dir, staging
+    from softprio.sim.execute import closed_loop_command, open_loop_command, parse_push, score, simulate
+    from softprio.sim.model import PHYSICS_DT, SERVO_TIME_CONSTANT, build_sim_model
+
+    tell: Say = say if say is not None else (lambda _m: None)
+    version = mujoco_version()
+    run = Path(run_dir)
+    problem, params, _ = load_run(run)
+    the_push = parse_push(push, problem.robot.point_names) if push is not None else None
+    names = problem.task_names
+    from softprio.report.figures import figure_filename
+
+    planned = [figure_filename("execution", n) for n in names] + ["report.html", "motion.gif", "execution.json"]
+    out = prepare_output_dir(out_dir, planned)
+    if out.resolve() == run.resolve():
+        raise ConfigError(f"--out {str(out_dir)!r} is the run folder itself; give another folder")
+    t0 = time.perf_counter()
+    plan = problem.plan
+    ctrl = LearnedController.from_problem(problem, params)
+    sm = build_sim_model(problem.robot, problem.q0)
+    kinematic = plan.run(params)
+    tell("simulating: closed loop")
+    runs: dict[str, Any] = {}
+    runs["closed_loop"] = simulate(sm, problem.q0, plan.dt, plan.n_steps, closed_loop_command(ctrl))
+    tell("simulating: open loop")
+    runs["open_loop"] = simulate(sm, problem.q0, plan.dt, plan.n_steps, open_loop_command(kinematic.qdot))
+    if the_push is not None:
+        tell("simulating: pushed")
+        runs["push_closed_loop"] = simulate(sm, problem.q0, plan.dt, plan.n_steps, closed_loop_command(ctrl),
+                                            the_push)
+        runs["push_open_loop"] = simulate(sm, problem.q0, plan.dt, plan.n_steps, open_loop_command(kinematic.qdot),
+                                          the_push)
+
+    def scored(key: str) -> dict[str, Any]:
+        return {**score(problem, runs[key].q), "peak_torque": [float(v) for v in runs[key].torque]}
+
+    doc: dict[str, Any] = {
+        "simulator": "mujoco",
+        "mujoco_version": version,
+        "scenario": problem.scenario.name,
+        "run": str(run.resolve()),
+        "model": {"mass_source": sm.mass_source, "masses": [float(m) for m in sm.masses],
+                  "servo_kv": [float(k) for k in sm.kv], "torque_limits": [float(v) for v in sm.torque_limits],
+                  "physics_dt": float(sm.model.opt.timestep), "physics_dt_max": PHYSICS_DT,
+                  "servo_time_constant": SERVO_TIME_CONSTANT, "joint_names": list(problem.robot.joint_names)},
+        "kinematic": score(problem, kinematic.q),
+        "closed_loop": scored("closed_loop"),
+        "open_loop": scored("open_loop"),
+        "push": None if the_push is None else {**the_push.describe(), "closed_loop": scored("push_closed_loop"),
+                                               "open_loop": scored("push_open_loop")},
+    }
+    with staging(out) as stage:
+        tell("figures")
+        figures = _write_figures(stage, problem, kinematic.q, runs)
+        if video:
+            tell("video")
+        shown = runs.get("push_closed_loop", runs["closed_loop"])
+        note = _write_video(stage / "motion.gif", sm, shown.frames, sm.model.opt.timestep) if video else \
+            "video not requested"
+        doc["video"] = "motion.gif" if note is None else None
+        doc["video_note"] = note
+        section = execution_section(doc, {f: (stage / f).read_bytes() for f in figures})
+        (stage / "report.html").write_text(_page(doc, section), encoding="utf-8")
+        doc["seconds"] = float(time.perf_counter() - t0)
+        doc["written_by"] = "softprio"
+        files = sorted(p.name for p in stage.iterdir() if p.is_file())
+        doc["files"] = [*files, "execution.json"]
+        (stage / "execution.json").write_text(json_text(doc), encoding="utf-8")
+        commit(stage, out, doc["files"], last="execution.json")
+    report = run / "report.html"
+    if report.is_file():
+        _insert_section(report, section)
+    return doc
+
+
+def _write_figures(stage: Path, problem: Any, kin_q: Array, runs: dict[str, Any]) -> list[str]:
+    from matplotlib.figure import Figure
+
+    from softprio.report.figures import figure_filename
+
+    plan = problem.plan
+    times = plan.times
+    styles = {"closed_loop": ("closed loop", "tab:green", "-"), "open_loop": ("open loop", "tab:orange", "-"),
+              "push_closed_loop": ("pushed, closed loop", "tab:green", "--"),
+              "push_open_loop": ("pushed, open loop", "tab:orange", "--")}
+    names = []
+    for i, task in enumerate(plan.tasks):
+        fig = Figure(figsize=(10.0, 4.0), layout="constrained")
+        ax_e = fig.add_subplot(1, 2, 1)
+        ax_p = fig.add_subplot(1, 2, 2, projection="3d")
+        ref = plan.references[i]
+        ax_p.plot(ref[:, 0], ref[:, 1], ref[:, 2], color="red", lw=1, label="reference")
+        for key, q in [("kinematic", kin_q), *[(k, r.q) for k, r in runs.items()]]:
+            x = problem.robot.positions(task.point, q)
+            err = np.linalg.norm(ref - x, axis=1)
+            label, color, ls = styles.get(key, ("kinematic", "black", ":"))
+            ax_e.plot(times, 1000 * err, color=color, ls=ls, label=label)
+            ax_p.plot(x[:, 0], x[:, 1], x[:, 2], color=color, ls=ls, label=label)
+        ax_e.set_xlabel("t [s]")
+        ax_e.set_ylabel("distance to the reference [mm]")
+        ax_e.set_title(f"{task.name}: error, kinematic and executed")
+        ax_e.legend(fontsize=8)
+        ax_p.set_title(f"{task.name}: path [m]")
+        ax_p.set_xlabel("x")
+        ax_p.set_ylabel("y")
+        ax_p.set_zlabel("z")
+        name = figure_filename("execution", task.name)
+        fig.savefig(stage / name, dpi=110)
+        names.append(name)
+    return names
+
+
+def _write_video(path: Path, sm: Any, frames: Array, timestep: float) -> str | None:
+    """``motion.gif`` of the joint trajectory ``frames`` (one row per physics step); None when written, else why
+    not (offscreen rendering unavailable)."""
+    import warnings
+
+    import mujoco
+    from PIL import Image
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # GLFW's own warnings when there is no display
+            renderer = mujoco.Renderer(sm.model, VIDEO_SIZE[0], VIDEO_SIZE[1])
+    except Exception as exc:  # no OpenGL context: MuJoCo raises several kinds here
+        return (f"no video: MuJoCo cannot render offscreen here ({type(exc).__name__}: {str(exc).splitlines()[0]}); "
+                "set MUJOCO_GL=egl or MUJOCO_GL=osmesa with its library installed")
+    try:
+        data = mujoco.MjData(sm.model)
+        cam = mujoco.MjvCamera()
+        data.qpos[sm.qpos] = frames[0]
+        mujoco.mj_forward(sm.model, data)
+        pts = np.array([data.xpos[b] for b in range(1, sm.model.nbody)])
+        cam.lookat[:] = pts.mean(axis=0)
+        cam.distance = max(0.5, 3.0 * float(np.max(np.linalg.norm(pts - pts.mean(axis=0), axis=1))))
+        cam.azimuth, cam.elevation = 135.0, -20.0
+        every = max(1, round(1.0 / (VIDEO_FPS * timestep)))
+        images = []
+        for row in frames[::every]:
+            data.qpos[sm.qpos] = row
+            mujoco.mj_forward(sm.model, data)
+            renderer.update_scene(data, camera=cam)
+            images.append(Image.fromarray(renderer.render()))
+        images[0].save(path, save_all=True, append_images=images[1:], duration=round(1000 / VIDEO_FPS), loop=0)
+    finally:
+        renderer.close()
+    return None
+
+
+def _cell(v: Any) -> str:
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return html.escape(str(v))
+
+
+def execution_section(doc: dict[str, Any], figures: dict[str, bytes]) -> str:
+    """The "Execution in MuJoCo" HTML section: errors and constraints of every execution, and the figures."""
+    rows = [("kinematic (rollout)", doc["kinematic"]), ("closed loop", doc["closed_loop"]),
+            ("open loop (trajectory.npz)", doc["open_loop"])]
+    if doc["push"] is not None:
+        rows += [("pushed, closed loop", doc["push"]["closed_loop"]), ("pushed, open loop", doc["push"]["open_loop"])]
+    tasks = list(doc["kinematic"]["errors"])
+    cons = [c["name"] for c in doc["kinematic"]["constraints"]]
+    head = ["execution", *[f"{t} error [m]" for t in tasks], *[f"{t} final [mm]" for t in tasks], "cost",
+            *[f"{c} holds" for c in cons]]
+    body = []
+    for label, e in rows:
+        cells = [label, *[e["errors"][t] for t in tasks], *[1000 * e["final_distance"][t] for t in tasks], e["cost"],
+                 *[c["satisfied"] for c in e["constraints"]]]
+        body.append("<tr>" + "".join(f"<td>{_cell(c)}</td>" for c in cells) + "</tr>")
+    table = ("<table><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in head) + "</tr>" + "".join(body)
+             + "</table>")
+    push = doc["push"]
+    push_text = "" if push is None else (
+        f"<p>Push: {html.escape(str(push['force']))} N on {html.escape(push['point'])} from {push['start']:g} s for "
+        f"{push['duration']:g} s.</p>")
+    model = doc["model"]
+    imgs = "".join(f'<img alt="{html.escape(n)}" style="max-width:100%" src="data:image/png;base64,'
+                   f'{base64.b64encode(b).decode()}">' for n, b in figures.items())
+    note = "" if doc.get("video_note") is None else f"<p class=\"muted\">{html.escape(doc['video_note'])}</p>"
+    return (f'{SECTION_START}<section id="execution"><h2>Execution in MuJoCo {html.escape(doc["mujoco_version"])}'
+            f"</h2><p>Physics at {1000 * model['physics_dt']:.3g} ms, joint velocity servos (time constant "
+            f"{1000 * model['servo_time_constant']:g} ms) with gravity compensation; masses: {model['mass_source']}. "
+            f"Closed loop: the learned controller on the simulated joints; open loop: the stored joint velocities."
+            f"</p>{push_text}{table}{imgs}{note}</section>{SECTION_END}")
+
+
+def _page(doc: dict[str, Any], section: str) -> str:
+    gif = '<p><img alt="motion" src="motion.gif"></p>' if doc.get("video") else ""
+    title = f"softprio execution: {doc['scenario']}"
+    return (f'<!DOCTYPE html><html lang="en"><head><meta charset="utf-8"><title>{html.escape(title)}</title>'
+            "<style>body{font-family:sans-serif;margin:2em;max-width:1200px}table{border-collapse:collapse}"
+            "td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}.muted{color:#777}</style></head><body>"
+            f"<h1>{html.escape(title)}</h1>{gif}{section}</body></html>\n")
+
+
+def _insert_section(report: Path, section: str) -> None:
+    """Put ``section`` into the run's report.html, replacing an earlier one (written atomically)."""
+    from softprio.outputs import write_atomic
+
+    text = report.read_text(encoding="utf-8")
+    start, end = text.find(SECTION_START), text.find(SECTION_END)
+    if start >= 0 and end > start:
+        text = text[:start] + section + text[end + len(SECTION_END):]
+    elif "</body>" in text:
+        cut = text.rindex("</body>")
+        text = text[:cut] + section + "\n" + text[cut:]
+    else:
+        return
+    write_atomic(report, text)
