@@ -24,10 +24,10 @@ def test_readme_opens_with_the_two_commands() -> None:
     commands = [line for line in first_block.splitlines() if line and not line.startswith("#")]
     assert len(commands) == 2
     assert "softprio reproduce" in commands[0] and "pip install ." in commands[0]
-    assert "'.[test,bench]'" in commands[1] and "pytest" in commands[1]
+    assert "'.[test,bench,sim]'" in commands[1] and "pytest" in commands[1]
 
 
 def test_ci_installs_what_the_readme_says() -> None:
     ci = (README.parent / ".ci" / "run").read_text(encoding="utf-8")
-    assert "pip\" install -q '.[test,bench]'" in ci
+    assert "pip\" install -q '.[test,bench,sim]'" in ci
     assert "-m pytest" in ci and "softprio\" reproduce" in ci
