@@ -187,7 +187,8 @@ def test_execution_outputs(executions) -> None:
     execute_run(run, folder, push=None, video=False)  # again: the section is replaced, not added
     report = (run / "report.html").read_text()
     assert report.count(SECTION_START) == 1
-    assert json.loads((folder / "execution.json").read_text())["push"] is None
+    again = json.loads((folder / "execution.json").read_text())
+    assert again["push"] is None and again["video"] is None and again["video_note"] is None
     assert not (folder / "motion.gif").exists()
 
 

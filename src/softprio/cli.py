@@ -374,7 +374,7 @@ def execute(
         held = all(c["satisfied"] for c in e["constraints"])
         cons = "" if not e["constraints"] else ("; constraints hold" if held else "; a constraint is violated")
         _say(f"{label}: errors {errs}; final distance {final}{cons}")
-    if doc["video_note"] and doc["video_note"] != "video not requested":
+    if doc["video_note"]:
         _say(doc["video_note"])
     _say(f"MuJoCo {doc['mujoco_version']}; written to {out / 'execution.json'} in {doc['seconds']:.1f} s")
 

@@ -49,7 +49,8 @@ def execute_run(run_dir: str | Path, out_dir: str | Path, push: str | None = Non
         {"simulator": "mujoco", "mujoco_version": str, "scenario": str, "run": str,
          "model": {"mass_source", "masses", "servo_kv", "torque_limits", "physics_dt", "servo_time_constant"},
          "kinematic": E, "closed_loop": E, "open_loop": E, "push": {"force", ..., "closed_loop": E, "open_loop": E}
-         | null, "video": "motion.gif" | null, "video_note": str | null, "files": [...]}
+         | null, "video": "motion.gif" | null, "video_note": why there is no video (null when there is one, or none was
+         asked for), "files": [...]}
 
     with every E ``{"errors": {task: m}, "constraints": [{"name", "value", "satisfied"}], "cost",
     "final_distance": {task: m}, "peak_torque": [N m]}`` (the kinematic one without torques).
@@ -113,9 +114,8 @@ def execute_run(run_dir: str | Path, out_dir: str | Path, push: str | None = Non
         if video:
             tell("video")
         shown = runs.get("push_closed_loop", runs["closed_loop"])
-        note = _write_video(stage / "motion.gif", sm, shown.frames, sm.model.opt.timestep) if video else \
-            "video not requested"
-        doc["video"] = "motion.gif" if note is None else None
+        note = _write_video(stage / "motion.gif", sm, shown.frames, sm.model.opt.timestep) if video else None
+        doc["video"] = "motion.gif" if video and note is None else None
         doc["video_note"] = note
         section = execution_section(doc, {f: (stage / f).read_bytes() for f in figures})
         (stage / "report.html").write_text(_page(doc, section), encoding="utf-8")
