@@ -304,7 +304,7 @@ def test_a_killed_worker_has_its_run_tried_again(tmp_path: Path) -> None:
             pids = client.run(os.getpid)
             for pid in pids.values():
                 os.kill(pid, signal.SIGKILL)  # the worker process, mid-run; its nanny starts a new one
-            stdout, stderr = proc.communicate(timeout=240)
+            _, stderr = proc.communicate(timeout=240)
         finally:
             if proc.poll() is None:
                 os.killpg(proc.pid, signal.SIGKILL)

@@ -170,11 +170,13 @@ def run_sweep(
     scheduler: str | None = None,
     on_start: Callable[[SweepProgress], None] | None = None,
     on_run: OnRun | None = None,
+    client: Any = None,
 ) -> SweepProgress:
     """Compute every run of ``runs`` without a finished folder under ``out/runs`` (see the module docstring).
 
     ``on_start`` is called once the cluster is up (``to_compute`` 0: at once, no cluster is started); ``on_run``
-    with each run as it is stored. On an interrupt, :class:`KeyboardInterrupt` is raised once the cluster is closed.
+    with each run as it is stored. ``client``: a ``distributed.Client`` to use (and leave open) instead of
+    ``workers`` / ``scheduler``. On an interrupt, :class:`KeyboardInterrupt` is raised once the cluster is closed.
     """
     store = RunStore(out)
     store.remove_staging([r.run_id for r in runs])
@@ -188,7 +190,8 @@ def run_sweep(
     out.mkdir(parents=True, exist_ok=True)
     with _Interrupts() as interrupts, _dask_log(out / "sweep.log"), contextlib.ExitStack() as stack:
         try:
-            client = stack.enter_context(dask_client(workers, scheduler, options.retries))
+            if client is None:
+                client = stack.enter_context(dask_client(workers, scheduler, options.retries))
             _compute(client, todo, store, options, progress, interrupts, on_start, on_run)
         except BaseException:
             with interrupts.ignored():  # cancel the runs in flight and close the cluster, uninterrupted
