@@ -319,7 +319,7 @@ def _print_sweep_end(outcome: Any, out: Path, results: str) -> None:
 
 @app.command()
 def sweep(
-    spec: Path = typer.Argument(..., help="the sweep file (TOML): scenarios, seeds, [grid], [run]"),
+    spec: Path = typer.Argument(..., help="the sweep file (TOML): scenarios, seeds, the grid of settings, run options"),
     out: Path = typer.Option(..., "--out", help="output directory: runs/<run-id>/, sweep.json/.md/.csv, box plots"),
     workers: int | None = typer.Option(None, "--workers", min=1,
                                        help="worker processes of the embedded Dask cluster (default: CPUs)"),
