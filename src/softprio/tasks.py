@@ -157,7 +157,236 @@ class ReachingTask:
         return ref
 
 
-Task = TrackingTask | ReachingTask
+def _rotation_path(value: ArrayLike | None, start: Array, n_steps: int, what: str) -> Array:
+    """Rotations (n_steps + 1, 3, 3) from None (hold ``start``), one rotation (3, 3) or quaternion (4,) (hold it),
+    a sampled path of rotations (n_steps + 1, 3, 3) or of quaternions (n_steps + 1, 4)."""
+    from softprio.rotations import check_rotation
+
+    if value is None:
+        return np.broadcast_to(start, (n_steps + 1, 3, 3)).copy()
+    a = as_array(value, what)
+    if a.shape in ((3, 3), (4,)):
+        return np.broadcast_to(check_rotation(a, what), (n_steps + 1, 3, 3)).copy()
+    if (a.ndim == 3 and a.shape[1:] == (3, 3)) or (a.ndim == 2 and a.shape[1] == 4):
+        if a.shape[0] != n_steps + 1:
+            raise InputError(f"{what} has {a.shape[0]} samples, the rollout needs n_steps + 1 = {n_steps + 1}")
+        return np.stack([check_rotation(r, f"{what}[{k}]") for k, r in enumerate(a)])
+    raise InputError(f"{what} must be a rotation (3, 3), a quaternion (w, x, y, z), or n_steps + 1 of either, got "
+                     f"shape {a.shape}")
+
+
+def _check_tolerance(value: float, name: str, unit: str) -> float:
+    tol = as_float(value, f"task {name!r}: tolerance", finite=False)
+    if not np.isfinite(tol) or tol < 0:
+        raise InputError(f"task {name!r}: tolerance must be >= 0 [{unit}], got {tol}")
+    return tol
+
+
+@dataclass(frozen=True)
+class OrientationTask:
+    """A point frame's orientation follows a reference (3 rows: the angular part of the geometric Jacobian).
+
+    The error is the rotation vector e = log(R_d Rᵀ) [rad] (see :mod:`softprio.rotations`) and the desired angular
+    velocity ω = ω_d + K e, with ω_d,k = log(R_d,k+1 R_d,kᵀ)/dt.
+
+    Args:
+        point: name of the robot point whose frame turns.
+        reference: None (hold the start orientation), a rotation (3, 3) or quaternion (w, x, y, z) to turn to and
+            hold, or a path of n_steps + 1 rotations (n_steps + 1, 3, 3) or quaternions (n_steps + 1, 4) (e.g.
+            :func:`softprio.rotations.slerp_path` between key orientations).
+        gain: feedback gain K [1/s].
+        name: task name (default: ``"<point>.orientation"``).
+        tolerance: angle [rad] around the final reference inside which the task fades out (0: none).
+    """
+
+    point: str
+    reference: Array | None = None
+    gain: float = DEFAULT_GAIN
+    name: str = ""
+    tolerance: float = 0.0
+    kind: str = field(default="orientation", init=False)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.point, str) or not self.point:
+            raise InputError(f"a task's point must be a point name, got {self.point!r}")
+        object.__setattr__(self, "name", self.name or f"{self.point}.orientation")
+        object.__setattr__(self, "gain", _check_gain(self.gain, self.name))
+        object.__setattr__(self, "tolerance", _check_tolerance(self.tolerance, self.name, "rad"))
+        if self.reference is not None:
+            object.__setattr__(self, "reference", as_array(self.reference, f"task {self.name!r}: reference"))
+            _rotation_path(self.reference, np.eye(3), max(1, self.reference.shape[0] - 1) if self.reference.ndim
+                           == 3 or (self.reference.ndim == 2 and self.reference.shape[1] == 4) else 1,
+                           f"task {self.name!r}: reference")
+
+    @property
+    def target(self) -> Array:
+        """No position target: zeros (the plan's array of position targets)."""
+        return np.zeros(3)
+
+    def rotation_samples(self, start: Array, n_steps: int) -> Array:
+        """Reference rotations (n_steps + 1, 3, 3); ``start`` is the frame's start orientation."""
+        return _rotation_path(self.reference, start, n_steps, f"task {self.name!r}: reference")
+
+
+@dataclass(frozen=True)
+class PoseTask:
+    """A point frame's position and orientation together (6 rows: [J_p; w J_ω], desired [v_p; w ω]).
+
+    Args:
+        point: name of the robot point.
+        position: None (hold the start position), a target (3,) [m] reached along a minimum-jerk path over the
+            horizon, or a sampled path (n_steps + 1, 3) [m].
+        orientation: as :class:`OrientationTask`'s reference (None holds the start orientation).
+        gain: feedback gain K [1/s], on both parts.
+        name: task name (default: ``"<point>.pose"``).
+        weight: w [m/rad], how many metres one radian of orientation error counts for (in the solve and in the
+            B-level metric Σ‖e_p‖ + w Σθ).
+    """
+
+    point: str
+    position: Array | None = None
+    orientation: Array | None = None
+    gain: float = DEFAULT_GAIN
+    name: str = ""
+    weight: float = 0.1
+    tolerance: float = field(default=0.0, init=False)
+    kind: str = field(default="pose", init=False)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.point, str) or not self.point:
+            raise InputError(f"a task's point must be a point name, got {self.point!r}")
+        object.__setattr__(self, "name", self.name or f"{self.point}.pose")
+        object.__setattr__(self, "gain", _check_gain(self.gain, self.name))
+        w = as_float(self.weight, f"task {self.name!r}: weight", finite=False)
+        if not (np.isfinite(w) and w > 0):
+            raise InputError(f"task {self.name!r}: weight must be a finite number > 0 [m/rad], got {w}")
+        object.__setattr__(self, "weight", w)
+        if self.position is not None:
+            p = as_array(self.position, f"task {self.name!r}: position")
+            if p.shape != (3,) and not (p.ndim == 2 and p.shape[1] == 3 and p.shape[0] >= 2):
+                raise InputError(f"task {self.name!r}: position must be a target (3,) or a path (n_steps + 1, 3) "
+                                 f"[m], got shape {p.shape}")
+            if not np.all(np.isfinite(p)):
+                raise InputError(f"task {self.name!r}: position must be finite")
+            object.__setattr__(self, "position", p)
+        if self.orientation is not None:
+            object.__setattr__(self, "orientation", as_array(self.orientation, f"task {self.name!r}: orientation"))
+
+    @property
+    def target(self) -> Array:
+        """The final position reference if fixed by the task, else zeros."""
+        return np.zeros(3) if self.position is None else np.asarray(self.position).reshape(-1, 3)[-1].copy()
+
+    def reference_samples(self, start: Array, n_steps: int) -> Array:
+        """Reference positions (n_steps + 1, 3) [m] from the point's start position."""
+        if self.position is None:
+            return np.broadcast_to(start, (n_steps + 1, 3)).copy()
+        if self.position.shape == (3,):
+            return min_jerk(start, self.position, n_steps)
+        if self.position.shape[0] != n_steps + 1:
+            raise InputError(f"task {self.name!r}: position has {self.position.shape[0]} samples, the rollout needs "
+                             f"n_steps + 1 = {n_steps + 1}")
+        return self.position
+
+    def rotation_samples(self, start: Array, n_steps: int) -> Array:
+        """Reference rotations (n_steps + 1, 3, 3)."""
+        return _rotation_path(self.orientation, start, n_steps, f"task {self.name!r}: orientation")
+
+
+@dataclass(frozen=True)
+class PostureTask:
+    """A joint-space posture (rows of the identity for the chosen joints), a null-space motion primitive (thesis;
+    Saveriano et al. 2015): desired joint velocities q̇_d + K (q_d − q) on those joints.
+
+    Args:
+        reference: joint values [rad, m] of the chosen joints: constant (k,) or a path (n_steps + 1, k); None holds
+            the start configuration.
+        joints: robot joint indices or names (default: all joints, in order).
+        gain: feedback gain K [1/s].
+        name: task name (default ``"posture"``).
+    """
+
+    reference: Array | None = None
+    joints: tuple[int | str, ...] | None = None
+    gain: float = DEFAULT_GAIN
+    name: str = ""
+    point: str = field(default="", init=False)
+    tolerance: float = field(default=0.0, init=False)
+    kind: str = field(default="posture", init=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "name", self.name or "posture")
+        object.__setattr__(self, "gain", _check_gain(self.gain, self.name))
+        if self.joints is not None:
+            if isinstance(self.joints, str | bytes) or len(self.joints) == 0:
+                raise InputError(f"task {self.name!r}: joints must be a non-empty list of joint indices or names")
+            object.__setattr__(self, "joints", tuple(self.joints))
+        if self.reference is not None:
+            r = as_array(self.reference, f"task {self.name!r}: reference")
+            if r.ndim not in (1, 2) or not np.all(np.isfinite(r)):
+                raise InputError(f"task {self.name!r}: reference must be finite joint values (k,) or a path "
+                                 f"(n_steps + 1, k), got shape {r.shape}")
+            object.__setattr__(self, "reference", r)
+
+    @property
+    def target(self) -> Array:
+        return np.zeros(3)
+
+    def joint_indices(self, joint_names: list[str]) -> NDArray[np.int64]:
+        """The robot joint indices of the posture's joints."""
+        n = len(joint_names)
+        if self.joints is None:
+            return np.arange(n, dtype=np.int64)
+        out = []
+        for j in self.joints:
+            if isinstance(j, str):
+                if j not in joint_names:
+                    import difflib
+
+                    close = difflib.get_close_matches(j, joint_names, n=3)
+                    raise InputError(f"task {self.name!r}: unknown joint {j!r}" + (f"; closest: {close}" if close
+                                                                                     else f"; joints: {joint_names}"))
+                out.append(joint_names.index(j))
+            elif isinstance(j, int | np.integer) and not isinstance(j, bool) and 0 <= int(j) < n:
+                out.append(int(j))
+            else:
+                raise InputError(f"task {self.name!r}: joint {j!r} is not a joint index in [0, {n}) nor a name")
+        if len(set(out)) != len(out):
+            raise InputError(f"task {self.name!r}: joints are repeated: {list(self.joints)}")
+        return np.array(out, dtype=np.int64)
+
+    def joint_samples(self, start: Array, n_steps: int, joints: NDArray[np.int64]) -> Array:
+        """Reference joint values (n_steps + 1, k) of the chosen joints; ``start`` is the full start configuration."""
+        k = joints.shape[0]
+        if self.reference is None:
+            return np.broadcast_to(start[joints], (n_steps + 1, k)).copy()
+        r = self.reference
+        if r.shape == (k,):
+            return np.broadcast_to(r, (n_steps + 1, k)).copy()
+        if r.shape == (n_steps + 1, k):
+            return r
+        raise InputError(f"task {self.name!r}: reference must have shape ({k},) or ({n_steps + 1}, {k}) for its {k} "
+                         f"joints, got {r.shape}")
+
+
+#: Tasks on a point's position (3 rows each; the compiled kernel's fast path).
+PointTask = TrackingTask | ReachingTask
+#: Every task kind.
+Task = TrackingTask | ReachingTask | OrientationTask | PoseTask | PostureTask
+
+#: Kind codes of the compiled kernels.
+KIND_POSITION, KIND_ORIENTATION, KIND_POSE, KIND_POSTURE = 0, 1, 2, 3
+
+
+def task_kind(task: Task) -> int:
+    """The kernel's kind code of a task."""
+    if isinstance(task, OrientationTask):
+        return KIND_ORIENTATION
+    if isinstance(task, PoseTask):
+        return KIND_POSE
+    if isinstance(task, PostureTask):
+        return KIND_POSTURE
+    return KIND_POSITION
 
 
 def feedforward_velocity(reference: Array, dt: float) -> Array:

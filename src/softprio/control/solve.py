@@ -16,6 +16,8 @@ continuously and, at a = 0, leaves its whole null space to the tasks below.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -89,8 +91,8 @@ def speed_scale(h: Array, delta: Array, max_speed: float | ArrayLike) -> float:
 
 
 def hierarchy_velocity(
-    jacobians: Array,
-    velocities: Array,
+    jacobians: Any,
+    velocities: Any,
     order: NDArray[np.int64],
     depth: int,
     form: str,
@@ -110,8 +112,9 @@ def hierarchy_velocity(
     exceed the speed bound is slowed down, never the levels above it (at the top, the task itself is slowed).
 
     Args:
-        jacobians: task Jacobians, shape (n_tasks, 3, n) [m/rad].
-        velocities: desired task velocities, shape (n_tasks, 3) [m/s].
+        jacobians: task Jacobians, shape (n_tasks, 3, n) [m/rad], or a sequence of (k_i, n) arrays for tasks of
+            other row counts (orientation, pose, posture).
+        velocities: desired task velocities, shape (n_tasks, 3) [m/s], or a sequence of (k_i,) arrays.
         order: task indices, top first; the first ``depth`` are used.
         form: ``"exact"`` or ``"thesis"`` (see :mod:`softprio.control.controllers`).
         damping: λ [m/rad].
@@ -119,8 +122,8 @@ def hierarchy_velocity(
         max_speed: joint speed bound [rad/s] (default none), or per-joint bounds, shape (n,), see
             :func:`speed_scale`.
     """
-    n = jacobians.shape[2]
-    act = np.ones(jacobians.shape[0]) if activations is None else activations
+    n = jacobians[0].shape[1]
+    act = np.ones(len(jacobians)) if activations is None else activations
     qdot = np.zeros(n)
     null = np.eye(n)
     for level in range(depth):
@@ -137,8 +140,8 @@ def hierarchy_velocity(
 
 
 def controller_velocity(
-    jacobians: Array,
-    velocities: Array,
+    jacobians: Any,
+    velocities: Any,
     orders: NDArray[np.int64],
     depths: NDArray[np.int64],
     weights: Array,
@@ -148,7 +151,7 @@ def controller_velocity(
     max_speed: float | Array = np.inf,
 ) -> Array:
     """q̇ = Σ_h w_h · hierarchy_h for one control step; ``weights`` shape (n_h,) on the simplex."""
-    qdot = np.zeros(jacobians.shape[2])
+    qdot = np.zeros(jacobians[0].shape[1])
     for h in range(depths.shape[0]):
         if weights[h] != 0.0:
             qdot += weights[h] * hierarchy_velocity(

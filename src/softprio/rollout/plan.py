@@ -16,7 +16,17 @@ from softprio.errors import InputError
 from softprio.priorities import PriorityProfile, check_simplex
 from softprio.robots.chain import SerialChain
 from softprio.robots.robot import Robot
-from softprio.tasks import ReachingTask, Task, TrackingTask, feedforward_velocity
+from softprio.tasks import (
+    KIND_POSITION,
+    OrientationTask,
+    PoseTask,
+    PostureTask,
+    ReachingTask,
+    Task,
+    TrackingTask,
+    feedforward_velocity,
+    task_kind,
+)
 
 Array = NDArray[np.float64]
 Implementation = Literal["compiled", "numpy"]
@@ -39,6 +49,14 @@ class RolloutResult:
         alpha: task priorities used at each step, shape (N, n_tasks) (one-hot rows for a strict hierarchy).
         weights: hierarchy weights used at each step, shape (N, n_h).
         task_names: one name per task.
+        rotations: task point frames' orientations, shape (n_tasks, N+1, 3, 3) (identity for a posture task), or
+            None when every task is a position task.
+        angle_errors: angle between each frame and its reference [rad], shape (N+1, n_tasks) (0 for tasks without
+            an orientation), or None when every task is a position task.
+
+    For an orientation task ``errors`` holds its angle error [rad]; for a posture task its joint-space distance
+    ‖q_d − q‖ over its joints [rad, m]; for a pose task its position error [m] (the angle part is in
+    ``angle_errors``).
     """
 
     times: Array
@@ -50,6 +68,8 @@ class RolloutResult:
     alpha: Array
     weights: Array
     task_names: tuple[str, ...]
+    rotations: Array | None = None
+    angle_errors: Array | None = None
 
     def final_distances(self, targets: Array) -> Array:
         """Distance of each task point to ``targets`` (n_tasks, 3) at the last step [m]."""
@@ -133,9 +153,11 @@ class RolloutPlan:
         n_steps = as_int(n_steps, "n_steps", low=1)
         if isinstance(tasks, str | bytes) or not isinstance(tasks, Sequence):
             raise InputError(f"tasks must be a list of tasks, got {tasks!r}")
-        bad = [t for t in tasks if not isinstance(t, TrackingTask | ReachingTask)]
+        bad = [t for t in tasks if not isinstance(t, TrackingTask | ReachingTask | OrientationTask | PoseTask
+                                                   | PostureTask)]
         if bad:
-            raise InputError(f"tasks must be TrackingTask or ReachingTask objects, got {bad[0]!r}")
+            raise InputError(f"tasks must be TrackingTask, ReachingTask, OrientationTask, PoseTask or PostureTask "
+                             f"objects, got {bad[0]!r}")
         if not isinstance(controller, StrictHierarchy | OTC | SoftWeighted):
             raise InputError(f"controller must be a StrictHierarchy, OTC or SoftWeighted, got {controller!r}")
         if not isinstance(robot, Robot):
@@ -171,7 +193,9 @@ class RolloutPlan:
         self._basis = self.profile.basis(self.times[:-1], self.horizon)
 
         # Chains: one per distinct point, padded to the longest.
-        points = list(dict.fromkeys(t.point for t in self.tasks))
+        points = list(dict.fromkeys(t.point for t in self.tasks if not isinstance(t, PostureTask)))
+        if not points:  # postures only: the kernels still want one chain
+            points = [robot.point_names[0]]
         chains = [robot.chain(p) for p in points]
         max_k = max(c.n_chain_joints for c in chains)
         self._ch_fixed = np.tile(np.eye(4), (len(chains), max_k + 1, 1, 1))
@@ -199,16 +223,75 @@ class RolloutPlan:
         self.task_names = tuple(t.name for t in self.tasks)
         if len(set(self.task_names)) != n_tasks:
             raise InputError(f"task names must be distinct, got {list(self.task_names)}")
-        self._task_chain = np.array([points.index(t.point) for t in self.tasks], dtype=np.int64)
+        self._task_chain = np.array([points.index(t.point) if t.point in points else 0 for t in self.tasks],
+                                    dtype=np.int64)
         self._task_prefix = _prefix_sources([chains[c] for c in self._task_chain])
-        starts = [robot.position(t.point, self.q0) for t in self.tasks]
-        self.references = np.stack(
-            [t.reference_samples(s, self.n_steps) for t, s in zip(self.tasks, starts, strict=True)]
-        )
-        self.feedforward = np.stack([feedforward_velocity(r, self.dt) for r in self.references])
+        self.kinds = np.array([task_kind(t) for t in self.tasks], dtype=np.int64)
+        #: Whether a task is not a position task: rollouts then run on the general kernel.
+        self.general = bool(np.any(self.kinds != KIND_POSITION))
+        self._build_task_arrays(robot)
         self.gains = np.array([t.gain for t in self.tasks], dtype=float)
         self.tolerances = np.array([t.tolerance for t in self.tasks], dtype=float)
         self.targets = np.stack([np.asarray(t.target, dtype=float) for t in self.tasks])
+
+    def _build_task_arrays(self, robot: Robot) -> None:
+        """References and feed-forward velocities of every task, and the general kernel's row layout."""
+        from softprio.rotations import angular_velocities
+
+        n, n_steps, nt = robot.n_joints, self.n_steps, len(self.tasks)
+        self.references = np.zeros((nt, n_steps + 1, 3))
+        self.rotation_references = np.tile(np.eye(3), (nt, n_steps + 1, 1, 1))
+        self.angular_feedforward = np.zeros((nt, n_steps, 3))
+        self.joint_references = np.zeros((nt, n_steps + 1, n))
+        self.joint_feedforward = np.zeros((nt, n_steps, n))
+        self.joint_selection = np.zeros((nt, n), dtype=np.int64)
+        self.rows = np.zeros(nt, dtype=np.int64)
+        self.angle_weights = np.ones(nt)
+        for i, t in enumerate(self.tasks):
+            if isinstance(t, PostureTask):
+                sel = t.joint_indices(robot.joint_names)
+                k = sel.shape[0]
+                ref = t.joint_samples(self.q0, n_steps, sel)
+                self.joint_selection[i, :k] = sel
+                self.joint_references[i, :, :k] = ref
+                self.joint_feedforward[i, :, :k] = np.diff(ref, axis=0) / self.dt
+                self.rows[i] = k
+                continue
+            pose = robot.pose(t.point, self.q0)
+            if isinstance(t, OrientationTask):
+                self.references[i] = pose[:3, 3]
+                self.rows[i] = 3
+            else:
+                self.references[i] = t.reference_samples(pose[:3, 3].copy(), n_steps)
+                self.rows[i] = 6 if isinstance(t, PoseTask) else 3
+            if isinstance(t, OrientationTask | PoseTask):
+                rots = t.rotation_samples(pose[:3, :3].copy(), n_steps)
+                self.rotation_references[i] = rots
+                self.angular_feedforward[i] = angular_velocities(rots, self.dt)
+            if isinstance(t, PoseTask):
+                self.angle_weights[i] = t.weight
+        self.row_offsets = np.concatenate([[0], np.cumsum(self.rows)[:-1]]).astype(np.int64)
+        self.feedforward = np.stack([feedforward_velocity(r, self.dt) for r in self.references])
+        self.rotation_targets = np.ascontiguousarray(self.rotation_references[:, -1])
+
+    def _general_arrays(self) -> tuple[Array, Array, Array, Array, Array]:
+        """The general kernel's packed task arrays: tref (T, N+1, 12), tff (T, N+1, 6), tconst (T, 15), q_ref and
+        q_ff (T, N+1, n) (see :func:`softprio.rollout.general._frame_task`); built once."""
+        cached = getattr(self, "_packed_general", None)
+        if cached is not None:
+            return cached
+        nt, n1 = len(self.tasks), self.n_steps + 1
+        tref = np.concatenate([self.references, self.rotation_references.reshape(nt, n1, 9)], axis=2)
+        tff = np.zeros((nt, n1, 6))
+        tff[:, :-1, :3] = self.feedforward
+        tff[:, :-1, 3:] = self.angular_feedforward
+        tconst = np.concatenate([self.gains[:, None], self.tolerances[:, None], self.angle_weights[:, None],
+                                 self.targets, self.rotation_targets.reshape(nt, 9)], axis=1)
+        q_ff = np.zeros((nt, n1, self.robot.n_joints))
+        q_ff[:, :-1] = self.joint_feedforward
+        packed = tuple(np.ascontiguousarray(a) for a in (tref, tff, tconst, self.joint_references, q_ff))
+        self._packed_general = packed
+        return packed  # type: ignore[return-value]
 
     @property
     def n_params(self) -> int:
@@ -273,16 +356,58 @@ class RolloutPlan:
         if implementation not in ("compiled", "numpy"):
             raise InputError(f"unknown implementation {implementation!r}; expected 'compiled' or 'numpy'")
         w, a = self.weights(params, alpha, implementation)
-        if implementation == "compiled":
+        rot: Array | None = None
+        ang: Array | None = None
+        if implementation == "compiled" and self.general:
+            q, qdot, x, rot, err, ang = self._run_general(w)
+        elif implementation == "compiled":
             q, qdot, x, err = self._run_compiled(w)
         else:
             from softprio.rollout.reference import rollout_reference
 
-            q, qdot, x, err = rollout_reference(self, w)
-        return RolloutResult(self.times, q, qdot, x, self.references, err, a, w, self.task_names)
+            if self.general:
+                q, qdot, x, err, rot, ang = rollout_reference(self, w, frames=True)
+            else:
+                q, qdot, x, err = rollout_reference(self, w)
+        return RolloutResult(self.times, q, qdot, x, self.references, err, a, w, self.task_names, rot, ang)
+
+    def outputs(self, weights: Array) -> tuple[Array, Array, Array, Array | None]:
+        """The compiled rollout's joint trajectory (N+1, n), task points (n_tasks, N+1, 3), errors (N+1, n_tasks) and
+        angle errors (N+1, n_tasks) (None when every task is a position task), from hierarchy weights (N, n_h)."""
+        if self.general:
+            q, _, x, _, err, ang = self._run_general(weights)
+            return q, x, err, ang
+        q, _, x, err = self._run_compiled(weights)
+        return q, x, err, None
+
+    def _run_general(self, weights: Array) -> tuple[Array, Array, Array, Array, Array, Array]:
+        """The general kernel (:mod:`softprio.rollout.general`): q, q̇, points, frames, errors, angle errors."""
+        from softprio.rollout.general import general_kernel
+
+        n, nt, n_steps = self.robot.n_joints, len(self.tasks), self.n_steps
+        out_q = np.empty((n_steps + 1, n))
+        out_qdot = np.empty((n_steps, n))
+        out_x = np.empty((nt, n_steps + 1, 3))
+        out_rot = np.empty((nt, n_steps + 1, 3, 3))
+        out_err = np.empty((n_steps + 1, nt))
+        out_ang = np.empty((n_steps + 1, nt))
+        tref, tff, tconst, q_ref, q_ff = self._general_arrays()
+        general_kernel(
+            self.q0, self.dt, n_steps, self._lower, self._upper,
+            self._ch_fixed, self._ch_dh, self._ch_prism, self._ch_mult, self._ch_off, self._ch_off_cos,
+            self._ch_off_sin, self._ch_jidx, self._ch_len, self._ch_last_moves, self._task_chain, self.kinds,
+            self.row_offsets, self.rows, self.joint_selection, tref, tff, q_ref, q_ff, tconst, self.structure.orders,
+            self.structure.depths, np.ascontiguousarray(weights), self.form == "exact",
+            self.damping, self._speed_ref, self._speed_scale, self.max_passes, out_q, out_qdot, out_x, out_rot,
+            out_err, out_ang,
+        )  # fmt: skip
+        return out_q, out_qdot, out_x, out_rot, out_err, out_ang
 
     def _run_compiled(self, weights: Array) -> tuple[Array, Array, Array, Array]:
         from softprio.rollout.kernel import rollout_kernel
+
+        if self.general:
+            raise InputError("this plan has orientation, pose or posture tasks: use the general kernel (run)")
 
         n, n_tasks, n_steps = self.robot.n_joints, len(self.tasks), self.n_steps
         out_q = np.empty((n_steps + 1, n))

@@ -97,7 +97,7 @@ def learn(
     if plan.n_params == 0:
         params = np.zeros(0)
         rollout = plan.run()
-        ev = problem.evaluate_outputs(rollout.q, rollout.points, rollout.errors)
+        ev = problem.evaluate_outputs(rollout.q, rollout.points, rollout.errors, rollout.angle_errors)
         return LearnResult(sc.name, params, rollout, ev, problem.constraint_names, problem.task_names, 0,
                            time.perf_counter() - start, seed, [], {"strict_hierarchy": True})
 
@@ -163,7 +163,7 @@ def learn(
     assert best_res is not None
     params = np.asarray(best_res.x, dtype=float)
     rollout = plan.run(params)
-    ev = problem.evaluate_outputs(rollout.q, rollout.points, rollout.errors)
+    ev = problem.evaluate_outputs(rollout.q, rollout.points, rollout.errors, rollout.angle_errors)
     seconds = time.perf_counter() - start
     stop = {"restarts": restart, "runs": stops}
     return LearnResult(sc.name, params, rollout, ev, problem.constraint_names, problem.task_names, used, seconds,
@@ -200,7 +200,7 @@ def ttc_baseline(problem: Problem) -> Baseline:
         ctl = StrictHierarchy(order=order, form=c.form, damping=c.damping, max_joint_speed=c.max_joint_speed)
         plan = RolloutPlan(problem.robot, problem.tasks, ctl, problem.q0, sc.dt, sc.n_steps, problem.plan.profile)
         rollout = plan.run()
-        ev = problem.evaluate_outputs(rollout.q, rollout.points, rollout.errors)
+        ev = problem.evaluate_outputs(rollout.q, rollout.points, rollout.errors, rollout.angle_errors)
         cand = Baseline(tuple(problem.task_names[i] for i in order), rollout, ev)
         if best is None or _better(ev.feasible, ev.cost, _violation(ev), best.evaluation.feasible,
                                    best.evaluation.cost, _violation(best.evaluation)):

@@ -39,7 +39,7 @@ from softprio.robots.rank import rank_deficient_points
 from softprio.rollout import RolloutPlan
 from softprio.scenarios.paths import builtin_path, project_to_sphere
 from softprio.scenarios.schema import ConstraintSpec, RobotSpec, Scenario, TaskSpec, UrdfPointSpec
-from softprio.tasks import ReachingTask, Task, TrackingTask, min_jerk
+from softprio.tasks import PoseTask, ReachingTask, Task, TrackingTask, min_jerk
 
 Array = NDArray[np.float64]
 
@@ -59,8 +59,10 @@ class Evaluation:
     """The score of one rollout.
 
     Attributes:
-        errors: task errors, shape (n_tasks,) [m] (see the module docstring).
-        metrics: B-level metrics, shape (n_tasks,) [m].
+        errors: task errors, shape (n_tasks,) [m; rad for orientation and posture tasks] (see the module docstring).
+        metrics: B-level metrics, shape (n_tasks,) [m, rad].
+        angles: the summed angle error Σ_k θ_k [rad] of each task with an orientation (orientation and pose tasks;
+            0 for the others), shape (n_tasks,), or None when every task is a position task.
         cost: the aggregated B-level cost.
         g: A-level constraint values, shape (n_constraints,); feasible where all ≤ 0.
     """
@@ -69,6 +71,7 @@ class Evaluation:
     metrics: Array
     cost: float
     g: Array
+    angles: Array | None = None
 
     @property
     def feasible(self) -> bool:
@@ -104,11 +107,17 @@ class Problem:
     def targets(self) -> Array:
         return np.stack([np.asarray(t.target, dtype=float) for t in self.tasks])
 
-    def evaluate_outputs(self, q: Array, points: Array, errors: Array) -> Evaluation:
-        """Score a rollout from its joint trajectory (N+1, n), points (n_tasks, N+1, 3) and errors (N+1, n_tasks)."""
+    def evaluate_outputs(self, q: Array, points: Array, errors: Array, angles: Array | None = None) -> Evaluation:
+        """Score a rollout from its joint trajectory (N+1, n), points (n_tasks, N+1, 3), errors (N+1, n_tasks) and,
+        for orientation and pose tasks, angle errors (N+1, n_tasks) [rad].
+
+        Metrics: reaching — the final distance beyond the tolerance; tracking, orientation, posture — the summed
+        error Σ_{k≥1} (m, rad, rad); pose — Σ‖e_p‖ + w Σθ, w its weight [m/rad].
+        """
         n_tasks = len(self.tasks)
         err = np.empty(n_tasks)
         met = np.empty(n_tasks)
+        ang = None if angles is None else np.asarray(angles)[1:].sum(axis=0)
         for i, task in enumerate(self.tasks):
             if isinstance(task, ReachingTask):
                 d = float(np.linalg.norm(points[i, -1] - task.target))
@@ -117,6 +126,8 @@ class Problem:
             else:
                 err[i] = float(errors[1:, i].sum())
                 met[i] = err[i]
+                if isinstance(task, PoseTask) and ang is not None:
+                    met[i] = err[i] + task.weight * float(ang[i])
         # A rollout that failed numerically scores as the worst possible, never as the best.
         met[~np.isfinite(err)] = np.inf
         weighted = self.cost_weights * met[self.cost_index]
@@ -126,7 +137,7 @@ class Problem:
         for j, spec in enumerate(self.scenario.constraints):
             g[j] = self._constraint_value(j, spec, q, points, met)
         g[~np.isfinite(g)] = np.inf
-        return Evaluation(err, met, cost, g)
+        return Evaluation(err, met, cost, g, ang)
 
     def _constraint_value(self, j: int, spec: ConstraintSpec, q: Array, points: Array, met: Array) -> float:
         if spec.type == "joint_limits":
@@ -146,8 +157,8 @@ class Problem:
     def evaluate(self, params: Array | None) -> Evaluation:
         """Roll out with priority parameters ``params`` (None for a strict hierarchy) and score it."""
         w, _ = self.plan.weights(params)
-        q, _, x, e = self.plan._run_compiled(w)
-        return self.evaluate_outputs(q, x, e)
+        q, x, e, ang = self.plan.outputs(w)
+        return self.evaluate_outputs(q, x, e, ang)
 
 
 def _controller(scenario: Scenario, names: list[str]) -> Controller:
