@@ -10,7 +10,8 @@
   overhead per run is the difference of the two times over the number of runs; the goal is at most 50 ms.
 
 Every phase writes into a fresh temporary folder. The numbers depend on what else the machine is doing: run it on a
-quiet machine, and more than once.
+quiet machine, and more than once; each throughput row has the median learning time of a run and the 1-minute
+load average at its end, to tell.
 """
 
 from __future__ import annotations
@@ -48,9 +49,12 @@ def _plan(scenario: str, n_runs: int, max_evals: int | None, bound: bool) -> tup
     return spec, plan_runs(spec)
 
 
-def _on_cluster(runs: list[Any], options: Any, workers: int) -> tuple[float, float, int]:
-    """(start seconds, compute seconds, failed runs) of ``runs`` on an embedded cluster of ``workers``."""
+def _on_cluster(runs: list[Any], options: Any, workers: int) -> tuple[float, float, int, float | None]:
+    """(start seconds, compute seconds, failed runs, median learning seconds of a run) of ``runs`` on an embedded
+    cluster of ``workers``."""
     from softprio.sweep.engine import dask_client, run_sweep
+    from softprio.sweep.stats import describe
+    from softprio.sweep.store import RunStore
 
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp, dask_client(workers=workers, retries=options.retries) as client:
@@ -59,7 +63,9 @@ def _on_cluster(runs: list[Any], options: Any, workers: int) -> tuple[float, flo
         t1 = time.perf_counter()
         progress = run_sweep(runs, Path(tmp), options, client=client)
         t2 = time.perf_counter()
-    return t1 - t0, t2 - t1, len(progress.failed)
+        store = RunStore(Path(tmp))
+        learning = describe([(store.record(r.run_id) or {}).get("seconds") for r in runs])["median"]
+    return t1 - t0, t2 - t1, len(progress.failed), learning
 
 
 def _in_process(runs: list[Any], options: Any) -> tuple[float, int]:
@@ -98,10 +104,11 @@ def run_sweep_benchmark(
     walls = {}
     for n in (1, workers):
         say(f"throughput: {n_runs} runs of {scenario} on {n} worker(s) ...")
-        start, wall, failed = _on_cluster(runs, spec.run, n)
+        start, wall, failed, learning = _on_cluster(runs, spec.run, n)
         walls[n] = wall
         rows.append({"measure": "throughput", "scenario": scenario, "runs": n_runs, "workers": n, "cores": cores,
-                     "start_s": start, "wall_s": wall, "runs_per_s": n_runs / wall, "failed": failed})
+                     "start_s": start, "wall_s": wall, "runs_per_s": n_runs / wall, "failed": failed,
+                     "median_learning_s": learning, "load_average": os.getloadavg()[0]})
         say(f"  {wall:.1f} s ({n_runs / wall:.3f} runs/s; cluster start and warm-up {start:.1f} s)")
     rows[-1]["ratio_to_1_worker"] = walls[1] / walls[workers]
     rows[-1]["goal_ratio"] = GOAL_RATIO if workers == 2 else None
@@ -109,7 +116,7 @@ def run_sweep_benchmark(
     say(f"overhead: {n_runs} runs of {overhead_evals} rollouts in this process ...")
     inproc, failed_in = _in_process(short, spec.run)
     say("overhead: the same runs on 1 worker ...")
-    start, wall, failed = _on_cluster(short, spec.run, 1)
+    start, wall, failed, _ = _on_cluster(short, spec.run, 1)
     per_run = (wall - inproc) / n_runs
     rows.append({"measure": "overhead", "scenario": scenario, "runs": n_runs, "workers": 1, "cores": cores,
                  "evals": overhead_evals, "in_process_s": inproc, "wall_s": wall, "start_s": start,
@@ -124,7 +131,8 @@ def format_sweep_table(rows: list[dict[str, Any]]) -> str:
     for r in rows:
         if r["measure"] == "throughput":
             line = (f"throughput  {r['runs']} runs of {r['scenario']} on {r['workers']} worker(s): "
-                    f"{r['wall_s']:.1f} s, {r['runs_per_s']:.3f} runs/s (cluster start + warm-up {r['start_s']:.1f} s)")
+                    f"{r['wall_s']:.1f} s, {r['runs_per_s']:.3f} runs/s (cluster start + warm-up {r['start_s']:.1f} s; "
+                    f"median learning {r['median_learning_s']:.2f} s a run; load average {r['load_average']:.1f})")
             if "ratio_to_1_worker" in r:
                 goal = f"; goal >= {r['goal_ratio']:g}" if r.get("goal_ratio") else ""
                 line += f"; {r['ratio_to_1_worker']:.2f}x the throughput of 1 worker{goal}"
@@ -136,5 +144,7 @@ def format_sweep_table(rows: list[dict[str, Any]]) -> str:
             line += f"; {r['failed']} runs FAILED"
         out.append(line)
     cores = rows[0]["cores"] if rows else 0
-    out.append(f"on {cores} cores; times from the first submission to the last run folder written")
+    out.append(f"on {cores} cores; times from the first submission to the last run folder written. A median learning "
+               "time that grows with the workers, or a load average above the workers, means other work shared the "
+               "cores")
     return "\n".join(out)

@@ -109,7 +109,7 @@ def write_seed_summary(out: Path, runs: Sequence[PlannedRun], n_seeds: int) -> d
         scenarios.append(_scenario_row(name, records, len(planned)))
     missing = sum(s["planned"] - s["runs"] for s in scenarios)
     summary = {"seeds_per_scenario": n_seeds, "scenarios": scenarios, "partial": missing > 0,
-               "runs_missing": missing}
+               "runs_missing": missing, "all_builtin": sorted(by_name) == sorted(scenario_names())}
     write_atomic(out / "summary.json", json_text(summary))
     write_atomic(out / "summary.md", _markdown(summary))
     return summary
@@ -125,8 +125,10 @@ def _markdown(summary: dict[str, Any]) -> str:
     n = summary["seeds_per_scenario"]
     note = ([f"**Partial (interrupted):** {summary['runs_missing']} runs not finished; rerun the same command to "
              "finish them.", ""] if summary["partial"] else [])
+    which = ("the thesis's chapter 3, and the Panda" if summary["all_builtin"]
+             else f"{len(summary['scenarios'])} of the built-in scenarios")
     lines = [
-        f"# softprio reproduce --seeds {n}: the thesis's chapter 3, and the Panda, over {n} seeds",
+        f"# softprio reproduce --seeds {n}: {which}, over {n} seeds",
         "",
         *note,
         "Each scenario ran with its seed s, s + 1, ..., s + N − 1 (the seed of the teacher, k-means, GMR, the",
