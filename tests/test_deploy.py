@@ -184,3 +184,26 @@ def test_bad_run_folders_are_refused(nao_run: Path, tmp_path: Path) -> None:
     (changed / "result.json").write_text(json.dumps({"hello": 1}))
     with pytest.raises(ConfigError, match="not written by"):
         LearnedController.load(changed)
+
+
+def test_the_way_back_from_past_a_limit_keeps_the_speed_bound() -> None:
+    plan = kuka_plan(OTC(max_joint_speed=2.0))
+    ctrl = LearnedController(plan, params_for(plan))
+    for past in (0.01, 0.2, 1e6):
+        q = Q0.copy()
+        q[1] = KUKA.joint_limits[1, 1] + past
+        qdot = ctrl.step(q, 0.3)
+        assert np.all(np.abs(qdot) <= 2.0 + 1e-12) and qdot[1] < 0
+
+
+def test_step_refuses_what_is_not_a_joint_state_or_a_time() -> None:
+    plan = kuka_plan(OTC())
+    ctrl = LearnedController(plan, params_for(plan))
+    with pytest.raises(InputError, match="finite time"):
+        ctrl.step(Q0, None)  # type: ignore[arg-type]
+    with pytest.raises(InputError, match="finite time"):
+        ctrl.step(Q0, "1")  # type: ignore[arg-type]
+    with pytest.raises(InputError, match="q"):
+        ctrl.step(["a"] * 7, 0.0)
+    with pytest.raises(InputError, match="box"):
+        LearnedController(plan, np.full(plan.n_params, 100.0))

@@ -121,11 +121,18 @@ def test_push_strings() -> None:
     p = parse_push("ee:20@0.5+0.3", ["ee", "elbow"])
     assert p.point == "ee" and p.force.tolist() == [0, 0, -20] and (p.start, p.duration) == (0.5, 0.3)
     assert parse_push("elbow:0,1.5,-2e1@0+1", ["ee", "elbow"]).force.tolist() == [0, 1.5, -20]
+    assert parse_push(" ee : 20 @ 0.5 + 0.3", ["ee"]).force.tolist() == [0, 0, -20]
     with pytest.raises(ConfigError, match=r"unknown point 'eee'.*closest: \['ee'\]"):
         parse_push("eee:20@0.5+0.3", ["ee", "elbow"])
-    for bad in ["ee:20", "ee20@1+1", "ee:20@1", "ee:1,2@1+1", "ee:x@1+1", "ee:20@1+0", "ee:1e9@1+1", ""]:
-        with pytest.raises(ConfigError, match="--push"):
-            parse_push(bad, ["ee", "elbow"])
+    cases = {"ee:20": "expected POINT", "ee20@1+1": "expected POINT", "ee:20@1": "expected POINT",
+             "ee:1,2@1+1": "three components", "ee:x@1+1": "'x' is not a number", "ee:20@1+0": "duration > 0",
+             "ee:1e9@1+1": "beyond any arm", "": "expected POINT", "ee:nan@1+1": "finite", "ee:inf@1+1": "finite",
+             "ee:20@1+1e-9": "shorter than one physics step", "ee:0@1+1": "force is zero",
+             "ee:20@5+1": "after the motion ends", "ee:20@-1+1": "start >= 0"}
+    for bad, message in cases.items():
+        with pytest.raises(ConfigError, match="--push") as info:
+            parse_push(bad, ["ee", "elbow"], horizon=2.0)
+        assert message in str(info.value), (bad, str(info.value))
 
 
 SCENARIOS = {"nao-balanced": "right_hand:1@0.8+0.3", "kuka-balanced-ee-teach": "ee:40@0.6+0.3"}
@@ -240,3 +247,49 @@ def test_cli_execute_without_mujoco_says_how_to_install(tmp_path: Path) -> None:
                           env={**os.environ, "MPLBACKEND": "Agg"})
     assert proc.returncode == 2
     assert "pip install 'softprio[sim]'" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_an_unstable_simulation_is_an_error_not_a_result(executions, tmp_path: Path) -> None:
+    run, _ = executions["nao-balanced"]
+    with pytest.raises(ConfigError, match="unstable under the push"):
+        execute_run(run, tmp_path / "unstable", push="left_hand:5000@0.5+0.3", video=False)
+
+
+def test_execute_never_writes_into_another_run(executions, tmp_path: Path) -> None:
+    run, _ = executions["nao-balanced"]
+    other = tmp_path / "other"
+    shutil.copytree(executions["kuka-balanced-ee-teach"][0], other)
+    before = sorted(p.name for p in other.iterdir())
+    with pytest.raises(ConfigError, match="holds a softprio run"):
+        execute_run(run, other, video=False)
+    assert sorted(p.name for p in other.iterdir()) == before
+    # an execution folder with a file of the user's: executed twice, only softprio's files change
+    folder = tmp_path / "exec"
+    folder.mkdir()
+    (folder / "notes.txt").write_text("mine")
+    execute_run(run, folder, push="left_hand:2@0.5+0.3", video=False)
+    execute_run(run, folder, video=False)
+    assert (folder / "notes.txt").read_text() == "mine"
+    assert (run / "report.html").stat().st_mode & 0o777 == (run / "result.json").stat().st_mode & 0o777
+
+
+def test_the_open_loop_replays_the_stored_velocities(executions, tmp_path: Path) -> None:
+    run, _ = executions["kuka-balanced-ee-teach"]
+    changed = tmp_path / "changed"
+    shutil.copytree(run, changed)
+    data = dict(np.load(changed / "trajectory.npz"))
+    data["qdot"] = 1.5 * data["qdot"]
+    np.savez(changed / "trajectory.npz", **data)
+    with pytest.raises(ConfigError, match="'qdot' is not the velocity of its 'q'"):
+        execute_run(changed, tmp_path / "x", video=False)
+    (changed / "trajectory.npz").unlink()
+    with pytest.raises(ConfigError, match=r"trajectory\.npz is missing"):
+        execute_run(changed, tmp_path / "x", video=False)
+
+
+def test_cli_execute_with_a_bad_mujoco_gl(executions, tmp_path: Path) -> None:
+    run, _ = executions["kuka-balanced-ee-teach"]
+    proc = _cli("execute", str(run), "--out", str(tmp_path / "x"), env={**os.environ, "MUJOCO_GL": "bogus"})
+    assert proc.returncode == 2 and "MuJoCo cannot start" in proc.stderr and "Traceback" not in proc.stderr
+    proc = _cli("execute", str(run), "--out", str(tmp_path / "x"), "--push", "ee:1@0.1+0.1", "--push", "ee:1@1+1")
+    assert proc.returncode == 2 and "give --push once" in proc.stderr

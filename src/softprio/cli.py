@@ -350,24 +350,35 @@ def sweep(
 def execute(
     run_dir: Path = typer.Argument(..., help="a 'softprio run' output folder (result.json, trajectory.npz)"),
     out: Path = typer.Option(..., "--out", help="output directory: execution.json, figures, report.html, motion.gif"),
-    push: str | None = typer.Option(None, "--push", help="POINT:FORCE_N@START_S+DURATION_S, e.g. ee:20@0.5+0.3 "
-                                    "(a force pointing down) or ee:0,20,0@0.5+0.3 (a vector [N])"),
+    push: list[str] = typer.Option([], "--push", help="POINT:FORCE_N@START_S+DURATION_S, e.g. ee:20@0.5+0.3 "
+                                   "(a force pointing down) or ee:0,20,0@0.5+0.3 (a vector in N); once"),
     no_video: bool = typer.Option(False, "--no-video", help="skip motion.gif"),
     quiet: bool = typer.Option(False, "--quiet", help="only the result lines"),
 ) -> None:
     """Execute a learned run in MuJoCo: its controller in closed loop on the simulated joints, and the open-loop
-    replay of its trajectory; with --push, both again under a push. Needs pip install 'softprio[sim]'.
+    replay of its trajectory; with --push, both again under a push. Needs MuJoCo: the sim extra of the package.
 
-    Exit status: 0 when done, 2 for bad input (or without MuJoCo), 130 after Ctrl-C.
+    Exit status: 0 when done, 2 for bad input (or without MuJoCo, or an unstable simulation), 130 after Ctrl-C.
     """
+    from softprio.errors import ConfigError
     from softprio.sim import execute_run, mujoco_version
 
     mujoco_version()  # says how to install MuJoCo, before any work
-    doc = execute_run(run_dir, out, push=push, video=not no_video, say=None if quiet else _say)
+    if len(push) > 1:
+        raise ConfigError(f"give --push once (one push per execution), got {len(push)}: {push}")
+    doc = execute_run(run_dir, out, push=push[0] if push else None, video=not no_video,
+                      say=None if quiet else _say)
     rows = [("kinematic", doc["kinematic"]), ("closed loop", doc["closed_loop"]), ("open loop", doc["open_loop"])]
     if doc["push"] is not None:
         rows += [("pushed, closed loop", doc["push"]["closed_loop"]),
                  ("pushed, open loop", doc["push"]["open_loop"])]
+    if doc["model"]["mass_source"] == "density":
+        _say("note: no link masses known for this robot: capsules of density 1000 kg/m³ stand in (give the URDF "
+             "<inertial> elements for real ones)")
+    for label, e in rows:
+        if e.get("torque_saturated", 0.0) > 0:
+            _say(f"note: {label}: an actuator was at its torque limit in {100 * e['torque_saturated']:.1f}% of the "
+                 "physics steps")
     for label, e in rows:
         errs = ", ".join(f"{k} {v:.5g}" for k, v in e["errors"].items())
         final = ", ".join(f"{k} {1000 * v:.3g} mm" for k, v in e["final_distance"].items())

@@ -61,10 +61,17 @@ def json_text(obj: Any) -> str:
 
 def write_atomic(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
+    try:
+        mode = path.stat().st_mode & 0o777  # keep the file's permissions (mkstemp creates 0600)
+    except OSError:
+        umask = os.umask(0)
+        os.umask(umask)
+        mode = 0o666 & ~umask
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)
+        os.chmod(tmp, mode)
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
@@ -98,10 +105,11 @@ def staging(out: Path) -> Iterator[Path]:
         shutil.rmtree(stage, ignore_errors=True)
 
 
-def previous_files(out: Path) -> list[str]:
-    """The files the run now in ``out`` wrote (its ``result.json``'s ``files``), or [] without a readable one."""
+def previous_files(out: Path, record_name: str = "result.json") -> list[str]:
+    """The files the run now in ``out`` wrote (the ``files`` of its record, ``result.json`` or another, e.g.
+    ``execution.json``), or [] without a readable one written by softprio."""
     try:
-        record = json.loads((out / "result.json").read_text(encoding="utf-8"))
+        record = json.loads((out / record_name).read_text(encoding="utf-8"))
         files = record.get("files", []) if record.get("written_by") == "softprio" else []
     except (OSError, ValueError, AttributeError):
         return []
@@ -114,7 +122,7 @@ def commit(stage: Path, out: Path, files: list[str], last: str = "result.json") 
     """Move the run in ``stage`` into ``out`` (see the module docstring); ``files`` are the names in ``stage``."""
     marker = out / INCOMPLETE_MARKER
     marker.touch()
-    for name in previous_files(out):
+    for name in previous_files(out, last):  # only what the same kind of output wrote before
         if name not in files and name != last:
             target = out / name
             if target.is_file() and not target.is_symlink():

@@ -57,10 +57,19 @@ class LearnedController:
         self.plan = plan
         self.params: Array | None = None if p is None else plan.profile.check_params(p)
         self.speed = speed
+        if plan.general:
+            raise InputError("the online controller runs position tasks (tracking, reaching) so far; this plan has "
+                             "orientation, pose or posture tasks")
+        if self.params is not None:
+            lo, hi = plan.profile.bounds
+            if np.any(self.params < lo) or np.any(self.params > hi):
+                raise InputError(f"priority parameters must lie in the profile's box [{lo[0]:g}, {hi[0]:g}] "
+                                 "(the learner keeps them there)")
         self._packed: PackedStep = pack_plan(plan, self.params, speed)
         self._n = plan.robot.n_joints
         self._t0 = 0.0
-        self._q = np.zeros(self._n)
+        # one step now: the first call into the compiled code loads it (about 20 ms), not the user's first period
+        self.step(plan.q0, 0.0)
 
     # -- construction ------------------------------------------------------------------------------------------
 
@@ -80,7 +89,8 @@ class LearnedController:
 
         The scenario is built again (teaching included) and rolled out with the stored parameters; it must
         reproduce the run's ``trajectory.npz`` (to :data:`REPLAY_TOLERANCE`), else a :class:`ConfigError` says the
-        scenario or its files changed since the run.
+        scenario or its files changed since the run. The constructor makes one step at the start, so that the first
+        call of the user's loop does not pay for loading the compiled code (about 20 ms).
         """
         problem, params, _ = load_run(run_dir)
         return cls.from_problem(problem, params, speed)
@@ -124,14 +134,20 @@ class LearnedController:
         elif type(out) is not np.ndarray or out.dtype != np.float64 or out.shape != (self._n,):
             raise InputError(f"out must be a float64 array of shape ({self._n},), got {out!r}")
         p = self._packed
-        if online_step(p.floats, p.ints, p.work, p.locked, qa, float(t) - self._t0, out) < 0:
+        try:
+            tt = float(t) - self._t0 if isinstance(t, float | int) and not isinstance(t, bool) else float("nan")
+        except (TypeError, ValueError, OverflowError):
+            tt = float("nan")
+        if online_step(p.floats, p.ints, p.work, p.locked, qa, tt, out) < 0:
             if not np.all(np.isfinite(qa)):
                 raise InputError("q must be finite")
-            raise InputError(f"t must be a finite time [s], got {t}")
+            raise InputError(f"t must be a finite time [s] (a number), got {t!r}")
         return out
 
     def _check_q(self, q: ArrayLike) -> Array:
-        qa = np.ascontiguousarray(q, dtype=float)
+        from softprio.checks import as_array
+
+        qa = np.ascontiguousarray(as_array(q, "q"))
         if qa.shape != (self._n,):
             raise InputError(f"q must have shape ({self._n},) for joints {self.joint_names}, got {qa.shape}")
         if not np.all(np.isfinite(qa)):
@@ -220,14 +236,15 @@ def load_run(run_dir: str | Path) -> tuple[Any, Array | None, dict[str, Any]]:
                           f"{scenario.name!r} is a strict hierarchy (no parameters)")
     p = params if plan.controller.uses_priorities else None
     traj = folder / "trajectory.npz"
-    if traj.is_file():
-        data = read_npz(traj, f"{where}: trajectory.npz", ConfigError)
-        stored = data.get("q")
-        replay = plan.run(p).q
-        if stored is None or stored.shape != replay.shape:
-            raise ConfigError(f"{where}: trajectory.npz has no joint trajectory 'q' of shape {replay.shape}")
-        gap = float(np.max(np.abs(np.asarray(stored, dtype=float) - replay)))
-        if not gap <= REPLAY_TOLERANCE:
-            raise ConfigError(f"{where}: scenario {scenario.name!r} rolled out with the stored parameters differs "
-                              f"from trajectory.npz by {gap:.3g} rad: the scenario or its files changed since the run")
+    if not traj.is_file():
+        raise ConfigError(f"{where}: trajectory.npz is missing (every run writes one; it checks the scenario)")
+    data = read_npz(traj, f"{where}: trajectory.npz", ConfigError)
+    stored = data.get("q")
+    replay = plan.run(p).q
+    if stored is None or stored.shape != replay.shape or not np.issubdtype(stored.dtype, np.floating):
+        raise ConfigError(f"{where}: trajectory.npz has no joint trajectory 'q' of shape {replay.shape}")
+    gap = float(np.max(np.abs(np.asarray(stored, dtype=float) - replay)))
+    if not gap <= REPLAY_TOLERANCE:
+        raise ConfigError(f"{where}: scenario {scenario.name!r} rolled out with the stored parameters differs "
+                          f"from trajectory.npz by {gap:.3g} rad: the scenario or its files changed since the run")
     return problem, p, record

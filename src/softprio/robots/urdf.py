@@ -416,7 +416,11 @@ def robot_from_urdf(
 def _link_inertial(link: Any, where: str) -> tuple[float, Array, Array] | None:
     """(mass [kg], centre of mass (3,) [m], inertia about it (3, 3) [kg m²]) of a link in its own frame, or None."""
     inertial = getattr(link, "inertial", None)
-    if inertial is None or inertial.mass is None or not inertial.mass > 0:
+    if inertial is None or inertial.mass is None:
+        return None
+    if not np.isfinite(inertial.mass) or inertial.mass < 0:
+        raise ModelError(f"{where}: link {link.name!r} has <mass value=\"{inertial.mass}\">; a mass is >= 0 [kg]")
+    if inertial.mass == 0:
         return None
     o = inertial.origin
     frame = origin_transform(_finite(None if o is None else o.xyz, [0.0, 0.0, 0.0], f"{where}: link {link.name!r} "

@@ -11,7 +11,8 @@ feed-forward velocities and hierarchy weights, and returns the joint velocity ap
   speed 1); after the horizon T = N dt the final references hold and the feed-forward is 0;
 - priorities α(τ) from the RBF-sigmoid profile at τ (τ clamped to [0, T]); for a strict hierarchy, the weights row
   of step k (the stack active then; the last step's after the horizon);
-- the joint limits with the control period dt as look-ahead: the returned q̇ keeps q + dt q̇ inside the limits.
+- the joint limits with the control period dt as look-ahead: the returned q̇ keeps q + dt q̇ inside the limits; and
+  the joint speed bound, also when measured joints are already past a limit (the way back is at most the bound).
 
 At the grid instants t_k = k dt with speed 1 these are exactly the rollout's inputs, so fed the rollout's own joint
 states, the step returns the rollout's joint velocities (to rounding).
@@ -327,8 +328,13 @@ def online_step(fb: Array, ib: IntArray, wk: Array, locked: NDArray[np.bool_], q
     _task_velocities(xs, ref_now, vel_now, 0, gains, tols, targets, acts, vels)
     _limited_velocity(q, dt, lower, upper, jacs, jacs_work, vels, acts, pinvs, tpinvs, orders, depths, wrow, 0,
                       exact, lam2, vmax, vscale, max_passes, n, nt, n_h, h, dlt, null, jp, jpinv, locked, qdot, qnext)
+    # measured joints can be past a limit (a real robot, a push): the way back inside keeps the speed bound too
     for c in range(n):
-        out[c] = qdot[c]
+        v = qdot[c]
+        if vscale[c] > 0.0 and vmax < np.inf:
+            b = vmax / vscale[c]
+            v = min(max(v, -b), b)
+        out[c] = v
     return k
 
 

@@ -17,7 +17,6 @@ final distance of each task point to its final reference.
 
 from __future__ import annotations
 
-import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -30,11 +29,6 @@ from softprio.sim.model import PHYSICS_DT, SimModel
 
 Array = NDArray[np.float64]
 Command = Callable[[Array, float, int], Array]
-
-_NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
-_PUSH = re.compile(rf"^(?P<point>[^:]+):(?P<force>{_NUMBER}(?:,{_NUMBER},{_NUMBER})?)@(?P<start>{_NUMBER})"
-                   rf"\+(?P<duration>{_NUMBER})$")
-
 
 @dataclass(frozen=True)
 class Push:
@@ -60,29 +54,55 @@ class Push:
                 "duration": self.duration}
 
 
-def parse_push(text: str, points: list[str]) -> Push:
+def _number(text: str, what: str, push: str, form: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise ConfigError(f"--push {push!r}: {what} {text.strip()!r} is not a number; expected {form}") from None
+    if not np.isfinite(value):
+        raise ConfigError(f"--push {push!r}: {what} must be a finite number, got {text.strip()!r}")
+    return value
+
+
+def parse_push(text: str, points: list[str], horizon: float | None = None, physics_dt: float = PHYSICS_DT) -> Push:
     """A push from ``POINT:FORCE_N@START_S+DURATION_S``: FORCE_N is a magnitude (the force then points down, −z) or
-    a world-frame vector ``FX,FY,FZ``; e.g. ``left_hand:2@0.5+0.3`` or ``ee:0,30,0@1+0.2``."""
+    a world-frame vector ``FX,FY,FZ``; e.g. ``left_hand:2@0.5+0.3`` or ``ee:0,30,0@1+0.2``. Spaces around the parts
+    are allowed. With ``horizon`` [s], the push must start within the motion; it must last at least one physics
+    step and have a force between 1e-6 N and 1e4 N."""
     form = "POINT:FORCE_N@START_S+DURATION_S (e.g. 'ee:20@0.5+0.3', or 'ee:0,20,0@0.5+0.3' for a vector in N)"
-    m = _PUSH.match(text.strip()) if isinstance(text, str) else None
-    if m is None:
+    if not isinstance(text, str):
         raise ConfigError(f"--push {text!r}: expected {form}")
-    point = m["point"]
+    point, sep1, rest = text.partition(":")
+    force_text, sep2, when = rest.rpartition("@")
+    start_text, sep3, duration_text = when.partition("+")
+    if not (sep1 and sep2 and sep3) or not point.strip() or not force_text.strip():
+        raise ConfigError(f"--push {text!r}: expected {form}")
+    point = point.strip()
     if point not in points:
         import difflib
 
         close = difflib.get_close_matches(point, points, n=3)
         hint = f"; closest: {close}" if close else ""
         raise ConfigError(f"--push {text!r}: unknown point {point!r}; the robot's points are {points}{hint}")
-    values = [float(v) for v in m["force"].split(",")]
+    parts = force_text.split(",")
+    if len(parts) not in (1, 3):
+        raise ConfigError(f"--push {text!r}: the force is one magnitude or three components FX,FY,FZ [N], got "
+                          f"{len(parts)} numbers")
+    values = [_number(v, "the force", text, form) for v in parts]
     force = np.array([0.0, 0.0, -values[0]]) if len(values) == 1 else np.array(values)
-    start, duration = float(m["start"]), float(m["duration"])
-    if not np.all(np.isfinite(force)) or not (np.isfinite(start) and np.isfinite(duration)):
-        raise ConfigError(f"--push {text!r}: the force, start and duration must be finite numbers")
+    start = _number(start_text, "the start", text, form)
+    duration = _number(duration_text, "the duration", text, form)
+    magnitude = float(np.linalg.norm(force))
     if start < 0 or duration <= 0:
         raise ConfigError(f"--push {text!r}: need a start >= 0 s and a duration > 0 s")
-    if float(np.linalg.norm(force)) > 1e4:
-        raise ConfigError(f"--push {text!r}: a force of {np.linalg.norm(force):.3g} N is beyond any arm (max 1e4 N)")
+    if duration < physics_dt:
+        raise ConfigError(f"--push {text!r}: {duration:g} s is shorter than one physics step ({physics_dt:g} s)")
+    if horizon is not None and start >= horizon:
+        raise ConfigError(f"--push {text!r}: it starts at {start:g} s, after the motion ends ({horizon:g} s)")
+    if not magnitude >= 1e-6:
+        raise ConfigError(f"--push {text!r}: the force is zero")
+    if magnitude > 1e4:
+        raise ConfigError(f"--push {text!r}: a force of {magnitude:.3g} N is beyond any arm (max 1e4 N)")
     return Push(point, force, start, duration)
 
 
@@ -95,12 +115,14 @@ class Execution:
         qdot_command: the commands sent (N, n) [rad/s, m/s].
         torque: the largest |actuator torque| per joint over the motion (n,) [N m, N].
         frames: simulated joints at every physics step, for a video (M, n).
+        saturated: fraction of the physics steps in which some actuator was at its torque limit.
     """
 
     q: Array
     qdot_command: Array
     torque: Array
     frames: Array
+    saturated: float = 0.0
 
 
 def simulate(sm: SimModel, q0: Array, dt: float, n_steps: int, command: Command, push: Push | None = None) -> Execution:
@@ -128,6 +150,9 @@ def simulate(sm: SimModel, q0: Array, dt: float, n_steps: int, command: Command,
     body = sm.bodies[push.point] if push is not None else -1
     site = sm.sites[push.point] if push is not None else -1
     f = 1
+    limited = np.isfinite(sm.torque_limits)
+    bound = np.where(limited, sm.torque_limits, np.inf) * (1.0 - 1e-9)
+    at_limit = 0
     for k in range(n_steps):
         t_k = k * dt
         q = np.array(data.qpos[sm.qpos])
@@ -141,13 +166,18 @@ def simulate(sm: SimModel, q0: Array, dt: float, n_steps: int, command: Command,
                 mujoco.mj_applyFT(model, data, push.force, zero, np.array(data.site_xpos[site]), body,
                                   data.qfrc_applied)
             mujoco.mj_step(model, data)
-            peak = np.maximum(peak, np.abs(data.actuator_force))
+            force = np.abs(data.actuator_force)
+            peak = np.maximum(peak, force)
+            at_limit += bool(np.any(force >= bound))
             frames[f] = data.qpos[sm.qpos]
             f += 1
     q_out[n_steps] = data.qpos[sm.qpos]
-    if not np.all(np.isfinite(q_out)):
-        raise ConfigError("the simulation diverged (non-finite joint values)")
-    return Execution(q_out, cmd, peak, frames)
+    unstable = int(data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
+    if unstable or not np.all(np.isfinite(q_out)):
+        cause = f" under the push ({push.describe()})" if push is not None else ""
+        raise ConfigError(f"the simulation became unstable{cause}: MuJoCo reset it {unstable} time(s) after "
+                          "non-finite accelerations; its results would be meaningless (a smaller force?)")
+    return Execution(q_out, cmd, peak, frames, at_limit / max(1, n_steps * substeps))
 
 
 def score(problem: Any, q: Array) -> dict[str, Any]:

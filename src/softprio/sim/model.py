@@ -118,8 +118,8 @@ def _tree(robot: Robot) -> tuple[list[_Body], dict[str, tuple[int, Array]]]:
     sites: dict[str, tuple[int, Array]] = {}
     for pname, chain in robot.points.items():
         if np.any(chain.multipliers != 1.0):
-            raise ModelError(f"robot {robot.name!r}: point {pname!r}'s chain has a mimic joint; the MuJoCo model "
-                             "does not support mimic joints")
+            raise ModelError(f"robot {robot.name!r}: the chain of point {pname!r} has a mimic joint; the MuJoCo "
+                             "model does not support mimic joints")
         parent = -1
         key: tuple[Any, ...] = ()
         for i in range(chain.n_chain_joints):

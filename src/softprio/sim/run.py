@@ -38,6 +38,8 @@ def mujoco_version() -> str:
         import mujoco
     except ImportError:
         raise ConfigError(INSTALL_HINT) from None
+    except (RuntimeError, OSError) as exc:  # e.g. MUJOCO_GL set to a value MuJoCo does not know
+        raise ConfigError(f"MuJoCo cannot start: {exc} (MUJOCO_GL: egl, osmesa or glfw)") from None
     return str(mujoco.__version__)
 
 
@@ -53,7 +55,9 @@ def execute_run(run_dir: str | Path, out_dir: str | Path, push: str | None = Non
          asked for), "files": [...]}
 
     with every E ``{"errors": {task: m}, "constraints": [{"name", "value", "satisfied"}], "cost",
-    "final_distance": {task: m}, "peak_torque": [N m]}`` (the kinematic one without torques).
+    "final_distance": {task: m}, "peak_torque": [N m], "torque_saturated": fraction of physics steps with an actuator
+    at its limit}`` (the kinematic one without torques). The open loop sends trajectory.npz's ``qdot``; a simulation
+    that becomes unstable (MuJoCo resets it after non-finite accelerations) is an error, not a result.
     """
     from softprio.deploy import LearnedController
     from softprio.deploy.controller import load_run
@@ -65,7 +69,8 @@ def execute_run(run_dir: str | Path, out_dir: str | Path, push: str | None = Non
     version = mujoco_version()
     run = Path(run_dir)
     problem, params, _ = load_run(run)
-    the_push = parse_push(push, problem.robot.point_names) if push is not None else None
+    stored = _stored_trajectory(run, problem)
+    the_push = (parse_push(push, problem.robot.point_names, problem.plan.horizon) if push is not None else None)
     names = problem.task_names
     from softprio.report.figures import figure_filename
 
@@ -73,6 +78,9 @@ def execute_run(run_dir: str | Path, out_dir: str | Path, push: str | None = Non
     out = prepare_output_dir(out_dir, planned)
     if out.resolve() == run.resolve():
         raise ConfigError(f"--out {str(out_dir)!r} is the run folder itself; give another folder")
+    if (out / "result.json").exists() or (out / "summary.json").exists() or (out / "sweep.json").exists():
+        raise ConfigError(f"--out {str(out_dir)!r} holds a softprio run, reproduction or sweep; an execution goes in a "
+                          "folder of its own")
     t0 = time.perf_counter()
     plan = problem.plan
     ctrl = LearnedController.from_problem(problem, params)
@@ -82,16 +90,17 @@ def execute_run(run_dir: str | Path, out_dir: str | Path, push: str | None = Non
     runs: dict[str, Any] = {}
     runs["closed_loop"] = simulate(sm, problem.q0, plan.dt, plan.n_steps, closed_loop_command(ctrl))
     tell("simulating: open loop")
-    runs["open_loop"] = simulate(sm, problem.q0, plan.dt, plan.n_steps, open_loop_command(kinematic.qdot))
+    runs["open_loop"] = simulate(sm, problem.q0, plan.dt, plan.n_steps, open_loop_command(stored))
     if the_push is not None:
         tell("simulating: pushed")
         runs["push_closed_loop"] = simulate(sm, problem.q0, plan.dt, plan.n_steps, closed_loop_command(ctrl),
                                             the_push)
-        runs["push_open_loop"] = simulate(sm, problem.q0, plan.dt, plan.n_steps, open_loop_command(kinematic.qdot),
+        runs["push_open_loop"] = simulate(sm, problem.q0, plan.dt, plan.n_steps, open_loop_command(stored),
                                           the_push)
 
     def scored(key: str) -> dict[str, Any]:
-        return {**score(problem, runs[key].q), "peak_torque": [float(v) for v in runs[key].torque]}
+        return {**score(problem, runs[key].q), "peak_torque": [float(v) for v in runs[key].torque],
+                "torque_saturated": float(runs[key].saturated)}
 
     doc: dict[str, Any] = {
         "simulator": "mujoco",
@@ -110,7 +119,7 @@ def execute_run(run_dir: str | Path, out_dir: str | Path, push: str | None = Non
     }
     with staging(out) as stage:
         tell("figures")
-        figures = _write_figures(stage, problem, kinematic.q, runs)
+        figures = _write_figures(stage, problem, kinematic.q, runs, the_push)
         if video:
             tell("video")
         shown = runs.get("push_closed_loop", runs["closed_loop"])
@@ -131,7 +140,31 @@ def execute_run(run_dir: str | Path, out_dir: str | Path, push: str | None = Non
     return doc
 
 
-def _write_figures(stage: Path, problem: Any, kin_q: Array, runs: dict[str, Any]) -> list[str]:
+def _stored_trajectory(run: Path, problem: Any) -> Array:
+    """The joint velocities q̇ (N, n) of the run's trajectory.npz, for the open-loop replay."""
+    from softprio.npzio import read_npz
+
+    path = run / "trajectory.npz"
+    where = f"run folder {str(run)!r}: trajectory.npz"
+    if not path.is_file():
+        raise ConfigError(f"{where} is missing: the open-loop replay sends its joint velocities")
+    data = read_npz(path, where, ConfigError)
+    shape = (problem.plan.n_steps, problem.robot.n_joints)
+    qdot = data.get("qdot")
+    if qdot is None or qdot.shape != shape or not np.issubdtype(qdot.dtype, np.floating):
+        raise ConfigError(f"{where} has no joint velocities 'qdot' of shape {shape}")
+    qdot_f: Array = np.asarray(qdot, dtype=float)
+    if not np.all(np.isfinite(qdot_f)):
+        raise ConfigError(f"{where}: 'qdot' is not all finite")
+    expected = np.diff(np.asarray(data["q"], dtype=float), axis=0) / problem.plan.dt
+    gap = float(np.max(np.abs(qdot_f - expected)))
+    if not gap <= 1e-6:
+        raise ConfigError(f"{where}: 'qdot' is not the velocity of its 'q' (q_k+1 = q_k + dt q̇_k off by {gap:.3g} "
+                          "rad/s): the file was changed")
+    return qdot_f
+
+
+def _write_figures(stage: Path, problem: Any, kin_q: Array, runs: dict[str, Any], push: Any) -> list[str]:
     from matplotlib.figure import Figure
 
     from softprio.report.figures import figure_filename
@@ -154,14 +187,25 @@ def _write_figures(stage: Path, problem: Any, kin_q: Array, runs: dict[str, Any]
             label, color, ls = styles.get(key, ("kinematic", "black", ":"))
             ax_e.plot(times, 1000 * err, color=color, ls=ls, label=label)
             ax_p.plot(x[:, 0], x[:, 1], x[:, 2], color=color, ls=ls, label=label)
+        if push is not None:
+            ax_e.axvspan(push.start, min(push.start + push.duration, float(times[-1])), color="0.85", zorder=0,
+                         label=f"push on {push.point}")
         ax_e.set_xlabel("t [s]")
         ax_e.set_ylabel("distance to the reference [mm]")
         ax_e.set_title(f"{task.name}: error, kinematic and executed")
         ax_e.legend(fontsize=8)
         ax_p.set_title(f"{task.name}: path [m]")
-        ax_p.set_xlabel("x")
-        ax_p.set_ylabel("y")
-        ax_p.set_zlabel("z")
+        ax_p.set_xlabel("x", labelpad=8)
+        ax_p.set_ylabel("y", labelpad=8)
+        ax_p.set_zlabel("z", labelpad=8)
+        ax_p.tick_params(labelsize=7)
+        # equal scales on the three axes, so the path's shape is true
+        pts = np.concatenate([ref, *[problem.robot.positions(task.point, r.q) for r in runs.values()]])
+        mid, half = 0.5 * (pts.max(axis=0) + pts.min(axis=0)), 0.5 * float(np.ptp(pts, axis=0).max()) + 1e-3
+        ax_p.set_xlim(mid[0] - half, mid[0] + half)
+        ax_p.set_ylim(mid[1] - half, mid[1] + half)
+        ax_p.set_zlim(mid[2] - half, mid[2] + half)
+        ax_p.legend(fontsize=7, loc="upper left")
         name = figure_filename("execution", task.name)
         fig.savefig(stage / name, dpi=110)
         names.append(name)
@@ -222,11 +266,12 @@ def execution_section(doc: dict[str, Any], figures: dict[str, bytes]) -> str:
     tasks = list(doc["kinematic"]["errors"])
     cons = [c["name"] for c in doc["kinematic"]["constraints"]]
     head = ["execution", *[f"{t} error [m]" for t in tasks], *[f"{t} final [mm]" for t in tasks], "cost",
-            *[f"{c} holds" for c in cons]]
+            *[f"{c} holds" for c in cons], "at torque limit [%]"]
     body = []
     for label, e in rows:
         cells = [label, *[e["errors"][t] for t in tasks], *[1000 * e["final_distance"][t] for t in tasks], e["cost"],
-                 *[c["satisfied"] for c in e["constraints"]]]
+                 *[c["satisfied"] for c in e["constraints"]],
+                 100 * e["torque_saturated"] if "torque_saturated" in e else "-"]
         body.append("<tr>" + "".join(f"<td>{_cell(c)}</td>" for c in cells) + "</tr>")
     table = ("<table><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in head) + "</tr>" + "".join(body)
              + "</table>")
