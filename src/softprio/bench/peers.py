@@ -261,6 +261,8 @@ def _loop(plan: Any, weights: Array, kin: Kinematics) -> tuple[Array, Array, Arr
     """The closed loop of :func:`peer_rollout`: the reference loop with the peer's kinematics and a batched numpy
     controller (the same maths as :mod:`softprio.control.solve`, with each task's inverses computed once)."""
     orders, depths = plan.structure.orders, plan.structure.depths
+    if np.ndim(plan.max_joint_speed):
+        raise InputError("the peer loops take one joint speed bound for every joint, not one per joint")
     exact, lam2, vmax = plan.form == "exact", plan.damping**2, float(plan.max_joint_speed)
     eye = np.eye(plan.robot.n_joints)
 

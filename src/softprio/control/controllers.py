@@ -71,13 +71,25 @@ def _check_form(form: str) -> None:
         raise InputError(f"unknown controller form {form!r}; expected one of {list(FORMS)}")
 
 
-def _check_damping(damping: float, max_joint_speed: float) -> None:
+#: A joint speed bound: one for every joint, or one per joint [rad/s, m/s for prismatic joints].
+SpeedBound = float | tuple[float, ...]
+
+
+def _check_damping(damping: float, max_joint_speed: SpeedBound) -> SpeedBound:
+    """Check damping and the speed bound; returns the bound as a float or a tuple of floats."""
     damping = as_float(damping, "damping", finite=False)
-    max_joint_speed = as_float(max_joint_speed, "max_joint_speed", finite=False)
     if not (np.isfinite(damping) and damping > 0):
         raise InputError(f"damping must be a finite number > 0 [m/rad], got {damping}")
-    if not max_joint_speed > 0:
-        raise InputError(f"max_joint_speed must be > 0 [rad/s] (inf for none), got {max_joint_speed}")
+    if isinstance(max_joint_speed, list | tuple | np.ndarray):
+        values = tuple(as_float(v, f"max_joint_speed[{i}]", finite=False) for i, v in enumerate(max_joint_speed))
+        if not values or not all(v > 0 for v in values):
+            raise InputError(f"max_joint_speed must be > 0 for every joint [rad/s, m/s] (inf for none), got "
+                             f"{list(values)}")
+        return values
+    bound = as_float(max_joint_speed, "max_joint_speed", finite=False)
+    if not bound > 0:
+        raise InputError(f"max_joint_speed must be > 0 [rad/s] (inf for none), got {bound}")
+    return bound
 
 
 def _check_order(order: Sequence[int], n_tasks: int, what: str) -> tuple[int, ...]:
@@ -103,19 +115,20 @@ class StrictHierarchy:
         switches: ``(time [s], order)`` pairs: from that time on the stack is the given order.
         form: ``"exact"`` or ``"thesis"``, see the module docstring.
         damping: λ of the damped pseudo-inverses [m/rad].
-        max_joint_speed: joint speed bound [rad/s] (``inf`` for none), see :func:`~softprio.control.solve.speed_scale`.
+        max_joint_speed: joint speed bound [rad/s] (``inf`` for none), or one per joint (e.g. a URDF's velocity
+            limits) [rad/s, m/s], see :func:`~softprio.control.solve.speed_scale`.
     """
 
     order: tuple[int, ...] | None = None
     switches: tuple[tuple[float, tuple[int, ...]], ...] = ()
     form: Form = "exact"
     damping: float = DEFAULT_DAMPING
-    max_joint_speed: float = DEFAULT_MAX_JOINT_SPEED
+    max_joint_speed: SpeedBound = DEFAULT_MAX_JOINT_SPEED
     uses_priorities: bool = field(default=False, init=False)
 
     def __post_init__(self) -> None:
         _check_form(self.form)
-        _check_damping(self.damping, self.max_joint_speed)
+        object.__setattr__(self, "max_joint_speed", _check_damping(self.damping, self.max_joint_speed))
         if self.order is not None:
             _check_order(self.order, len(self.order), "order")
         try:
@@ -154,17 +167,18 @@ class OTC:
     Args:
         form: ``"exact"`` (default) or ``"thesis"``.
         damping: λ of the damped pseudo-inverses [m/rad].
-        max_joint_speed: joint speed bound [rad/s] (``inf`` for none), see :func:`~softprio.control.solve.speed_scale`.
+        max_joint_speed: joint speed bound [rad/s] (``inf`` for none), or one per joint (e.g. a URDF's velocity
+            limits) [rad/s, m/s], see :func:`~softprio.control.solve.speed_scale`.
     """
 
     form: Form = "exact"
     damping: float = DEFAULT_DAMPING
-    max_joint_speed: float = DEFAULT_MAX_JOINT_SPEED
+    max_joint_speed: SpeedBound = DEFAULT_MAX_JOINT_SPEED
     uses_priorities: bool = field(default=True, init=False)
 
     def __post_init__(self) -> None:
         _check_form(self.form)
-        _check_damping(self.damping, self.max_joint_speed)
+        object.__setattr__(self, "max_joint_speed", _check_damping(self.damping, self.max_joint_speed))
 
     def structure(self, n_tasks: int) -> Structure:
         return Structure(otc_orders(n_tasks), np.full(n_tasks, n_tasks, dtype=np.int64))
@@ -176,17 +190,18 @@ class SoftWeighted:
 
     Args:
         damping: λ of the damped pseudo-inverses [m/rad].
-        max_joint_speed: joint speed bound [rad/s] (``inf`` for none), see :func:`~softprio.control.solve.speed_scale`.
+        max_joint_speed: joint speed bound [rad/s] (``inf`` for none), or one per joint (e.g. a URDF's velocity
+            limits) [rad/s, m/s], see :func:`~softprio.control.solve.speed_scale`.
     """
 
     damping: float = DEFAULT_DAMPING
-    max_joint_speed: float = DEFAULT_MAX_JOINT_SPEED
+    max_joint_speed: SpeedBound = DEFAULT_MAX_JOINT_SPEED
     # One-level stacks have no projection, so both forms coincide; kept so that every controller has a form.
     form: Form = field(default="exact", init=False)
     uses_priorities: bool = field(default=True, init=False)
 
     def __post_init__(self) -> None:
-        _check_damping(self.damping, self.max_joint_speed)
+        object.__setattr__(self, "max_joint_speed", _check_damping(self.damping, self.max_joint_speed))
 
     def structure(self, n_tasks: int) -> Structure:
         return Structure(otc_orders(n_tasks), np.ones(n_tasks, dtype=np.int64))

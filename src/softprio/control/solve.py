@@ -31,9 +31,17 @@ RANK_ABS_TOL = 1e-18
 
 
 def damped_pinv(jac: Array, damping: float) -> Array:
-    """Damped pseudo-inverse J# = Jᵀ (J Jᵀ + λ² I)⁻¹ of a (m, n) matrix, shape (n, m)."""
+    """Damped pseudo-inverse J# = Jᵀ (J Jᵀ + λ² I)⁻¹ of a (m, n) matrix, shape (n, m).
+
+    For m ≤ 3 (point tasks) it is computed as written; for more rows (poses, postures) from the SVD,
+    J# = V diag(σ / (σ² + λ²)) Uᵀ, which keeps every digit whatever the rank (the written form solves for a vector
+    of size ~1/λ² of which Jᵀ keeps little when J is rank deficient, e.g. a posture below a pose).
+    """
     m = jac.shape[0]
-    return jac.T @ np.linalg.inv(jac @ jac.T + damping**2 * np.eye(m))
+    if m <= 3:
+        return jac.T @ np.linalg.inv(jac @ jac.T + damping**2 * np.eye(m))
+    u, sv, vt = np.linalg.svd(jac, full_matrices=False)
+    return (vt.T * (sv / (sv**2 + damping**2))) @ u.T
 
 
 def truncated_pinv(jac: Array) -> Array:
@@ -58,10 +66,10 @@ def speed_weights(bounds: ArrayLike) -> tuple[float, Array]:
     return v, np.where(np.isfinite(b), v / b, 0.0)
 
 
-def joint_speed_bounds(max_joint_speed: float, velocity_limits: ArrayLike) -> Array:
-    """The speed bound of each joint: the smaller of the controller's ``max_joint_speed`` and the robot's own
-    velocity limit, shape (n,) [rad/s, m/s for prismatic joints]."""
-    return np.minimum(float(max_joint_speed), np.asarray(velocity_limits, dtype=float))
+def joint_speed_bounds(max_joint_speed: float | ArrayLike, velocity_limits: ArrayLike) -> Array:
+    """The speed bound of each joint: the smaller of the controller's ``max_joint_speed`` (one number, or one per
+    joint) and the robot's own velocity limit, shape (n,) [rad/s, m/s for prismatic joints]."""
+    return np.minimum(np.asarray(max_joint_speed, dtype=float), np.asarray(velocity_limits, dtype=float))
 
 
 def speed_scale(h: Array, delta: Array, max_speed: float | ArrayLike) -> float:

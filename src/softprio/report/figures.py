@@ -25,7 +25,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from softprio.demos.plotting import draw_wireframe_sphere
-from softprio.report.scene import Marker, no_curve_reason, task_colors, task_scene
+from softprio.report.scene import (
+    Marker,
+    frame_task_indices,
+    no_curve_reason,
+    point_task_indices,
+    task_colors,
+    task_scene,
+)
 from softprio.tasks import ReachingTask
 
 if TYPE_CHECKING:
@@ -82,8 +89,32 @@ def _equal_axes(ax: Any, points: np.ndarray, floor: float = 0.4) -> None:
 
 
 def _task_error_text(problem: Problem, result: LearnResult, i: int) -> str:
+    from softprio.tasks import OrientationTask, PoseTask, PostureTask
+
     e = float(result.evaluation.errors[i])
-    return f"final distance {e:.4g} m" if isinstance(problem.tasks[i], ReachingTask) else f"Σ error {e:.4g} m"
+    task = problem.tasks[i]
+    if isinstance(task, ReachingTask):
+        return f"final distance {e:.4g} m"
+    if isinstance(task, OrientationTask):
+        return f"Σ angle {e:.4g} rad"
+    if isinstance(task, PostureTask):
+        return f"Σ joint distance {e:.4g} rad"
+    if isinstance(task, PoseTask) and result.evaluation.angles is not None:
+        return f"Σ error {e:.4g} m, Σ angle {float(result.evaluation.angles[i]):.4g} rad"
+    return f"Σ error {e:.4g} m"
+
+
+def _draw_frames(ax: Any, result: LearnResult, i: int) -> None:
+    """The point frame's axes (x red, y green, z blue) at instants along the motion of an orientation or pose task."""
+    from softprio.report.scene import frame_axes
+
+    ro = result.rollout
+    if ro.rotations is None:
+        return
+    for axis, (color, name) in enumerate(zip(("red", "green", "blue"), "xyz", strict=True)):
+        segs = frame_axes(np.asarray(ro.points[i]), np.asarray(ro.rotations[i]))[axis]
+        for k, seg in enumerate(segs):
+            ax.plot(*seg.T, color=color, linewidth=1.2, alpha=0.8, label=f"frame {name} axis" if k == 0 else None)
 
 
 def trajectory_figure(problem: Problem, result: LearnResult, i: int) -> Figure:
@@ -113,6 +144,8 @@ def trajectory_figure(problem: Problem, result: LearnResult, i: int) -> Figure:
         ax.scatter(*c.points[0], marker="o", s=18, color=c.color, edgecolors="k", linewidths=0.5, label="start")
     for m in markers:
         _marker(ax, m)
+    if i in frame_task_indices(problem):
+        _draw_frames(ax, result, i)
     _equal_axes(ax, scene.all_points())
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
@@ -170,13 +203,56 @@ def learning_curve_figure(result: LearnResult) -> Figure:
     return fig
 
 
+def metre_task_indices(problem: Problem) -> list[int]:
+    """Tasks whose per-step error is a distance [m]: tracking, reaching and pose (its position part)."""
+    from softprio.tasks import OrientationTask, PostureTask
+
+    return [i for i, t in enumerate(problem.tasks) if not isinstance(t, OrientationTask | PostureTask)]
+
+
+def orientation_errors_figure(problem: Problem, result: LearnResult, baseline: Baseline | None = None) -> Figure:
+    """Angle errors [deg] of the orientation and pose tasks over time (top) and joint distances [rad] of the posture
+    tasks (bottom, when there are any): learned (solid) and, if given, the TTC baseline (dashed)."""
+    from softprio.tasks import PostureTask
+
+    ro = result.rollout
+    frames = frame_task_indices(problem)
+    postures = [i for i, t in enumerate(problem.tasks) if isinstance(t, PostureTask)]
+    rows = [r for r in (frames, postures) if r]
+    fig = _new_figure((6.4, 3.2 * len(rows) + 0.6))
+    colors = task_colors(len(ro.task_names))
+    for row, idx in enumerate(rows):
+        ax = fig.add_subplot(len(rows), 1, row + 1)
+        angles = idx is frames
+        for i in idx:
+            name = ro.task_names[i]
+            mine = ro.angle_errors[:, i] if angles and ro.angle_errors is not None else ro.errors[:, i]
+            ax.plot(ro.times, np.degrees(mine) if angles else mine, color=colors[i], linewidth=1.8,
+                    label=f"{name} learned ({_task_error_text(problem, result, i)})")
+            if baseline is not None:
+                br = baseline.rollout
+                theirs = br.angle_errors[:, i] if angles and br.angle_errors is not None else br.errors[:, i]
+                ax.plot(br.times, np.degrees(theirs) if angles else theirs, color=colors[i], linewidth=1.2,
+                        linestyle="--", label=f"{name} TTC")
+        ax.set_ylabel("angle to the reference [deg]" if angles else "‖q_d − q‖ [rad]")
+        ax.set_xlim(float(ro.times[0]), float(ro.times[-1]))
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize="small")
+        if row == 0:
+            ax.set_title(f"{problem.scenario.name}: orientation and posture errors per step", fontsize="medium")
+    fig.axes[-1].set_xlabel("t [s]")
+    return fig
+
+
 def errors_figure(problem: Problem, result: LearnResult, baseline: Baseline | None = None) -> Figure:
-    """Per-step task errors ‖x_d − x‖ over time: learned (solid) and, if given, the TTC baseline (dashed)."""
+    """Per-step position errors ‖x_d − x‖ over time: learned (solid) and, if given, the TTC baseline (dashed).
+    Orientation and posture errors are in :func:`orientation_errors_figure`."""
     ro = result.rollout
     fig = _new_figure()
     ax = fig.add_subplot()
     colors = task_colors(len(ro.task_names))
-    for i, name in enumerate(ro.task_names):
+    for i in metre_task_indices(problem):
+        name = ro.task_names[i]
         ax.plot(ro.times, ro.errors[:, i], color=colors[i], linewidth=1.8,
                 label=f"{name} learned ({_task_error_text(problem, result, i)})")  # fmt: skip
         if baseline is not None:
@@ -209,20 +285,23 @@ def write_figures(
         dpi: resolution of the PNGs.
 
     Returns:
-        the written paths: ``trajectory_<task>.png`` per task, then ``priorities.png``, ``learning_curve.png``,
-        ``errors.png``.
+        the written paths: ``trajectory_<task>.png`` per task with a point (orientation and pose tasks draw their
+        frame's axes along the motion), then ``priorities.png``, ``learning_curve.png``, ``errors.png`` (position
+        errors) and, with orientation, pose or posture tasks, ``orientation_errors.png``.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     figures: list[tuple[str, Figure]] = [
-        (figure_filename("trajectory", name), trajectory_figure(problem, result, i))
-        for i, name in enumerate(problem.task_names)
+        (figure_filename("trajectory", problem.task_names[i]), trajectory_figure(problem, result, i))
+        for i in point_task_indices(problem)
     ]
     figures += [
         (figure_filename("priorities"), priorities_figure(problem, result)),
         (figure_filename("learning_curve"), learning_curve_figure(result)),
         (figure_filename("errors"), errors_figure(problem, result, baseline)),
     ]
+    if problem.plan.general:
+        figures.append((figure_filename("orientation_errors"), orientation_errors_figure(problem, result, baseline)))
     paths: list[Path] = []
     for fname, fig in figures:
         path = out / fname

@@ -26,12 +26,16 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from softprio.report.figures import metre_task_indices
 from softprio.report.scene import (
     FINAL_COLOR,
     LINK_COLOR,
     TaskScene,
+    frame_axes,
     frame_indices,
+    frame_task_indices,
     no_curve_reason,
+    point_task_indices,
     robot_skeleton,
     task_colors,
     task_scene,
@@ -127,6 +131,13 @@ def trajectory_plot(problem: Problem, result: LearnResult, i: int, baseline: Bas
 
     scene = task_scene(problem, result, i, baseline)
     fig = go.Figure(_scene_traces(scene))
+    ro = result.rollout
+    if i in frame_task_indices(problem) and ro.rotations is not None:
+        for axis, (color, name) in enumerate(zip(("red", "green", "blue"), "xyz", strict=True)):
+            segs = frame_axes(np.asarray(ro.points[i]), np.asarray(ro.rotations[i]))[axis]
+            xyz = np.concatenate([np.vstack([seg, np.full((1, 3), np.nan)]) for seg in segs])
+            fig.add_trace(go.Scatter3d(x=_f32(xyz[:, 0]), y=_f32(xyz[:, 1]), z=_f32(xyz[:, 2]), mode="lines",
+                                       name=f"frame {name} axis", line={"color": color, "width": 4}))
     fig.update_layout(
         template=_TEMPLATE, title={"text": f"task {scene.task!r} ({scene.point})"}, height=520,
         scene=_scene_layout(scene.all_points()), legend={"x": 0.0, "y": 1.0}, margin={"l": 0, "r": 0, "t": 40, "b": 0},
@@ -149,7 +160,8 @@ def motion_plot(
     multi = len(problem.tasks) > 1
     static: list[Any] = []
     extent: list[np.ndarray] = []
-    for i in range(len(problem.tasks)):
+    points = point_task_indices(problem)
+    for i in points:
         scene = task_scene(problem, result, i, baseline)
         static += _scene_traces(scene, prefix=f"{scene.task}: " if multi else "")
         extent.append(scene.all_points())
@@ -168,12 +180,13 @@ def motion_plot(
             )
             for name, p in skeletons[j].items()
         ]  # fmt: skip
-        pts = ro.points[:, k]
+        pts = ro.points[points, k]
         out.append(
             go.Scatter3d(
                 x=_f32(pts[:, 0]), y=_f32(pts[:, 1]), z=_f32(pts[:, 2]), mode="markers+text",
                 marker={"size": 5, "color": FINAL_COLOR, "line": {"color": "black", "width": 1}},
-                text=list(ro.task_names), textposition="top center", name="task points", legendgroup="robot",
+                text=[ro.task_names[i] for i in points], textposition="top center", name="task points",
+                legendgroup="robot",
             )
         )  # fmt: skip
         return out
@@ -237,7 +250,8 @@ def errors_plot(problem: Problem, result: LearnResult, baseline: Baseline | None
     ro = result.rollout
     colors = task_colors(len(ro.task_names))
     traces: list[Any] = []
-    for i, n in enumerate(ro.task_names):
+    for i in metre_task_indices(problem):
+        n = ro.task_names[i]
         traces.append(go.Scatter(x=_f32(ro.times), y=_f32(ro.errors[:, i]), mode="lines", name=f"{n} learned",
                                  line={"color": colors[i], "width": 2}))  # fmt: skip
         if baseline is not None:
@@ -249,6 +263,38 @@ def errors_plot(problem: Problem, result: LearnResult, baseline: Baseline | None
     fig.update_layout(
         template=_TEMPLATE, title={"text": title}, height=360, xaxis={"title": {"text": "t [s]"}},
         yaxis={"title": {"text": "‖x_d − x‖ [m]"}},
+    )  # fmt: skip
+    return fig
+
+
+def orientation_errors_plot(problem: Problem, result: LearnResult, baseline: Baseline | None = None) -> Any:
+    """Angle errors [deg] of the orientation and pose tasks and joint distances [rad] of the postures (a plotly
+    ``Figure``; the postures on a second axis)."""
+    import plotly.graph_objects as go
+
+    from softprio.tasks import PostureTask
+
+    ro = result.rollout
+    colors = task_colors(len(ro.task_names))
+    traces: list[Any] = []
+    for i in frame_task_indices(problem):
+        ang = ro.angle_errors[:, i] if ro.angle_errors is not None else ro.errors[:, i]
+        traces.append(go.Scatter(x=_f32(ro.times), y=_f32(np.degrees(ang)), mode="lines",
+                                 name=f"{ro.task_names[i]} angle [deg]", line={"color": colors[i], "width": 2}))
+        if baseline is not None and baseline.rollout.angle_errors is not None:
+            traces.append(go.Scatter(x=_f32(baseline.rollout.times), y=_f32(np.degrees(
+                baseline.rollout.angle_errors[:, i])), mode="lines", name=f"{ro.task_names[i]} TTC",
+                line={"color": colors[i], "width": 1.5, "dash": "dash"}))
+    for i, t in enumerate(problem.tasks):
+        if isinstance(t, PostureTask):
+            traces.append(go.Scatter(x=_f32(ro.times), y=_f32(ro.errors[:, i]), mode="lines", yaxis="y2",
+                                     name=f"{ro.task_names[i]} ‖q_d − q‖ [rad]",
+                                     line={"color": colors[i], "width": 2, "dash": "dot"}))
+    fig = go.Figure(traces)
+    fig.update_layout(
+        template=_TEMPLATE, title={"text": "orientation and posture errors per step"}, height=360,
+        xaxis={"title": {"text": "t [s]"}}, yaxis={"title": {"text": "angle to the reference [deg]"}},
+        yaxis2={"title": {"text": "‖q_d − q‖ [rad]"}, "overlaying": "y", "side": "right"},
     )  # fmt: skip
     return fig
 
@@ -279,10 +325,12 @@ def report_figures(problem: Problem, result: LearnResult, baseline: Baseline | N
     """All plotly figures of the report by key: ``motion``, ``trajectory_<task>``, ``priorities``, ``errors``,
     ``learning_curve``."""
     figs: dict[str, Any] = {"motion": motion_plot(problem, result, baseline)}
-    for i, name in enumerate(problem.task_names):
-        figs[f"trajectory_{name}"] = trajectory_plot(problem, result, i, baseline)
+    for i in point_task_indices(problem):
+        figs[f"trajectory_{problem.task_names[i]}"] = trajectory_plot(problem, result, i, baseline)
     figs["priorities"] = priorities_plot(problem, result)
     figs["errors"] = errors_plot(problem, result, baseline)
+    if problem.plan.general:
+        figs["orientation"] = orientation_errors_plot(problem, result, baseline)
     figs["learning_curve"] = learning_curve_plot(result)
     return figs
 
@@ -309,17 +357,30 @@ def _table(header: list[str], rows: list[list[Any]], cls: str = "") -> str:
 def _tables(problem: Problem, result: LearnResult, baseline: Baseline | None, summary: dict[str, Any] | None) -> str:
     sc = problem.scenario
     thesis = sc.thesis.errors
-    header = ["task", "type", "point", "error [m] (learned)"]
+    from softprio.tasks import OrientationTask, PoseTask, PostureTask
+
+    header = ["task", "type", "point", "error (learned)"]
     if baseline is not None:
-        header.append("error [m] (TTC)")
+        header.append("error (TTC)")
     if thesis:
-        header.append(f"error [m] (thesis{', ' + sc.thesis.result if sc.thesis.result else ''})")
+        header.append(f"error (thesis{', ' + sc.thesis.result if sc.thesis.result else ''})")
     rows: list[list[Any]] = []
     for i, task in enumerate(problem.tasks):
-        kind = "reaching (final distance)" if isinstance(task, ReachingTask) else "tracking (Σ per step)"
+        if isinstance(task, ReachingTask):
+            kind = "reaching (final distance, m)"
+        elif isinstance(task, OrientationTask):
+            kind = "orientation (Σ angle per step, rad)"
+        elif isinstance(task, PoseTask):
+            ang = result.evaluation.angles
+            kind = "pose (Σ position error per step, m" + (f"; Σ angle {float(ang[i]):.4g} rad)" if ang is not None
+                                                          else ")")
+        elif isinstance(task, PostureTask):
+            kind = "posture (Σ joint distance per step, rad)"
+        else:
+            kind = "tracking (Σ per step, m)"
         if task.name in problem.teaching:
             kind += ", taught"
-        row: list[Any] = [task.name, kind, task.point, float(result.evaluation.errors[i])]
+        row: list[Any] = [task.name, kind, task.point or "—", float(result.evaluation.errors[i])]
         if baseline is not None:
             row.append(float(baseline.evaluation.errors[i]))
         if thesis:
@@ -409,7 +470,8 @@ def write_html_report(
         '<span style="background:green"></span>final trajectory'
         '<span style="background:cyan"></span>feature point / target (diamond) and sphere</p>'
     )
-    traj = "".join(f"<div>{div(f'trajectory_{n}')}</div>" for n in problem.task_names)
+    traj = "".join(f"<div>{div(f'trajectory_{problem.task_names[i]}')}</div>" for i in point_task_indices(problem))
+    orientation = f"<div>{div('orientation')}</div>" if "orientation" in figs else ""
     stamp = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     title = f"softprio report: {sc.name}"
     page = f"""<!DOCTYPE html>
@@ -429,7 +491,7 @@ def write_html_report(
 <section id="motion"><h2>Motion</h2>{legend}{div("motion")}</section>
 <section id="trajectories"><h2>Trajectories</h2><div class="grid">{traj}</div></section>
 <section id="time"><h2>Priorities, errors and learning</h2>
-<div class="grid"><div>{div("priorities")}</div><div>{div("errors")}</div></div>
+<div class="grid"><div>{div("priorities")}</div><div>{div("errors")}</div>{orientation}</div>
 {div("learning_curve")}</section>
 <script type="text/javascript">
 // Each figure is drawn as its div is parsed, before the grid has all its cells: a figure drawn alone in a grid

@@ -207,3 +207,32 @@ def robot_skeleton(robot: Robot, q: Array) -> dict[str, Array]:
         axes, pose = chain.frames(q[chain.joint_indices])
         out[name] = np.vstack([np.zeros((1, 3)), axes[:, 1, :], pose[None, :3, 3]])
     return out
+
+
+def point_task_indices(problem: Problem) -> list[int]:
+    """Indices of the tasks that move a point (every kind but a posture), the ones with a 3-D trajectory."""
+    from softprio.tasks import PostureTask
+
+    return [i for i, t in enumerate(problem.tasks) if not isinstance(t, PostureTask)]
+
+
+def frame_task_indices(problem: Problem) -> list[int]:
+    """Indices of the orientation and pose tasks (a frame whose orientation is a task)."""
+    from softprio.tasks import OrientationTask, PoseTask
+
+    return [i for i, t in enumerate(problem.tasks) if isinstance(t, OrientationTask | PoseTask)]
+
+
+def frame_axes(points: Array, rotations: Array, count: int = 10, length: float | None = None) -> list[Array]:
+    """Segments of a point frame's x, y and z axes at ``count`` instants along a motion: three arrays (one per
+    axis) of shape (count, 2, 3) [m]. ``length`` defaults to a tenth of the path's extent (at least 2 cm)."""
+    idx = frame_indices(points.shape[0], count)
+    if length is None:
+        extent = float(np.ptp(points, axis=0).max()) if points.shape[0] > 1 else 0.0
+        length = max(0.02, 0.1 * extent)
+    out = []
+    for axis in range(3):
+        start = points[idx]
+        out.append(np.stack([start, start + length * rotations[idx, :, axis]], axis=1))
+    return out
+

@@ -381,7 +381,8 @@ def _ghierarchy(big_j, vel, row0, rows, kinds, sel, acts, orders, hh, depth, exa
     """Joint velocity h (n,) of stack orders[hh] for k-row tasks (softprio.control.solve.hierarchy_velocity).
 
     A posture task's rows are rows of the identity: its projected rows are rows of N and J h is h on its joints, so
-    no product is formed for it. Scratch: mats (4, r, r) and vecs (3, r), r the largest task's rows."""
+    no product is formed for it. Scratch: mats (6, m, m) and vecs (3, r), r the largest task's rows, m = max(r, n).
+    Tasks of more than 3 rows take their damped inverse in the n×n form (Ĵᵀ Ĵ + λ² I)⁻¹ Ĵᵀ, accurate at any rank."""
     g = mats[0]
     low = mats[1]
     wmat = mats[2]
@@ -461,13 +462,35 @@ def _ghierarchy(big_j, vel, row0, rows, kinds, sel, acts, orders, hh, depth, exa
                     wmat[i, j] = s
                     wmat[j, i] = s
                 wmat[i, i] += lam2
-            _cholesky(wmat, nr, low)
-            _chol_solve(low, nr, rhs, y)
-            for c in range(n):
-                acc = 0.0
-                for i in range(nr):
-                    acc += jp[i, c] * y[i]
-                dlt[c] = a * acc
+            if nr <= 3:
+                _cholesky(wmat, nr, low)
+                _chol_solve(low, nr, rhs, y)
+                for c in range(n):
+                    acc = 0.0
+                    for i in range(nr):
+                        acc += jp[i, c] * y[i]
+                    dlt[c] = a * acc
+            else:
+                # (jp^T jp + lam2 I) dlt = jp^T r: the same jp# r, accurate whatever jp's rank (with a rank-deficient
+                # jp the r x r form solves for a large y of which jp^T keeps little, losing digits)
+                nmat = mats[4]
+                nlow = mats[5]
+                for r in range(n):
+                    acc = 0.0
+                    for i in range(nr):
+                        acc += jp[i, r] * rhs[i]
+                    u[r] = acc
+                    for c in range(r + 1):
+                        acc = 0.0
+                        for i in range(nr):
+                            acc += jp[i, r] * jp[i, c]
+                        nmat[r, c] = acc
+                        nmat[c, r] = acc
+                    nmat[r, r] += lam2
+                _cholesky(nmat, n, nlow)
+                _chol_solve(nlow, n, u, dlt)
+                for c in range(n):
+                    dlt[c] *= a
         else:
             # dlt = a N J_t# v
             for i in range(nr):
@@ -550,7 +573,8 @@ def general_kernel(q0, dt, n_steps, lower, upper, ch_fixed, ch_dh, ch_prism, ch_
     qdot = np.zeros(n)
     null = np.zeros((n, n))
     jp = np.zeros((r_max, n))
-    mats = np.zeros((4, r_max, r_max))
+    m_max = max(r_max, n)
+    mats = np.zeros((6, m_max, m_max))
     amat = np.zeros((r_max, max(r_max, n)))
     vecs = np.zeros((3, r_max))
     u = np.zeros(n)

@@ -182,7 +182,12 @@ class RolloutPlan:
         self.horizon = self.n_steps * self.dt
         self.form = controller.form
         self.damping = float(controller.damping)
-        self.max_joint_speed = float(controller.max_joint_speed)
+        mjs = controller.max_joint_speed
+        if isinstance(mjs, tuple) and len(mjs) != robot.n_joints:
+            raise InputError(f"max_joint_speed has {len(mjs)} bounds for the {robot.n_joints} joints of "
+                             f"{robot.name!r}")
+        #: The controller's speed bound: one number, or one per joint [rad/s, m/s].
+        self.max_joint_speed: float | Array = np.asarray(mjs, dtype=float) if isinstance(mjs, tuple) else float(mjs)
         #: Per-joint speed bounds [rad/s, m/s]: the controller's bound, or the robot's velocity limit if lower.
         self.joint_speed_bounds: Array = joint_speed_bounds(self.max_joint_speed, robot.velocity_limits)
         self._speed_ref, self._speed_scale = speed_weights(self.joint_speed_bounds)

@@ -207,10 +207,13 @@ def tracking_bound(problem: Problem, q_hint: Array) -> LowerBound:
 
 
 def lower_bound(problem: Problem, q_hint: Array) -> LowerBound | None:
-    """The scenario's lower bound, or None when the costed tasks mix reaching and tracking (no bound computed).
+    """The scenario's lower bound, or None when the costed tasks mix reaching and tracking, or a task is an
+    orientation, pose or posture task (no bound computed).
 
     ``q_hint`` is a joint trajectory (N+1, n) of a rollout, used as extra starts.
     """
+    if problem.plan.general:
+        return None  # the per-step bounds are for position tasks
     sc = problem.scenario
     names = problem.task_names
     involved = set(problem.cost_index.tolist()) | {names.index(str(c.task)) for c in sc.constraints

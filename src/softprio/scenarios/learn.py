@@ -67,7 +67,19 @@ class LearnResult:
         ]
 
     def errors(self) -> dict[str, float]:
+        """Task errors by name: [m] for point positions, [rad] for orientation and posture tasks."""
         return {n: float(e) for n, e in zip(self.task_names, self.evaluation.errors, strict=True)}
+
+    def angle_errors(self, tasks: list[Any]) -> dict[str, float]:
+        """Summed angle errors Σθ [rad] of the orientation and pose ``tasks`` (the problem's), by name (empty
+        without such tasks)."""
+        from softprio.tasks import OrientationTask, PoseTask
+
+        ang = self.evaluation.angles
+        if ang is None:
+            return {}
+        return {n: float(a) for n, a, t in zip(self.task_names, ang, tasks, strict=True)
+                if isinstance(t, OrientationTask | PoseTask)}
 
 
 def learn(
@@ -197,7 +209,8 @@ def ttc_baseline(problem: Problem) -> Baseline:
     c = sc.controller
     best: Baseline | None = None
     for order in itertools.permutations(range(len(problem.tasks))):
-        ctl = StrictHierarchy(order=order, form=c.form, damping=c.damping, max_joint_speed=c.max_joint_speed)
+        speed = tuple(c.max_joint_speed) if isinstance(c.max_joint_speed, list) else c.max_joint_speed
+        ctl = StrictHierarchy(order=order, form=c.form, damping=c.damping, max_joint_speed=speed)
         plan = RolloutPlan(problem.robot, problem.tasks, ctl, problem.q0, sc.dt, sc.n_steps, problem.plan.profile)
         rollout = plan.run()
         ev = problem.evaluate_outputs(rollout.q, rollout.points, rollout.errors, rollout.angle_errors)

@@ -31,7 +31,7 @@ from softprio.demos import (
 )
 from softprio.demos import load as load_demos
 from softprio.demos.recordings import JointRecordings, load_recordings
-from softprio.errors import ConfigError, ModelError, StartConfigurationWarning
+from softprio.errors import ConfigError, InputError, ModelError, StartConfigurationWarning
 from softprio.npzio import read_npz
 from softprio.priorities import PriorityProfile
 from softprio.robots import BUILTIN_ROBOTS, Robot, start_configuration
@@ -163,12 +163,13 @@ class Problem:
 
 def _controller(scenario: Scenario, names: list[str]) -> Controller:
     c = scenario.controller
+    speed = tuple(c.max_joint_speed) if isinstance(c.max_joint_speed, list) else c.max_joint_speed
     if c.type == "otc":
-        return OTC(form=c.form, damping=c.damping, max_joint_speed=c.max_joint_speed)
+        return OTC(form=c.form, damping=c.damping, max_joint_speed=speed)
     if c.type == "soft":
-        return SoftWeighted(damping=c.damping, max_joint_speed=c.max_joint_speed)
+        return SoftWeighted(damping=c.damping, max_joint_speed=speed)
     order = tuple(names.index(t) for t in c.order) if c.order is not None else None
-    return StrictHierarchy(order=order, form=c.form, damping=c.damping, max_joint_speed=c.max_joint_speed)
+    return StrictHierarchy(order=order, form=c.form, damping=c.damping, max_joint_speed=speed)
 
 
 def load_path_file(path: Path, n_steps: int) -> Array:
@@ -274,7 +275,7 @@ def _teach_from_recordings(spec: TaskSpec, nominal: Array | None, recordings: Jo
                            scenario: Scenario) -> Teaching:
     table = scenario.teaching
     assert table is not None
-    demos = recordings.point_demonstrations(spec.point)
+    demos = recordings.point_demonstrations(str(spec.point))
     ref = fit_reference(demos, scenario.n_steps + 1, seed=scenario.seed, max_components=table.max_components,
                         align=table.align == "dtw")
     return Teaching(nominal=nominal, demos=demos, reference=ref)
@@ -361,13 +362,68 @@ def scenario_robot(scenario: Scenario, warn: bool = True) -> tuple[Robot, Array,
         first = np.mean([q[0] for q in recordings.q], axis=0)
         q0 = np.clip(first, robot.joint_limits[:, 0], robot.joint_limits[:, 1])
     for i, t in enumerate(scenario.tasks):
+        if t.point is None:
+            continue
         try:
             robot.chain(t.point)
         except ValueError as exc:
             raise ConfigError(f"tasks[{i}].point: {exc}") from None
     if warn:
-        warn_if_rank_deficient(robot, q0, list(dict.fromkeys(t.point for t in scenario.tasks)))
+        warn_if_rank_deficient(robot, q0, list(dict.fromkeys(t.point for t in scenario.tasks if t.point is not None)))
     return robot, q0, recordings
+
+
+def _orientation_reference(spec: TaskSpec, recordings: JointRecordings | None, n_steps: int) -> Array | None:
+    """An orientation or pose task's orientation reference: None (hold the start), a rotation, or a path."""
+    from softprio.rotations import check_rotation, slerp_path
+
+    where = f"task {spec.name!r}"
+    if spec.orientation_keys is not None:
+        keys = [(k.at, check_rotation(np.asarray(k.quat if k.quat is not None else k.matrix, dtype=float),
+                                      f"{where}: orientation_keys[{i}]"))
+                for i, k in enumerate(spec.orientation_keys)]
+        return slerp_path(keys, n_steps)
+    if spec.orientation is None or spec.orientation == "start":
+        return None
+    if spec.orientation == "taught":
+        if recordings is None:
+            raise ConfigError(f"{where}: orientation = \"taught\" needs the scenario's [teaching] recordings")
+        from softprio.demos.orientations import taught_orientations
+
+        return taught_orientations(recordings, str(spec.point), n_steps)
+    return check_rotation(spec.orientation, f"{where}: orientation")
+
+
+def _frame_or_posture_task(spec: TaskSpec, scenario: Scenario, robot: Robot, recordings: JointRecordings | None,
+                           n_steps: int) -> Task:
+    """The orientation, pose or posture task of a task table."""
+    from softprio.tasks import OrientationTask, PoseTask, PostureTask
+
+    try:
+        if spec.type == "posture":
+            joints = tuple(spec.joints) if spec.joints is not None else None
+            values = None if spec.posture is None or spec.posture == "start" else np.asarray(spec.posture)
+            posture = PostureTask(values, joints=joints, gain=spec.gain, name=spec.name)
+            sel = posture.joint_indices(robot.joint_names)
+            if values is not None and values.shape != (sel.shape[0],):
+                raise ConfigError(f"task {spec.name!r}: 'posture' has {values.shape[0]} values for {sel.shape[0]} "
+                                  f"joints {[robot.joint_names[j] for j in sel]}")
+            return posture
+        rot = _orientation_reference(spec, recordings, n_steps)
+        if spec.type == "orientation":
+            return OrientationTask(str(spec.point), rot, gain=spec.gain, name=spec.name, tolerance=spec.tolerance)
+        position: Array | None = None
+        if spec.target is not None:
+            position = np.asarray(spec.target, dtype=float)
+        elif spec.waypoints is not None:
+            position = waypoint_path(spec.waypoints, n_steps)
+        elif spec.reference is not None:
+            path = Path(scenario.base_dir) / spec.reference
+            is_file = spec.reference.lower().endswith((".csv", ".npz")) or path.is_file()
+            position = load_path_file(path, n_steps) if is_file else builtin_path(spec.reference, robot, n_steps)
+        return PoseTask(str(spec.point), position, rot, gain=spec.gain, name=spec.name, weight=spec.weight)
+    except InputError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 def build_problem(scenario: Scenario) -> Problem:
@@ -383,11 +439,18 @@ def build_problem(scenario: Scenario) -> Problem:
     teaching: dict[str, Teaching] = {}
     n = scenario.n_steps
     for spec in scenario.tasks:
+        if spec.type in ("orientation", "pose", "posture"):
+            frame_task = _frame_or_posture_task(spec, scenario, robot, recordings, n)
+            tasks.append(frame_task)
+            if isinstance(frame_task, PoseTask):
+                nominal[spec.name] = frame_task.reference_samples(robot.position(str(spec.point), q0), n)
+            continue
         if spec.type == "reaching":
             assert spec.target is not None
-            task = ReachingTask(spec.point, np.asarray(spec.target), spec.gain, spec.tolerance, spec.name, spec.arrival)
+            task = ReachingTask(str(spec.point), np.asarray(spec.target), spec.gain, spec.tolerance, spec.name,
+                                spec.arrival)
             tasks.append(task)
-            nominal[spec.name] = task.reference_samples(robot.position(spec.point, q0), n)
+            nominal[spec.name] = task.reference_samples(robot.position(str(spec.point), q0), n)
             continue
         given: Array | None = None
         if spec.waypoints is not None:
@@ -406,13 +469,13 @@ def build_problem(scenario: Scenario) -> Problem:
         else:
             assert given is not None
             nominal[spec.name] = given
-            tasks.append(TrackingTask(spec.point, given, spec.gain, spec.name))
+            tasks.append(TrackingTask(str(spec.point), given, spec.gain, spec.name))
             continue
         teaching[spec.name] = taught
         if taught.nominal is not None:
             nominal[spec.name] = taught.nominal
         ref = taught.reference.mean
-        tasks.append(TrackingTask(spec.point, ref, spec.gain, spec.name))
+        tasks.append(TrackingTask(str(spec.point), ref, spec.gain, spec.name))
     p = scenario.priorities
     profile = PriorityProfile(len(tasks), p.n_rbf, p.width, p.scale, p.shift, p.bound)
     plan = RolloutPlan(robot, tasks, _controller(scenario, names), q0, scenario.dt, n, profile)

@@ -2,7 +2,8 @@
 
 For one scenario, ``DIR`` receives
 
-- ``result.json``: scenario, errors per task, cost, feasible, constraints (name, value, satisfied), evaluations,
+- ``result.json``: scenario, errors per task (``units`` gives "m" or "rad" per task; ``angle_errors`` the summed
+  angle errors of orientation and pose tasks [rad]), cost, feasible, constraints (name, value, satisfied), evaluations,
   seconds, seed; plus the B-level metrics, the TTC baseline, the lower bound, the thesis's numbers, the learned
   parameters, ``spec`` (the scenario itself, so that the run can be loaded again, e.g. by
   :meth:`softprio.deploy.LearnedController.load`) and ``files``, the names of every file of the run (strict JSON:
@@ -49,8 +50,10 @@ def planned_files(scenario: Scenario, figures: bool) -> list[str]:
 
     names = ["trajectory.npz", "run.log"]
     if figures:
-        names += [figure_filename("trajectory", t.name) for t in scenario.tasks]
+        names += [figure_filename("trajectory", t.name) for t in scenario.tasks if t.type != "posture"]
         names += [figure_filename(k) for k in ("priorities", "learning_curve", "errors")] + ["report.html"]
+        if any(t.type in ("orientation", "pose", "posture") for t in scenario.tasks):
+            names.append(figure_filename("orientation_errors"))
     return [*names, "result.json"]
 
 
@@ -80,6 +83,14 @@ def spec_scenario(spec: Any, where: str) -> Scenario:
         first = exc.errors()[0]
         loc = ".".join(str(x) for x in first["loc"]) or "scenario"
         raise ConfigError(f"{where}: the stored scenario is not valid: {loc}: {first['msg']}") from None
+
+
+def task_unit(task: Any) -> str:
+    """The unit of a task's error in result.json: "m" (positions, pose position parts) or "rad" (orientations,
+    postures of revolute joints)."""
+    from softprio.tasks import OrientationTask, PostureTask
+
+    return "rad" if isinstance(task, OrientationTask | PostureTask) else "m"
 
 
 def _floats(d: dict[str, float]) -> dict[str, float]:
@@ -178,6 +189,8 @@ def _run(
         "description": scenario.description,
         "robot": problem.robot.name,
         "errors": result.errors(),
+        "angle_errors": result.angle_errors(problem.tasks),
+        "units": {t.name: task_unit(t) for t in problem.tasks},
         "metrics": {n: float(m) for n, m in zip(names, result.evaluation.metrics, strict=True)},
         "cost_tasks": list(scenario.cost.tasks),
         "aggregate": scenario.cost.aggregate,

@@ -23,11 +23,16 @@ A scenario is a TOML file (or the same structure as a Python mapping) with these
     [priorities]  n_rbf, width, scale, shift, bound            (see softprio.priorities)
     [teaching]    recorded joint states (CSV, NPZ, ROS bags) that teach tracking tasks: recordings = "demos/*.bag",
                   topic, tasks (default: every tracking task), align = "phase" | "dtw", split_gap, clamp
-    [[tasks]]     name, point, type = "tracking" | "reaching", gain, and
+    [[tasks]]     name, point, type = "tracking" | "reaching" | "orientation" | "pose" | "posture", gain, and
                   tracking: reference = built-in path name | file (CSV t,x,y,z / NPZ) | waypoints = [[x,y,z], ...]
                             optional [tasks.teaching]: demonstrations that replace the reference by their GMR;
                             a task taught from files or recordings needs no reference
                   reaching: target = [x, y, z], tolerance [m], arrival (fraction of the horizon, then hold)
+                  orientation: orientation = "start" | "taught" | [w, x, y, z] | [[3x3]], or orientation_keys =
+                            [{at = 0.0, quat = [...]}, ...] (slerp); tolerance [rad]
+                  pose:     target | waypoints | reference (default: hold the start), orientation as above,
+                            weight [m/rad]
+                  posture:  joints = [names] (default all), posture = [values] (default: the start)
     [[constraints]]  A-level, must hold: type = "feature_point" | "pass_through" | "tolerance" | "max_error" |
                      "joint_limits"
     [cost]        B-level, minimised: tasks = [...], weights = [...], aggregate = "sum" | "balanced"
@@ -40,6 +45,7 @@ Unknown keys are rejected with the closest valid name; every message names the o
 from __future__ import annotations
 
 import difflib
+import itertools
 import tomllib
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -152,7 +158,8 @@ class ControllerSpec(_Strict):
     form: Literal["exact", "thesis"] = "exact"
     damping: PositiveFloat = 0.01
     # joint speed bound [rad/s, m/s]; each joint also keeps its robot's velocity limit if lower; inf for none
-    max_joint_speed: Annotated[float, Field(gt=0)] = 2.0
+    max_joint_speed: Annotated[float, Field(gt=0)] | Annotated[list[Annotated[float, Field(gt=0)]],
+                                                               Field(min_length=1)] = 2.0
     order: list[str] | None = None  # strict: task names, highest priority first
 
     @model_validator(mode="after")
@@ -220,11 +227,59 @@ class RecordingsSpec(_Strict):
     max_components: Annotated[int, Field(ge=1, le=50)] = 15
 
 
+Quaternion = Annotated[list[FiniteFloat], Field(min_length=4, max_length=4)]
+RotationMatrix = Annotated[list[Vector3], Field(min_length=3, max_length=3)]
+
+
+class OrientationKey(_Strict):
+    """A key orientation of a slerp path: ``at`` a fraction of the horizon, and a quaternion or a matrix."""
+
+    at: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)]
+    quat: Quaternion | None = None
+    matrix: RotationMatrix | None = None
+
+    @model_validator(mode="after")
+    def _check_one(self) -> OrientationKey:
+        if (self.quat is None) == (self.matrix is None):
+            raise ValueError("a key orientation needs one of 'quat' [w, x, y, z] or 'matrix' [[...], [...], [...]]")
+        return self
+
+
+#: Task types and the keys each one takes (besides name, type, gain).
+TASK_KEYS: dict[str, set[str]] = {
+    "tracking": {"point", "reference", "waypoints", "teaching"},
+    "reaching": {"point", "target", "tolerance", "arrival"},
+    "orientation": {"point", "orientation", "orientation_keys", "tolerance"},
+    "pose": {"point", "target", "waypoints", "reference", "orientation", "orientation_keys", "weight"},
+    "posture": {"posture", "joints"},
+}
+
+
 class TaskSpec(_Strict):
+    """One task. Types:
+
+    - ``tracking``: a point follows ``reference`` (a built-in path or file) or ``waypoints``, or is taught;
+    - ``reaching``: a point reaches ``target`` [m] (``tolerance`` [m], ``arrival``);
+    - ``orientation``: a point's frame turns to ``orientation`` — ``"start"`` (hold it, the default), ``"taught"``
+      (the average orientation of the ``[teaching]`` recordings at each instant), a quaternion [w, x, y, z] or a
+      rotation matrix — or along ``orientation_keys`` (slerp between key orientations); ``tolerance`` [rad];
+    - ``pose``: position (``target``, ``waypoints`` or ``reference``; default: hold the start) and orientation (as
+      above) together, ``weight`` [m/rad] between them;
+    - ``posture``: joints (``joints``, names; default all) held at ``posture`` (values [rad, m]; default: the
+      start configuration).
+    """
+
     name: Name
-    point: Name
-    type: Literal["tracking", "reaching"]
+    point: Name | None = None
+    type: Literal["tracking", "reaching", "orientation", "pose", "posture"]
     gain: NonNegFloat = 10.0
+    # orientation and pose
+    orientation: Literal["start", "taught"] | Quaternion | RotationMatrix | None = None
+    orientation_keys: Annotated[list[OrientationKey], Field(min_length=2)] | None = None
+    weight: PositiveFloat = 0.1
+    # posture
+    posture: Literal["start"] | Annotated[list[FiniteFloat], Field(min_length=1)] | None = None
+    joints: Annotated[list[Name], Field(min_length=1)] | None = None
     # tracking
     reference: Name | None = None
     waypoints: list[Vector3] | None = None
@@ -236,6 +291,43 @@ class TaskSpec(_Strict):
 
     @model_validator(mode="after")
     def _check_kind(self) -> TaskSpec:
+        if self.type in ("tracking", "reaching"):
+            self._check_point_task()
+        self._check_keys()
+        if self.type == "posture":
+            if self.joints is not None and len(set(self.joints)) != len(self.joints):
+                raise ValueError(f"posture task {self.name!r}: 'joints' are repeated: {self.joints}")
+            if isinstance(self.posture, list) and self.joints is not None and len(self.posture) != len(self.joints):
+                raise ValueError(f"posture task {self.name!r}: 'posture' has {len(self.posture)} values for "
+                                 f"{len(self.joints)} joints")
+            return self
+        if self.point is None:
+            raise ValueError(f"{self.type} task {self.name!r} needs a 'point'")
+        if self.type in ("orientation", "pose"):
+            if self.orientation is not None and self.orientation_keys is not None:
+                raise ValueError(f"{self.type} task {self.name!r}: give 'orientation' or 'orientation_keys', not both")
+            keys = self.orientation_keys or []
+            if any(b.at <= a.at for a, b in itertools.pairwise(keys)):
+                raise ValueError(f"{self.type} task {self.name!r}: 'orientation_keys' need increasing 'at'")
+            given = [k for k in ("target", "waypoints", "reference") if k in self.model_fields_set]
+            if len(given) > 1:
+                raise ValueError(f"pose task {self.name!r}: give one of 'target', 'waypoints', 'reference', not "
+                                 f"{given}")
+            if self.waypoints is not None and len(self.waypoints) < 2:
+                raise ValueError(f"pose task {self.name!r}: 'waypoints' needs at least 2 points")
+            return self
+        return self
+
+    def _check_keys(self) -> None:
+        allowed = TASK_KEYS[self.type] | {"name", "type", "gain"}
+        extra = sorted(self.model_fields_set - allowed)
+        if extra:
+            raise ValueError(f"{self.type} task {self.name!r} does not take {extra}; it takes "
+                             f"{sorted(allowed - {'name', 'type'})}")
+
+    def _check_point_task(self) -> None:
+        if self.point is None:
+            raise ValueError(f"{self.type} task {self.name!r} needs a 'point'")
         if self.type == "tracking":
             if self.reference is not None and self.waypoints is not None:
                 raise ValueError(f"tracking task {self.name!r}: give one of 'reference' or 'waypoints', not both")
@@ -254,7 +346,6 @@ class TaskSpec(_Strict):
             if self.reference is not None or self.waypoints is not None or self.teaching is not None:
                 raise ValueError(f"reaching task {self.name!r}: 'reference', 'waypoints', 'teaching' are for "
                                  "tracking tasks")
-        return self
 
     @property
     def nominal_missing(self) -> bool:
@@ -411,10 +502,17 @@ class Scenario(_Strict):
             known(t, "cost.tasks")
         for t in self.thesis.errors:
             known(t, "thesis.errors")
+        for task in self.tasks:
+            if task.orientation == "taught" and self.teaching is None:
+                raise ValueError(f"task {task.name!r}: orientation = \"taught\" needs the scenario's [teaching] "
+                                 "recordings")
         for i, c in enumerate(self.constraints):
             if c.task is not None:
                 known(c.task, f"constraints[{i}].task")
                 task = next(t for t in self.tasks if t.name == c.task)
+                if task.type == "posture" and c.type != "max_error":
+                    raise ValueError(f"constraints[{i}]: posture task {c.task!r} has no point; it takes only a "
+                                     "'max_error' constraint")
                 if c.type == "feature_point" and task.teaching is None and task.name not in taught:
                     raise ValueError(f"constraints[{i}]: a feature_point needs task {c.task!r} to have 'teaching'")
                 if c.type == "tolerance" and task.type != "reaching":

@@ -133,6 +133,19 @@ def simulate(sm: SimModel, q0: Array, dt: float, n_steps: int, command: Command,
     """
     import mujoco
 
+    messages: list[str] = []
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(messages.append)  # MuJoCo's warnings: collected (else printed and logged to a file)
+    try:
+        return _simulate(sm, q0, dt, n_steps, command, push, messages)
+    finally:
+        mujoco.set_mju_user_warning(previous)
+
+
+def _simulate(sm: SimModel, q0: Array, dt: float, n_steps: int, command: Command, push: Push | None,
+              messages: list[str]) -> Execution:
+    import mujoco
+
     model = sm.model
     substeps = max(1, int(np.ceil(dt / PHYSICS_DT - 1e-9)))
     model.opt.timestep = dt / substeps
@@ -175,8 +188,9 @@ def simulate(sm: SimModel, q0: Array, dt: float, n_steps: int, command: Command,
     unstable = int(data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
     if unstable or not np.all(np.isfinite(q_out)):
         cause = f" under the push ({push.describe()})" if push is not None else ""
+        said = f" ({messages[0].strip()})" if messages else ""
         raise ConfigError(f"the simulation became unstable{cause}: MuJoCo reset it {unstable} time(s) after "
-                          "non-finite accelerations; its results would be meaningless (a smaller force?)")
+                          f"non-finite accelerations{said}; its results would be meaningless (a smaller force?)")
     return Execution(q_out, cmd, peak, frames, at_limit / max(1, n_steps * substeps))
 
 

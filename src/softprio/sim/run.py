@@ -69,6 +69,9 @@ def execute_run(run_dir: str | Path, out_dir: str | Path, push: str | None = Non
     version = mujoco_version()
     run = Path(run_dir)
     problem, params, _ = load_run(run)
+    if problem.plan.general:
+        raise ConfigError(f"run {str(run)!r} has orientation, pose or posture tasks; execution runs position tasks "
+                          "(tracking, reaching) so far")
     stored = _stored_trajectory(run, problem)
     the_push = (parse_push(push, problem.robot.point_names, problem.plan.horizon) if push is not None else None)
     names = problem.task_names
