@@ -20,7 +20,7 @@ from softprio.bench.rollout import (
 from softprio.errors import InputError
 from softprio.robots import kuka_lwr4
 
-ROW_KEYS = {"robot", "implementation", "form", "us_per_step", "us_per_rollout"}
+ROW_KEYS = {"robot", "implementation", "form", "stack", "us_per_step", "us_per_rollout"}
 
 
 @pytest.mark.parametrize("form", ["thesis", "exact"])
@@ -60,8 +60,9 @@ def test_run_benchmark_rows_schema() -> None:
     rows = run_rollout_benchmark(repeats=1, progress=messages.append, n_steps=20)
     available = [i for i in IMPLEMENTATIONS if i not in missing_implementations()]
     expected = [row for f in ("thesis", "exact") for row in (
-        *[("kuka_lwr4", i, f) for i in available], ("kuka_lwr4", "online", f), ("panda", "compiled", f))]
-    assert [(r["robot"], r["implementation"], r["form"]) for r in rows] == expected
+        *[("kuka_lwr4", i, f, "ee+elbow") for i in available], ("kuka_lwr4", "online", f, "ee+elbow"),
+        ("panda", "compiled", f, "ee+elbow"), ("kuka_lwr4", "compiled", f, "pose+posture"))]
+    assert [(r["robot"], r["implementation"], r["form"], r["stack"]) for r in rows] == expected
     for r in rows:
         assert set(r) == ROW_KEYS
         assert isinstance(r["us_per_step"], float) and isinstance(r["us_per_rollout"], float)

@@ -28,6 +28,10 @@ The ``"online"`` row times :meth:`softprio.deploy.LearnedController.step`, the o
 control step on the compiled rollout's joint states (a Python loop, as in a user's control loop): ``us_per_step`` is
 the time of one call, the figure to compare with a control period.
 
+A ``"pose+posture"`` row (field ``stack``; the others are ``"ee+elbow"``) times the general kernel
+(:mod:`softprio.rollout.general`) on the KUKA with a 6-row pose task over a 7-row posture
+(:func:`pose_posture_plan`), checked against the numpy reference first.
+
 A further robot row times the compiled kernel on the Franka Emika Panda loaded from its URDF
 (:func:`panda_benchmark_plan`: the same controller, tasks ``"ee"`` and ``"elbow"``, references of the same kind
 from the Panda's ready pose), so a URDF arm's speed can be read beside the DH KUKA's from the same run. Every row
@@ -149,6 +153,26 @@ def panda_benchmark_plan(form: Form = "exact", n_steps: int = N_STEPS) -> tuple[
     return plan, params
 
 
+def pose_posture_plan(form: Form = "exact", n_steps: int = N_STEPS) -> tuple[RolloutPlan, Array]:
+    """The pose + posture row's rollout: the KUKA, OTC(form) over a 6-row pose task on ``"ee"`` (the benchmark's
+    end-effector reference, holding the start orientation) and a 7-row posture task holding the start posture (a
+    null-space primitive), priorities blended as in :func:`benchmark_plan`; returns ``(plan, params)``."""
+    from softprio.tasks import PoseTask, PostureTask, Task
+
+    if form not in FORMS:
+        raise InputError(f"unknown controller form {form!r}; expected one of {list(FORMS)}")
+    if int(n_steps) != n_steps or not 1 <= n_steps <= N_STEPS:
+        raise InputError(f"n_steps must be an integer in [1, {N_STEPS}], got {n_steps}")
+    robot = kuka_lwr4()
+    q0 = np.deg2rad(np.asarray(Q0_DEG))
+    ee = _reference(robot.position("ee", q0), EE_DISPLACEMENT, 2, N_STEPS)[: int(n_steps) + 1]
+    tasks: list[Task] = [PoseTask("ee", ee, name="pose"), PostureTask(name="posture")]
+    profile = PriorityProfile(len(tasks))
+    plan = RolloutPlan(robot, tasks, OTC(form=form), q0, DT, int(n_steps), profile)
+    params = np.concatenate([np.linspace(-2.0, 2.0, profile.n_rbf), np.linspace(2.0, -2.0, profile.n_rbf)])
+    return plan, params
+
+
 def _runner(implementation: str, plan: RolloutPlan, params: Array) -> Callable[[], Array]:
     """A no-argument call of one rollout returning its joint trajectory q (N+1, n) [rad]."""
     if implementation in ("compiled", "numpy"):
@@ -207,9 +231,10 @@ def run_rollout_benchmark(
 
     Returns:
         rows ``{"robot": "kuka_lwr4" | "panda", "implementation": "compiled" | "numpy" | "pinocchio" | "rtb" |
-        "online", "form": "thesis" | "exact", "us_per_step": float [µs], "us_per_rollout": float [µs]}``,
-        grouped by form: the KUKA in :data:`IMPLEMENTATIONS` order, the KUKA's online controller, then the Panda's
-        compiled row; peers that are not importable have no rows (``progress`` is told why).
+        "online", "form": "thesis" | "exact", "stack": "ee+elbow" | "pose+posture", "us_per_step": float [µs],
+        "us_per_rollout": float [µs]}``, grouped by form: the KUKA in :data:`IMPLEMENTATIONS` order, the KUKA's
+        online controller, the Panda's compiled row, then the KUKA's pose + posture row; peers that are not
+        importable have no rows (``progress`` is told why).
 
     Raises:
         BenchmarkMismatchError: a peer's joint trajectory differs from the compiled kernel's by more than
@@ -242,6 +267,7 @@ def run_rollout_benchmark(
                 "robot": "kuka_lwr4",
                 "implementation": impl,
                 "form": form,
+                "stack": "ee+elbow",
                 "us_per_step": seconds * 1e6 / plan.n_steps,
                 "us_per_rollout": seconds * 1e6,
             }
@@ -249,7 +275,22 @@ def run_rollout_benchmark(
             say(f"{impl} ({form}): {row['us_per_step']:.3f} us/step, {row['us_per_rollout']:.1f} us/rollout")
         rows.append(_online_row(form, plan, params, int(repeats), say))
         rows.append(_panda_row(form, n_steps, int(repeats), say))
+        rows.append(_pose_posture_row(form, n_steps, int(repeats), say))
     return rows
+
+
+def _pose_posture_row(form: str, n_steps: int, repeats: int, say: Progress) -> dict[str, Any]:
+    """The general kernel on the KUKA's pose + posture stack, checked against the numpy reference before timing."""
+    plan, params = pose_posture_plan(form, n_steps)  # type: ignore[arg-type]
+    call = _runner("compiled", plan, params)
+    dq = float(np.max(np.abs(call() - _runner("numpy", plan, params)())))
+    if dq > AGREEMENT_TOL:
+        raise BenchmarkMismatchError(f"pose+posture ({form}): compiled and numpy disagree, max |dq| = {dq:.3e} rad")
+    seconds = _best_time(call, repeats)
+    row = {"robot": "kuka_lwr4", "implementation": "compiled", "form": form, "stack": "pose+posture",
+           "us_per_step": seconds * 1e6 / plan.n_steps, "us_per_rollout": seconds * 1e6}
+    say(f"compiled ({form}, pose + posture): {row['us_per_step']:.3f} us/step, {row['us_per_rollout']:.1f} us/rollout")
+    return row
 
 
 def _online_row(form: str, plan: RolloutPlan, params: Array, repeats: int, say: Progress) -> dict[str, Any]:
@@ -273,7 +314,7 @@ def _online_row(form: str, plan: RolloutPlan, params: Array, repeats: int, say: 
             step(q, t, out)
 
     seconds = _best_time(call, repeats)
-    row = {"robot": "kuka_lwr4", "implementation": "online", "form": form,
+    row = {"robot": "kuka_lwr4", "implementation": "online", "form": form, "stack": "ee+elbow",
            "us_per_step": seconds * 1e6 / plan.n_steps, "us_per_rollout": seconds * 1e6}
     say(f"online LearnedController.step ({form}): {row['us_per_step']:.3f} us/call, "
         f"q̇ agrees with the rollout to {dq:.1e} rad/s")
@@ -288,7 +329,8 @@ def _panda_row(form: str, n_steps: int, repeats: int, say: Progress) -> dict[str
     if dq > AGREEMENT_TOL:
         raise BenchmarkMismatchError(f"panda ({form}): compiled and numpy disagree, max |dq| = {dq:.3e} rad")
     seconds = _best_time(call, repeats)
-    row = {"robot": "panda", "implementation": "compiled", "form": form, "us_per_step": seconds * 1e6 / plan.n_steps,
+    row = {"robot": "panda", "implementation": "compiled", "form": form, "stack": "ee+elbow",
+           "us_per_step": seconds * 1e6 / plan.n_steps,
            "us_per_rollout": seconds * 1e6}
     say(f"compiled ({form}, panda URDF): {row['us_per_step']:.3f} us/step, {row['us_per_rollout']:.1f} us/rollout")
     return row
@@ -302,19 +344,20 @@ def format_rollout_table(rows: list[dict[str, Any]]) -> str:
     Peers missing from ``rows`` because their library is not importable are listed below the table with the reason.
     """
     base = {r["form"]: r["us_per_step"] for r in rows
-            if r["implementation"] == "compiled" and r.get("robot", "kuka_lwr4") == "kuka_lwr4"}
-    header = ("robot", "implementation", "form", "us/step", "us/rollout", "x compiled")
+            if r["implementation"] == "compiled" and r.get("robot", "kuka_lwr4") == "kuka_lwr4"
+            and r.get("stack", "ee+elbow") == "ee+elbow"}
+    header = ("robot", "tasks", "implementation", "form", "us/step", "us/rollout", "x compiled")
     lines = [header]
     for r in rows:
         ref = base.get(r["form"])
-        digits = 2 if r.get("robot") == "panda" else 1
+        digits = 2 if r.get("robot") == "panda" or r.get("stack", "ee+elbow") != "ee+elbow" else 1
         ratio = f"{r['us_per_step'] / ref:.{digits}f}" if ref else "-"
-        lines.append((r.get("robot", "kuka_lwr4"), r["implementation"], r["form"], f"{r['us_per_step']:.3f}",
-                      f"{r['us_per_rollout']:.1f}", ratio))
+        lines.append((r.get("robot", "kuka_lwr4"), r.get("stack", "ee+elbow"), r["implementation"], r["form"],
+                      f"{r['us_per_step']:.3f}", f"{r['us_per_rollout']:.1f}", ratio))
     widths = [max(len(line[c]) for line in lines) for c in range(len(header))]
     out = []
     for i, line in enumerate(lines):
-        cells = [line[c].ljust(widths[c]) if c < 3 else line[c].rjust(widths[c]) for c in range(len(header))]
+        cells = [line[c].ljust(widths[c]) if c < 4 else line[c].rjust(widths[c]) for c in range(len(header))]
         out.append("  ".join(cells).rstrip())
         if i == 0:
             out.append("  ".join("-" * w for w in widths))

@@ -41,7 +41,8 @@ def damped_pinv(jac: Array, damping: float) -> Array:
     if m <= 3:
         return jac.T @ np.linalg.inv(jac @ jac.T + damping**2 * np.eye(m))
     u, sv, vt = np.linalg.svd(jac, full_matrices=False)
-    return (vt.T * (sv / (sv**2 + damping**2))) @ u.T
+    out: Array = (vt.T * (sv / (sv**2 + damping**2))) @ u.T
+    return out
 
 
 def truncated_pinv(jac: Array) -> Array:

@@ -13,11 +13,13 @@ corrects tracking errors and recovers from pushes, where replaying ``trajectory.
         send_joint_velocities(qdot)
         sleep_until_next_period()
 
-Each step is the rollout's own control step (:mod:`softprio.rollout.step`, the functions the compiled rollout calls):
-the same controller, priorities, references, gains, joint limits and speed bound. Between the control grid's
-instants the references are interpolated and the priorities evaluated at the exact time; after the horizon the final
-references hold; ``speed`` < 1 plays the motion slower (the references and priorities run on τ = speed · t). The
-joint limits are enforced with the scenario's control period dt as look-ahead (q + dt q̇ stays inside them).
+Each step is the rollout's own control step (:mod:`softprio.rollout.step`, the same arithmetic compiled for one
+instant; a test holds it equal to the rollout step by step): the same controller, priorities, references, gains,
+joint limits and speed bound. Between the control grid's instants the references are interpolated and the
+priorities evaluated at the exact time; after the horizon the final references hold; ``speed`` < 1 plays the motion
+slower (the references and priorities run on τ = speed · t). The joint limits are enforced with the scenario's
+control period dt as look-ahead (q + dt q̇ stays inside them), and the speed bound also when measured joints are
+already past a limit.
 """
 
 from __future__ import annotations

@@ -377,19 +377,15 @@ def _projector_update(jp, nr, n, a, g, have_gram, low, wmat, amat, vec, mu, null
 
 @jit
 def _ghierarchy(big_j, vel, row0, rows, kinds, sel, acts, orders, hh, depth, exact, lam2, vmax, vscale, n, h, dlt,
-                null, jp, mats, amat, vecs, u):
+                null, jp, mats, amat, g, low, wmat, vec, mu, rhs, y, u):
     """Joint velocity h (n,) of stack orders[hh] for k-row tasks (softprio.control.solve.hierarchy_velocity).
 
     A posture task's rows are rows of the identity: its projected rows are rows of N and J h is h on its joints, so
-    no product is formed for it. Scratch: mats (6, m, m) and vecs (3, r), r the largest task's rows, m = max(r, n).
-    Tasks of more than 3 rows take their damped inverse in the n×n form (Ĵᵀ Ĵ + λ² I)⁻¹ Ĵᵀ, accurate at any rank."""
-    g = mats[0]
-    low = mats[1]
-    wmat = mats[2]
-    vec = mats[3]
-    mu = vecs[0]
-    rhs = vecs[1]
-    y = vecs[2]
+    no product is formed for it. Scratch: mats (6, m, m) (g, low, wmat, vec are its first four), mu, rhs, y (r,),
+    r the largest task's rows, m = max(r, n).
+    A task of more than 3 rows whose projected Gram matrix has an eigenvalue near λ² or below (a rank-deficient Ĵ,
+    e.g. a posture below a pose) takes its damped inverse in the n×n form (Ĵᵀ Ĵ + λ² I)⁻¹ Ĵᵀ, accurate at any
+    rank; otherwise the r×r form."""
     for c in range(n):
         h[c] = 0.0
     for r in range(n):
@@ -462,8 +458,21 @@ def _ghierarchy(big_j, vel, row0, rows, kinds, sel, acts, orders, hh, depth, exa
                     wmat[i, j] = s
                     wmat[j, i] = s
                 wmat[i, i] += lam2
-            if nr <= 3:
-                _cholesky(wmat, nr, low)
+            _cholesky(wmat, nr, low)
+            small = nr <= 3
+            if not small:
+                # the r x r form is accurate when every eigenvalue of G + lam2 I is far above lam2:
+                # ||(G + lam2 I)^-1||_2 <= ||L^-1||_F^2 < 1e-3 / lam2
+                fro = 0.0
+                for j in range(nr):
+                    for i in range(j, nr):
+                        acc = 1.0 if i == j else 0.0
+                        for k in range(j, i):
+                            acc -= low[i, k] * vec[k, j]
+                        vec[i, j] = acc / low[i, i]
+                        fro += vec[i, j] * vec[i, j]
+                small = fro * lam2 < 1e-3
+            if small:
                 _chol_solve(low, nr, rhs, y)
                 for c in range(n):
                     acc = 0.0
@@ -526,12 +535,19 @@ def _gsolve(big_j, vel, row0, rows, kinds, sel, acts, orders, depths, weights, k
     """q̇ = Σ_h w_kw,h · hierarchy_h for the stacked task rows."""
     for c in range(n):
         qdot[c] = 0.0
+    g = mats[0]
+    low = mats[1]
+    wmat = mats[2]
+    vec = mats[3]
+    mu = vecs[0]
+    rhs = vecs[1]
+    y = vecs[2]
     for hh in range(n_h):
         w = weights[kw, hh]
         if w == 0.0:
             continue
         _ghierarchy(big_j, vel, row0, rows, kinds, sel, acts, orders, hh, depths[hh], exact, lam2, vmax, vscale, n, h,
-                    dlt, null, jp, mats, amat, vecs, u)
+                    dlt, null, jp, mats, amat, g, low, wmat, vec, mu, rhs, y, u)
         for c in range(n):
             qdot[c] += w * h[c]
 

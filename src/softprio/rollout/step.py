@@ -2,9 +2,10 @@
 
 A rollout step k (see :mod:`softprio.rollout.reference`) takes the joint state q_k and the step's references,
 feed-forward velocities and hierarchy weights, and returns the joint velocity applied over the next control period.
-:func:`online_step` is that step at an arbitrary time t. It calls the very functions the compiled rollout loop calls
+:func:`online_step` is that step at an arbitrary time t: the step's arithmetic as compiled helpers
 (:func:`~softprio.rollout.kernel._task_kinematics`, :func:`~softprio.rollout.kernel._task_velocities`,
-:func:`~softprio.rollout.kernel._limited_velocity`), after evaluating at the motion time τ = speed · t:
+:func:`~softprio.rollout.kernel._limited_velocity`; the rollout loop has the same lines written out, which keeps it
+about 30% faster; a test holds the two equal step by step), after evaluating at the motion time τ = speed · t:
 
 - references x_d(τ): linear interpolation between the grid samples x_d,k and x_d,k+1 (k = ⌊τ/dt⌋); feed-forward
   ẋ_d(τ) = speed · (x_d,k+1 − x_d,k)/dt, the slope of that interpolation in t (the rollout's forward difference at
