@@ -392,6 +392,8 @@ def _ghierarchy(big_j, vel, row0, rows, kinds, sel, acts, orders, hh, depth, exa
         for c in range(n):
             null[r, c] = 1.0 if r == c else 0.0
     diagonal = True  # N is diagonal: the identity, or after a posture on top
+    above = 0  # rows of the levels above
+    fro = 0.0
     for level in range(depth):
         t = orders[hh, level]
         a = acts[t]
@@ -413,6 +415,7 @@ def _ghierarchy(big_j, vel, row0, rows, kinds, sel, acts, orders, hh, depth, exa
                     j = sel[t, i]
                     if big_j[r0 + i, j] != 0.0:
                         null[j, j] -= a
+            above += nr
             continue
         # jp = J_t N (J_t at the top)
         if level == 0:
@@ -437,6 +440,9 @@ def _ghierarchy(big_j, vel, row0, rows, kinds, sel, acts, orders, hh, depth, exa
                         acc += big_j[r0 + i, k] * null[k, c]
                     jp[i, c] = acc
         have_gram = exact or level == 0
+        last = level == depth - 1
+        # more rows than the joints the levels above leave: jp is rank deficient, straight to the n x n form
+        crowded = nr > 3 and nr + above > n
         if have_gram:
             # dlt = a jp# (v - J_t h): (G + lam2 I) y = v - J_t h, G = jp jp^T (kept in g for the projector)
             for i in range(nr):
@@ -449,6 +455,8 @@ def _ghierarchy(big_j, vel, row0, rows, kinds, sel, acts, orders, hh, depth, exa
                     for c in range(n):
                         acc -= big_j[r0 + i, c] * h[c]
                 rhs[i] = acc
+                if crowded and last:
+                    continue  # neither the r x r solve nor the projector needs G
                 for j in range(i + 1):
                     s = 0.0
                     for c in range(n):
@@ -458,9 +466,10 @@ def _ghierarchy(big_j, vel, row0, rows, kinds, sel, acts, orders, hh, depth, exa
                     wmat[i, j] = s
                     wmat[j, i] = s
                 wmat[i, i] += lam2
-            _cholesky(wmat, nr, low)
             small = nr <= 3
-            if not small:
+            if not crowded:
+                _cholesky(wmat, nr, low)
+            if not small and not crowded:
                 # the r x r form is accurate when every eigenvalue of G + lam2 I is far above lam2:
                 # ||(G + lam2 I)^-1||_2 <= ||L^-1||_F^2 < 1e-3 / lam2
                 fro = 0.0
@@ -471,8 +480,7 @@ def _ghierarchy(big_j, vel, row0, rows, kinds, sel, acts, orders, hh, depth, exa
                             acc -= low[i, k] * vec[k, j]
                         vec[i, j] = acc / low[i, i]
                         fro += vec[i, j] * vec[i, j]
-                small = fro * lam2 < 1e-3
-            if small:
+            if small or (not crowded and fro * lam2 < 1e-3):
                 _chol_solve(low, nr, rhs, y)
                 for c in range(n):
                     acc = 0.0
@@ -527,6 +535,7 @@ def _ghierarchy(big_j, vel, row0, rows, kinds, sel, acts, orders, hh, depth, exa
         if level < depth - 1:
             _projector_update(jp, nr, n, a, g, have_gram, low, wmat, amat, vec, mu, null)
             diagonal = False
+        above += nr
 
 
 @jit
