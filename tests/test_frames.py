@@ -237,7 +237,7 @@ max_evals = 40
 def test_a_scenario_with_pose_posture_and_orientation_tasks_runs_end_to_end(tmp_path: Path) -> None:
     path = tmp_path / "pose.toml"
     path.write_text(SCENARIO, encoding="utf-8")
-    record = run_scenario(load_scenario(path), tmp_path / "out", bound=False)
+    record = run_scenario(load_scenario(path), tmp_path / "out")  # the bound asked for, and skipped
     assert record["units"] == {"tool": "m", "rest": "rad", "elbow-turn": "rad"}
     assert set(record["angle_errors"]) == {"tool", "elbow-turn"}
     assert record["angle_errors"]["elbow-turn"] == pytest.approx(record["errors"]["elbow-turn"])
@@ -246,6 +246,20 @@ def test_a_scenario_with_pose_posture_and_orientation_tasks_runs_end_to_end(tmp_
     assert "trajectory_tool.png" in stored["files"] and "lower_bound" not in stored
     html = (tmp_path / "out" / "report.html").read_text()
     assert "frame x axis" in html and "orientation and posture errors per step" in html
+    traj = np.load(tmp_path / "out" / "trajectory.npz")
+    assert traj["rotations"].shape == (3, 121, 3, 3) and traj["angle_errors"].shape == (121, 3)
+    assert "lower bound: none for orientation" in (tmp_path / "out" / "run.log").read_text()
+    # a sweep over it carries the units
+    from softprio.sweep import sweep_file
+
+    spec = tmp_path / "sweep.toml"
+    spec.write_text(f'scenarios = ["{path}"]\nseeds = [0]\n[run]\nbound = false\n', encoding="utf-8")
+    sweep_file(spec, tmp_path / "sweep", workers=1)
+    rows = json.loads((tmp_path / "sweep" / "sweep.json").read_text())["runs"]
+    assert rows[0]["units"]["rest"] == "rad" and "tool" in rows[0]["angle_errors"]
+    md = (tmp_path / "sweep" / "sweep.md").read_text()
+    assert "rest [rad] median" in md and "tool.angle [rad] median" in md and "tool [m] median" in md
+    assert "angle_error_tool" in (tmp_path / "sweep" / "sweep.csv").read_text().splitlines()[0]
 
 
 @pytest.mark.parametrize("change, message", [
@@ -286,3 +300,15 @@ def test_taught_orientations_average_the_recordings(tmp_path: Path) -> None:
     coarse = taught_orientations(rec, "ee", 20)
     fine = KUKA.chain("ee").poses(np.linspace(Q0, Q0 + np.deg2rad([20, 10, 0, -10, 0, 15, 30]), 21))[:, :3, :3]
     assert max(angle_between(coarse[k], fine[k]) for k in range(21)) < 1e-4
+
+
+def test_a_posture_outside_the_limits_and_a_tolerance_beyond_pi_are_refused(tmp_path: Path) -> None:
+    with pytest.raises(InputError, match="leaves its limits"):
+        RolloutPlan(KUKA, [PostureTask([5.0], joints=("a2",))], StrictHierarchy(), Q0, 0.01, N)
+    text = ('name = "x"\nrobot = "kuka_lwr4"\n[[tasks]]\nname = "o"\ntype = "orientation"\npoint = "ee"\n'
+            'tolerance = 10.0\n[cost]\ntasks = ["o"]\n')
+    (tmp_path / "t.toml").write_text(text, encoding="utf-8")
+    with pytest.raises(ConfigError, match="beyond the largest angle"):
+        load_scenario(tmp_path / "t.toml")
+    path = slerp_path([(0.0, [1.0, 0.0, 0.0, 0.0]), (1.0, [0.0, 0.0, 0.0, 1.0])], 4)  # quaternions too
+    assert angle_between(path[-1], np.eye(3)) == pytest.approx(np.pi)

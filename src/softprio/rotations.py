@@ -121,12 +121,14 @@ def slerp(r_a: ArrayLike, r_b: ArrayLike, s: float) -> Array:
     return exp_map(s * log_map(np.asarray(r_b, dtype=float) @ ra.T)) @ ra
 
 
-def slerp_path(keys: list[tuple[float, Array]], n_steps: int) -> Array:
-    """Rotations (n_steps + 1, 3, 3) on the grid through key orientations at fractions of the horizon (0 … 1,
-    increasing), by slerp between neighbouring keys; held before the first key and after the last."""
+def slerp_path(keys: list[tuple[float, ArrayLike]], n_steps: int) -> Array:
+    """Rotations (n_steps + 1, 3, 3) on the grid through key orientations (rotation matrices or quaternions
+    (w, x, y, z)) at fractions of the horizon (0 … 1, increasing), by slerp between neighbouring keys; held before
+    the first key and after the last."""
     fractions = np.array([f for f, _ in keys], dtype=float)
     if len(keys) == 0 or np.any(np.diff(fractions) <= 0) or fractions[0] < 0 or fractions[-1] > 1:
         raise InputError(f"key orientations need increasing fractions of the horizon in [0, 1], got {fractions}")
+    keys = [(f, check_rotation(r, f"key orientation {i}")) for i, (f, r) in enumerate(keys)]
     out = np.empty((n_steps + 1, 3, 3))
     for k, tau in enumerate(np.linspace(0.0, 1.0, n_steps + 1)):
         if tau <= fractions[0]:

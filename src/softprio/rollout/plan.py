@@ -257,6 +257,14 @@ class RolloutPlan:
                 sel = t.joint_indices(robot.joint_names)
                 k = sel.shape[0]
                 ref = t.joint_samples(self.q0, n_steps, sel)
+                lo, hi = robot.joint_limits[sel, 0], robot.joint_limits[sel, 1]
+                bad = [(robot.joint_names[j], float(ref[:, c].min()), float(ref[:, c].max())) for c, j in enumerate(sel)
+                       if ref[:, c].min() < lo[c] - 1e-12 or ref[:, c].max() > hi[c] + 1e-12]
+                if bad:
+                    name, low, high = bad[0]
+                    j = robot.joint_names.index(name)
+                    raise InputError(f"task {t.name!r}: the posture of joint {name!r} ({low:.6g} … {high:.6g}) leaves "
+                                     f"its limits [{robot.joint_limits[j, 0]:.6g}, {robot.joint_limits[j, 1]:.6g}]")
                 self.joint_selection[i, :k] = sel
                 self.joint_references[i, :, :k] = ref
                 self.joint_feedforward[i, :, :k] = np.diff(ref, axis=0) / self.dt

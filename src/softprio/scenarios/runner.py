@@ -212,16 +212,23 @@ def _run(
         "trajectory_file": "trajectory.npz",
         "spec": scenario_spec(scenario),
     }
+    if bound and problem.plan.general:
+        say("lower bound: none for orientation, pose or posture tasks (the per-step bounds are for positions)")
+        bound = False
     if bound:
         say("lower bound")
     lb = lower_bound(problem, result.rollout.q) if bound else None
     if lb is not None:
         record["lower_bound"] = {"cost": float(lb.cost), "kind": lb.kind, "errors": _floats(lb.errors)}
     r = result.rollout
+    frames: dict[str, Any] = {}
+    if r.rotations is not None:  # orientation, pose or posture tasks
+        frames = {"rotations": r.rotations, "rotation_references": problem.plan.rotation_references,
+                  "angle_errors": r.angle_errors}
     np.savez_compressed(
         out / "trajectory.npz", times=r.times, q=r.q, qdot=r.qdot, points=r.points, references=r.references,
         alpha=r.alpha, params=result.params, task_names=np.array(names),
-        joint_names=np.array(problem.robot.joint_names),
+        joint_names=np.array(problem.robot.joint_names), **frames,
     )  # fmt: skip
     if figures:
         from softprio.report import write_figures, write_html_report

@@ -304,6 +304,9 @@ class TaskSpec(_Strict):
         if self.point is None:
             raise ValueError(f"{self.type} task {self.name!r} needs a 'point'")
         if self.type in ("orientation", "pose"):
+            if self.type == "orientation" and self.tolerance >= 3.14159:
+                raise ValueError(f"orientation task {self.name!r}: a tolerance of {self.tolerance:g} rad is beyond the "
+                                 "largest angle between two orientations (π); give one below π")
             if self.orientation is not None and self.orientation_keys is not None:
                 raise ValueError(f"{self.type} task {self.name!r}: give 'orientation' or 'orientation_keys', not both")
             keys = self.orientation_keys or []
@@ -491,7 +494,9 @@ class Scenario(_Strict):
             for t in self.teaching.tasks:
                 known(t, "teaching.tasks")
                 if next(s for s in self.tasks if s.name == t).type != "tracking":
-                    raise ValueError(f"teaching.tasks: task {t!r} is a reaching task; recordings teach tracking tasks")
+                    kind = next(s for s in self.tasks if s.name == t).type
+                    raise ValueError(f"teaching.tasks: task {t!r} is a {kind} task; recordings teach tracking tasks "
+                                     "(and orientations: orientation = \"taught\" on an orientation or pose task)")
         for task in self.tasks:
             if task.name in taught and task.teaching is not None:
                 raise ValueError(f"task {task.name!r} is taught twice: by [teaching] and by its own [tasks.teaching]")

@@ -27,6 +27,9 @@ def write_box_plots(out: Path, rows: list[dict[str, Any]]) -> list[Path]:
     from softprio.sweep.results import save_figure_atomic
 
     by_scenario: dict[str, list[tuple[str, list[float]]]] = {}
+    unit: dict[str, set[str]] = {}
+    for r in rows:
+        unit.setdefault(r["scenario"], set()).update(r.get("units", {}).values() or {"m"})
     for scenario, setting, rs in groups(rows):
         costs = [float(r["cost"]) for r in rs if r["status"] == "done" and r["cost"] is not None
                  and np.isfinite(r["cost"])]
@@ -44,7 +47,8 @@ def write_box_plots(out: Path, rows: list[dict[str, Any]]) -> list[Path]:
         labels = ["\n".join(line for part in s.split(", ") for line in textwrap.wrap(part, 24)) for s, _ in boxes]
         ax.set_xticks(positions, labels, fontsize=7)
         ax.set_xlim(0.4, len(boxes) + 0.6)
-        ax.set_ylabel("cost (B-level) [m]")
+        units = unit.get(scenario) or {"m"}
+        ax.set_ylabel(f"cost (B-level) [{'m' if units == {'m'} else 'rad' if units == {'rad'} else 'm and rad'}]")
         n = max(len(c) for _, c in boxes)
         ax.set_title(f"{scenario}: cost over seeds (up to {n} per setting)", fontsize=9)
         ax.grid(True, axis="y", alpha=0.3)

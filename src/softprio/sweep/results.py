@@ -1,7 +1,8 @@
 """A sweep's results, read back from its run folders: ``sweep.json``, ``sweep.md``, ``sweep.csv`` and box plots.
 
 - ``sweep.json``: one row per run — ``run_id``, ``scenario``, ``source``, ``setting`` (the overrides as text),
-  ``overrides``, ``seed``, ``status`` (``done``, ``failed`` or ``missing``), ``errors`` {task: m}, ``cost``,
+  ``overrides``, ``seed``, ``status`` (``done``, ``failed`` or ``missing``), ``errors`` {task: m or rad, see
+  ``units``}, ``angle_errors`` {task: rad} (orientation and pose tasks), ``units`` {task: "m" | "rad"}, ``cost``,
   ``feasible``, ``evaluations``, ``seconds`` (the learning [s]), ``wall_seconds`` (the whole run [s]),
   ``lower_bound`` (its cost, or null), ``error`` (a failed run's message) and ``folder``; and per scenario and
   setting the statistics of :func:`~softprio.sweep.stats.group_stats`. Strict JSON (non-finite numbers are null).
@@ -49,6 +50,8 @@ def run_rows(runs: Sequence[PlannedRun], store: RunStore, out: Path) -> list[dic
             "seed": run.seed,
             "status": status,
             "errors": rec.get("errors", {}),
+            "angle_errors": rec.get("angle_errors", {}),
+            "units": rec.get("units", {}),
             "cost": rec.get("cost"),
             "feasible": rec.get("feasible"),
             "evaluations": rec.get("evaluations"),
@@ -98,9 +101,12 @@ def sweep_markdown(summary: dict[str, Any], title: str) -> str:
         f"missing; the last call computed {summary['computed']} in {summary['wall_seconds']:.1f} s on "
         f"{summary['workers']} worker processes.",
         "Over the seeds of each setting: the median, the interquartile range (IQR = q3 − q1), min and max of the cost",
-        "(B-level) and of each task error [m]; feasible: the share of finished runs whose A-level constraints hold;",
-        "evals: the median number of rollouts.",
+        "(B-level) and of each task error (its unit in brackets; a pose task's angle part as `<task>.angle`);",
+        "feasible: the share of finished runs whose A-level constraints hold; evals: the median number of rollouts.",
     ]
+    units: dict[str, str] = {}
+    for r in summary["runs"]:
+        units.update(r.get("units", {}))
     by_scenario: dict[str, list[dict[str, Any]]] = {}
     for st in summary["stats"]:
         by_scenario.setdefault(st["scenario"], []).append(st)
@@ -108,7 +114,8 @@ def sweep_markdown(summary: dict[str, Any], title: str) -> str:
         tasks = list(dict.fromkeys(t for st in stats for t in st["errors"]))
         head = ["setting", "runs", "failed", "feasible", "evals", "cost median", "IQR", "min", "max"]
         for t in tasks:
-            head += [f"{t} median", "IQR", "min", "max"]
+            unit = "rad" if t.endswith(".angle") else units.get(t, "m")
+            head += [f"{t} [{unit}] median", "IQR", "min", "max"]
         lines += ["", f"## {scenario}", "", "| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
         for st in stats:
             rate = "–" if st["feasible_rate"] is None else f"{100 * st['feasible_rate']:.0f} %"
@@ -128,9 +135,11 @@ def sweep_markdown(summary: dict[str, Any], title: str) -> str:
 def sweep_csv(rows: list[dict[str, Any]]) -> str:
     """The text of ``sweep.csv``."""
     tasks = list(dict.fromkeys(t for r in rows for t in r["errors"]))
+    angles = list(dict.fromkeys(t for r in rows for t in r.get("angle_errors", {})))
     keys = list(dict.fromkeys(k for r in rows for k in r["overrides"]))
     head = ["run_id", "scenario", "setting", "seed", "status", "feasible", "cost", "lower_bound", "evaluations",
-            "seconds", "wall_seconds", *[f"error_{t}" for t in tasks], *[f"set_{k}" for k in keys], "error", "folder"]
+            "seconds", "wall_seconds", *[f"error_{t}" for t in tasks], *[f"angle_error_{t}" for t in angles],
+            *[f"set_{k}" for k in keys], "error", "folder"]
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(head)
@@ -139,6 +148,7 @@ def sweep_csv(rows: list[dict[str, Any]]) -> str:
             r["run_id"], r["scenario"], r["setting"], r["seed"], r["status"], _cell(r["feasible"]), _cell(r["cost"]),
             _cell(r["lower_bound"]), _cell(r["evaluations"]), _cell(r["seconds"]), _cell(r["wall_seconds"]),
             *[_cell(r["errors"].get(t)) for t in tasks],
+            *[_cell(r.get("angle_errors", {}).get(t)) for t in angles],
             *[json.dumps(r["overrides"][k]) if k in r["overrides"] else "" for k in keys],
             r["error"] or "", r["folder"],
         ])  # fmt: skip

@@ -26,11 +26,15 @@ def group_stats(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """The statistics of one group of rows (one scenario and setting, several seeds).
 
     Returns ``runs`` (finished), ``failed``, ``missing``, ``feasible_rate`` (share of finished runs whose A-level
-    constraints hold; None without finished runs), ``cost`` and ``errors`` {task: ...} (see :func:`describe`),
+    constraints hold; None without finished runs), ``cost`` and ``errors`` {task: ...} (see :func:`describe`; a pose
+    task's angle part as ``"<task>.angle"`` [rad]),
     ``evaluations`` (median) and ``seconds`` (median learning time [s]).
     """
     done = [r for r in rows if r["status"] == "done"]
     tasks: list[str] = list(dict.fromkeys(t for r in done for t in r["errors"]))
+    # pose tasks: their error is the position part [m]; the angle part [rad] gets its own entry "<task>.angle"
+    poses = list(dict.fromkeys(t for r in done for t in r.get("angle_errors", {})
+                               if r.get("units", {}).get(t, "m") == "m"))
     evals = describe([r["evaluations"] for r in done])
     secs = describe([r["seconds"] for r in done])
     return {
@@ -40,7 +44,8 @@ def group_stats(rows: list[dict[str, Any]]) -> dict[str, Any]:
         "seeds": [r["seed"] for r in rows],
         "feasible_rate": (sum(bool(r["feasible"]) for r in done) / len(done)) if done else None,
         "cost": describe([r["cost"] for r in done]),
-        "errors": {t: describe([r["errors"].get(t) for r in done]) for t in tasks},
+        "errors": {**{t: describe([r["errors"].get(t) for r in done]) for t in tasks},
+                   **{f"{t}.angle": describe([r.get("angle_errors", {}).get(t) for r in done]) for t in poses}},
         "lower_bound": describe([r["lower_bound"] for r in done]),
         "evaluations": evals["median"],
         "seconds": secs["median"],
