@@ -9,6 +9,8 @@ axes) brings it onto R_d, and its norm is the angle between the two orientations
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -121,24 +123,24 @@ def slerp(r_a: ArrayLike, r_b: ArrayLike, s: float) -> Array:
     return exp_map(s * log_map(np.asarray(r_b, dtype=float) @ ra.T)) @ ra
 
 
-def slerp_path(keys: list[tuple[float, ArrayLike]], n_steps: int) -> Array:
+def slerp_path(keys: Sequence[tuple[float, ArrayLike]], n_steps: int) -> Array:
     """Rotations (n_steps + 1, 3, 3) on the grid through key orientations (rotation matrices or quaternions
     (w, x, y, z)) at fractions of the horizon (0 … 1, increasing), by slerp between neighbouring keys; held before
     the first key and after the last."""
     fractions = np.array([f for f, _ in keys], dtype=float)
     if len(keys) == 0 or np.any(np.diff(fractions) <= 0) or fractions[0] < 0 or fractions[-1] > 1:
         raise InputError(f"key orientations need increasing fractions of the horizon in [0, 1], got {fractions}")
-    keys = [(f, check_rotation(r, f"key orientation {i}")) for i, (f, r) in enumerate(keys)]
+    rots = [(f, check_rotation(r, f"key orientation {i}")) for i, (f, r) in enumerate(keys)]
     out = np.empty((n_steps + 1, 3, 3))
     for k, tau in enumerate(np.linspace(0.0, 1.0, n_steps + 1)):
         if tau <= fractions[0]:
-            out[k] = keys[0][1]
+            out[k] = rots[0][1]
         elif tau >= fractions[-1]:
-            out[k] = keys[-1][1]
+            out[k] = rots[-1][1]
         else:
             i = int(np.searchsorted(fractions, tau, side="right")) - 1
             s = (tau - fractions[i]) / (fractions[i + 1] - fractions[i])
-            out[k] = slerp(keys[i][1], keys[i + 1][1], s)
+            out[k] = slerp(rots[i][1], rots[i + 1][1], s)
     return out
 
 
