@@ -392,6 +392,7 @@ def _ghierarchy(big_j, vel, row0, rows, kinds, sel, acts, orders, hh, depth, exa
         for c in range(n):
             null[r, c] = 1.0 if r == c else 0.0
     diagonal = True  # N is diagonal: the identity, or after a posture on top
+    exact_null = True  # N is an exact orthogonal projector (every level above at activation 1)
     above = 0  # rows of the levels above
     fro = 0.0
     for level in range(depth):
@@ -415,8 +416,38 @@ def _ghierarchy(big_j, vel, row0, rows, kinds, sel, acts, orders, hh, depth, exa
                     j = sel[t, i]
                     if big_j[r0 + i, j] != 0.0:
                         null[j, j] -= a
+                if a != 1.0:
+                    exact_null = False
             above += nr
             continue
+        if level > 0 and diagonal and not posture:
+            # N diagonal: if it is 0 (a posture on top took every joint this task uses), nothing is left for it
+            free = False
+            for c in range(n):
+                if null[c, c] != 0.0:
+                    for i in range(nr):
+                        if big_j[r0 + i, c] != 0.0:
+                            free = True
+            if not free:
+                above += nr
+                continue
+        if level > 0 and posture and nr == n and exact_null and level == depth - 1:
+            # a posture on every (free) joint under an exact projector N (symmetric, idempotent): jp = N and
+            # jp# = N (N N + lam2 I)^-1 = N / (1 + lam2); the step is a N (v - h) / (1 + lam2)
+            full = True
+            for i in range(nr):
+                if big_j[r0 + i, sel[t, i]] == 0.0:
+                    full = False
+            if full:
+                for i in range(nr):
+                    rhs[i] = vel[r0 + i] - (h[sel[t, i]] if exact else 0.0)
+                for r in range(n):
+                    acc = 0.0
+                    for i in range(nr):
+                        acc += null[r, sel[t, i]] * rhs[i]
+                    dlt[r] = a * acc / (1.0 + lam2)
+                _add_scaled(h, dlt, n, vmax, vscale)
+                continue
         # jp = J_t N (J_t at the top)
         if level == 0:
             for i in range(nr):
@@ -535,6 +566,8 @@ def _ghierarchy(big_j, vel, row0, rows, kinds, sel, acts, orders, hh, depth, exa
         if level < depth - 1:
             _projector_update(jp, nr, n, a, g, have_gram, low, wmat, amat, vec, mu, null)
             diagonal = False
+            if a != 1.0:
+                exact_null = False
         above += nr
 
 
