@@ -213,10 +213,11 @@ class OrientationTask:
         object.__setattr__(self, "gain", _check_gain(self.gain, self.name))
         object.__setattr__(self, "tolerance", _check_tolerance(self.tolerance, self.name, "rad"))
         if self.reference is not None:
-            object.__setattr__(self, "reference", as_array(self.reference, f"task {self.name!r}: reference"))
-            _rotation_path(self.reference, np.eye(3), max(1, self.reference.shape[0] - 1) if self.reference.ndim
-                           == 3 or (self.reference.ndim == 2 and self.reference.shape[1] == 4) else 1,
-                           f"task {self.name!r}: reference")
+            what = f"task {self.name!r}: reference"
+            ref = as_array(self.reference, what)
+            path = ref.ndim == 3 or (ref.ndim == 2 and ref.shape[-1] == 4)
+            _rotation_path(ref, np.eye(3), max(1, ref.shape[0] - 1) if path else 1, what)  # checks shape, rotations
+            object.__setattr__(self, "reference", ref)
 
     @property
     def target(self) -> Array:
