@@ -312,3 +312,14 @@ def test_a_posture_outside_the_limits_and_a_tolerance_beyond_pi_are_refused(tmp_
         load_scenario(tmp_path / "t.toml")
     path = slerp_path([(0.0, [1.0, 0.0, 0.0, 0.0]), (1.0, [0.0, 0.0, 0.0, 1.0])], 4)  # quaternions too
     assert angle_between(path[-1], np.eye(3)) == pytest.approx(np.pi)
+
+
+def test_union_errors_name_the_field_without_pydantic_internals(tmp_path: Path) -> None:
+    text = ('name = "x"\nrobot = "kuka_lwr4"\n[controller]\nmax_joint_speed = [1, 2, 3, 0, 1, 1, 1]\n[[tasks]]\n'
+            'name = "p"\ntype = "posture"\nposture = "stop"\n[cost]\ntasks = ["p"]\n')
+    (tmp_path / "u.toml").write_text(text, encoding="utf-8")
+    with pytest.raises(ConfigError) as info:
+        load_scenario(tmp_path / "u.toml")
+    message = str(info.value)
+    assert "controller.max_joint_speed.3: Input should be greater than 0" in message
+    assert "constrained" not in message and "literal[" not in message and "list[" not in message

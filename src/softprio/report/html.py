@@ -486,7 +486,7 @@ def write_html_report(
 <body>
 <h1>{html.escape(title)}</h1>
 <p class="muted">{html.escape(sc.description)}{" — " + html.escape(sc.thesis.result) if sc.thesis.result else ""}
- · generated {stamp}</p>
+{" · " if sc.description or sc.thesis.result else ""}generated {stamp}</p>
 <section id="tables">{_tables(problem, result, baseline, summary)}</section>
 <section id="motion"><h2>Motion</h2>{legend}{div("motion")}</section>
 <section id="trajectories"><h2>Trajectories</h2><div class="grid">{traj}</div></section>

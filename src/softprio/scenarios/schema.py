@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import difflib
 import itertools
+import re
 import tomllib
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -532,16 +533,22 @@ class Scenario(_Strict):
         return self
 
 
+#: Steps pydantic adds to a field path for the members of a union ("constrained-float", "list[...]", "literal[...]").
+_UNION_MEMBER = re.compile(r"^(constrained-\w+|\w+\[.*\]|function-.*)$")
+
+
 def _format_validation_error(exc: ValidationError, source: str) -> str:
-    lines = []
+    lines: list[str] = []
     for err in exc.errors():
-        # drop pydantic's own steps (union tags, validator names) from the field path
-        parts = [str(p) for p in err["loc"] if str(p) not in _UNION_TAGS and not str(p).startswith("function-")]
+        # drop pydantic's own steps (union tags and members, validator names) from the field path
+        parts = [str(p) for p in err["loc"] if str(p) not in _UNION_TAGS and not _UNION_MEMBER.match(str(p))]
         loc = ".".join(parts) or "scenario"
         msg = err["msg"].removeprefix("Value error, ")
         if err["type"] == "missing":
             msg = "missing required field"
-        lines.append(f"{loc}: {msg}")
+        line = f"{loc}: {msg}"
+        if line not in lines:
+            lines.append(line)
     return f"invalid scenario {source}: " + "; ".join(lines)
 
 
