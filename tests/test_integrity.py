@@ -412,3 +412,21 @@ def test_a_result_json_softprio_did_not_write_deletes_nothing(tmp_path: Path) ->
         run_scenario(parse_scenario(SMALL), out, figures=False, bound=False)
         assert (out / "data.csv").read_text() == "mine"
         (out / "result.json").unlink()
+
+
+def test_progress_labels_say_what_they_count() -> None:
+    from contextlib import ExitStack
+
+    from softprio.cli import _Display
+
+    with ExitStack() as stack:
+        display = _Display(False, stack, "scenarios", 13)
+        display.count(13, 13, "13 of 13 feasible")  # reproduce: no "best infeasible" at the end
+        task = display.bar.tasks[0]
+        assert task.fields["best"] == "13 of 13 feasible" and task.completed == 13
+        display.progress(5, 10, float("inf"))
+        assert display.bar.tasks[0].fields["best"] == "best: none feasible yet"
+        display.progress(6, 10, 0.0123)
+        assert display.bar.tasks[0].fields["best"] == "best 0.0123"
+        display.finish()
+        assert display.bar.tasks[0].completed == display.bar.tasks[0].total

@@ -161,14 +161,26 @@ class _Display:
         self.bar = stack.enter_context(
             Progress(TextColumn("{task.description}", markup=False), BarColumn(), MofNCompleteColumn(),
                      TimeElapsedColumn(), TextColumn("{task.fields[phase]}", markup=False),
-                     TextColumn("best {task.fields[best]}", markup=False), console=console, transient=False)
+                     TextColumn("{task.fields[best]}", markup=False), console=console, transient=False)
         )
-        self.task = self.bar.add_task(what, total=total, best="–", phase="")
+        self.task = self.bar.add_task(what, total=total, best="", phase="")
 
     def progress(self, done: int, budget: int, best: float) -> None:
+        """Rollouts spent of the budget and the best feasible cost so far (inf: none feasible yet)."""
         if self.bar is not None:
             self.bar.update(self.task, completed=min(done, budget), total=budget,
-                            best=f"{best:.5g}" if np.isfinite(best) else "infeasible")
+                            best=f"best {best:.5g}" if np.isfinite(best) else "best: none feasible yet")
+
+    def count(self, done: int, total: int, note: str) -> None:
+        """Items done of a total (e.g. scenarios of a reproduction), with a note."""
+        if self.bar is not None:
+            self.bar.update(self.task, completed=min(done, total), total=total, best=note)
+
+    def finish(self) -> None:
+        """The bar full (a strict hierarchy spends one rollout, not the budget)."""
+        if self.bar is not None:
+            task = self.bar.tasks[0]
+            self.bar.update(self.task, completed=task.total)
 
     def phase(self, name: str) -> None:
         if self.bar is not None:
@@ -201,9 +213,11 @@ def run(
     overrides = dict(parse_assignment(item) for item in sets)
     sc = apply_overrides(sc, overrides, source=f"{scenario!r} with --set {' --set '.join(sets)}")
     with ExitStack() as stack:
-        display = _Display(quiet, stack, sc.name, max_evals or sc.optimizer.max_evals)
+        budget = 1 if sc.controller.type == "strict" else (max_evals or sc.optimizer.max_evals)
+        display = _Display(quiet, stack, sc.name, budget)
         record = run_scenario(sc, out, seed=seed, max_evals=max_evals, progress=display.progress,
                               figures=not no_figures, bound=not no_bound, phase=display.phase)
+        display.finish()
     _print_record(record)
     raise typer.Exit(code=0 if record["feasible"] else 1)
 
@@ -245,9 +259,12 @@ def reproduce(
         display = _Display(quiet, stack, "scenarios", len(names))
         done = [0]
 
+        feasible = [0]
+
         def on_done(record: dict[str, Any]) -> None:
             done[0] += 1
-            display.progress(done[0], len(names), float("nan"))
+            feasible[0] += bool(record.get("feasible"))
+            display.count(done[0], len(names), f"{feasible[0]} of {done[0]} feasible")
             if not quiet:
                 _print_record(record)
 
