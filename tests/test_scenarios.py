@@ -246,6 +246,17 @@ def test_reproduce_writes_a_summary_beside_the_thesis_and_the_bounds(tmp_path: P
     assert (tmp_path / "nao-balanced" / "result.json").is_file()
     with np.load(tmp_path / "nao-balanced" / "trajectory.npz") as traj:
         assert traj["q"].shape == (251, 10) and traj["alpha"].shape == (250, 2)
+    assert not (tmp_path / "plotly.min.js").exists()  # no figures, no reports
+
+
+def test_the_reports_of_a_reproduction_share_one_plotly_js(tmp_path: Path) -> None:
+    from softprio.scenarios.runner import reproduce
+
+    reproduce(tmp_path, names=["nao-ttc-left"], jobs=1, max_evals=20)
+    shared = tmp_path / "plotly.min.js"
+    assert shared.stat().st_size > 1_000_000
+    report = (tmp_path / "nao-ttc-left" / "report.html").read_text(encoding="utf-8")
+    assert 'src="../plotly.min.js"' in report and len(report) < 1_000_000
 
 
 def test_cli_lists_scenarios_and_robots() -> None:

@@ -2,9 +2,10 @@
 
 - :func:`write_figures` — PNG figures (matplotlib): a 3-D trajectory figure per task, the priorities over time,
   the learning curve and the per-step task errors, in the thesis's colours (:mod:`softprio.report.scene`).
-- :func:`write_html_report` — one self-contained HTML file (plotly, its JavaScript embedded once, opens offline):
-  the animated robot over the motion with the trajectories, one 3-D figure per task, the priorities, the errors,
-  the learning curve and a table of the result.
+- :func:`write_html_report` — one HTML file (plotly; its JavaScript embedded once, or shared with the other reports
+  of a reproduction: ``plotly.min.js`` beside them; either way it opens offline): the animated robot over the
+  motion with the trajectories, one 3-D figure per task, the priorities, the errors, the learning curve and a table
+  of the result.
 
 matplotlib and plotly are imported only when a figure is drawn.
 """

@@ -435,8 +435,9 @@ def write_html_report(
     result: LearnResult,
     baseline: Baseline | None = None,
     summary: dict[str, Any] | None = None,
+    plotly_js: str | None = None,
 ) -> Path:
-    """Write the self-contained interactive report of a learning run.
+    """Write the interactive report of a learning run: self-contained, or loading plotly.js from ``plotly_js``.
 
     Args:
         path: the HTML file to write (parent directories are created).
@@ -445,6 +446,9 @@ def write_html_report(
         baseline: the TTC baseline, shown in the tables, the errors plot (dashed) and the 3-D figures (hidden
             until selected in the legend).
         summary: extra key → value rows for the table (values: numbers, strings, or anything JSON-serialisable).
+        plotly_js: None to inline plotly.js (about 4.8 MB; the report opens offline on its own), or the relative
+            path of a shared copy (:func:`write_plotly_js`), e.g. ``"../plotly.min.js"`` for the scenario folders of
+            a reproduction, which then share one.
 
     Returns:
         ``path``.
@@ -461,6 +465,8 @@ def write_html_report(
         return str(pio.to_html(figs[key], full_html=False, include_plotlyjs=False, config=config, auto_play=False,
                                div_id=f"fig-{key}"))  # fmt: skip
 
+    script = (f'<script type="text/javascript">{get_plotlyjs()}</script>' if plotly_js is None
+              else f'<script type="text/javascript" src="{html.escape(plotly_js, quote=True)}"></script>')
     sc = problem.scenario
     legend = (
         '<p class="legend-note muted">Colours (thesis §3.1.2, §3.2.2):'
@@ -481,7 +487,7 @@ def write_html_report(
 <meta name="viewport" content="width=device-width, initial-scale=1">
 <title>{html.escape(title)}</title>
 <style>{_CSS}</style>
-<script type="text/javascript">{get_plotlyjs()}</script>
+{script}
 </head>
 <body>
 <h1>{html.escape(title)}</h1>
@@ -505,3 +511,19 @@ window.addEventListener("load", function () {{
 """
     out.write_text(page, encoding="utf-8")
     return out
+
+
+#: The file name of a shared plotly.js (see :func:`write_html_report`'s ``plotly_js``).
+PLOTLY_JS = "plotly.min.js"
+
+
+def write_plotly_js(folder: Path) -> Path:
+    """Write plotly.js into ``folder`` (atomically), for reports that share it; returns its path."""
+    from plotly.offline import get_plotlyjs
+
+    from softprio.outputs import write_atomic
+
+    path = Path(folder) / PLOTLY_JS
+    write_atomic(path, get_plotlyjs())
+    return path
+

@@ -106,11 +106,13 @@ def run_scenario(
     figures: bool = True,
     bound: bool = True,
     phase: Phase | None = None,
+    plotly_js: str | None = None,
 ) -> dict[str, Any]:
     """Learn ``scenario``, compare with the TTC baseline and the lower bound, write the outputs to ``out_dir``.
 
     The folder is checked first (a :class:`ConfigError` before any learning); the run is written into a staging
-    folder and moved into place when complete (:mod:`softprio.outputs`). Returns the content of ``result.json``.
+    folder and moved into place when complete (:mod:`softprio.outputs`). ``plotly_js``: see
+    :func:`softprio.report.html.write_html_report`. Returns the content of ``result.json``.
 
     ``seed`` replaces the scenario's ``seed``, which seeds everything random in a run: the synthetic teacher, GMR,
     k-means, the optimiser and the lower bound's random starts (None: the scenario's own).
@@ -128,7 +130,7 @@ def run_scenario(
         # All the linear algebra here is on tiny matrices: one BLAS thread is fastest, and leaves the other cores to
         # the other scenarios of a reproduction (multi-threaded BLAS made a bound computation 7x slower there).
         with threadpool_limits(limits=1):
-            record = _run(scenario, stage, seed, max_evals, progress, figures, bound, say)
+            record = _run(scenario, stage, seed, max_evals, progress, figures, bound, say, plotly_js)
         say("writing")
         record["wall_seconds"] = float(time.perf_counter() - t0)
         shown = _log_warnings(caught, log)
@@ -176,6 +178,7 @@ def _run(
     figures: bool,
     bound: bool,
     say: Phase,
+    plotly_js: str | None = None,
 ) -> dict[str, Any]:
     say("teaching and setup")
     problem = build_problem(scenario)
@@ -236,14 +239,17 @@ def _run(
         say("figures")
         record["figures"] = [p.name for p in write_figures(out, problem, result, baseline)]
         say("report")
-        write_html_report(out / "report.html", problem, result, baseline, summary=None)
+        write_html_report(out / "report.html", problem, result, baseline, summary=None, plotly_js=plotly_js)
         record["report"] = "report.html"
     return record
 
 
 def _run_named(name: str, out_dir: str, seed: int | None, max_evals: int | None, figures: bool) -> dict[str, Any]:
+    from softprio.report.html import PLOTLY_JS
+
     os.environ.setdefault("MPLBACKEND", "Agg")
-    return run_scenario(load_scenario(name), Path(out_dir) / name, seed=seed, max_evals=max_evals, figures=figures)
+    return run_scenario(load_scenario(name), Path(out_dir) / name, seed=seed, max_evals=max_evals, figures=figures,
+                        plotly_js=f"../{PLOTLY_JS}")
 
 
 def _worker_init() -> None:
@@ -300,7 +306,8 @@ def reproduce(
     figures: bool = True,
     on_done: Callable[[dict[str, Any]], None] | None = None,
 ) -> dict[str, Any]:
-    """Run the built-in scenarios into ``out_dir/<scenario>/`` and write the summary.
+    """Run the built-in scenarios into ``out_dir/<scenario>/`` and write the summary. With figures, the reports share
+    one plotly.js, ``out_dir/plotly.min.js`` (they open offline beside it).
 
     Args:
         jobs: worker processes (default: the number of CPUs, at most the number of scenarios).
@@ -310,12 +317,15 @@ def reproduce(
     scenarios that finished are summarised (``"partial": true``, ``"missing"`` names the others) and the
     KeyboardInterrupt is raised again.
     """
+    from softprio.report.html import PLOTLY_JS, write_plotly_js
     from softprio.scenarios.summary import write_summary
 
-    out = prepare_output_dir(out_dir, ["summary.json", "summary.md"])
+    out = prepare_output_dir(out_dir, ["summary.json", "summary.md", PLOTLY_JS])
     todo = list(names) if names is not None else scenario_names()
     for name in todo:  # fail fast, before any work, on a bad name or an unusable scenario folder
         prepare_output_dir(out / name, planned_files(load_scenario(name), figures))
+    if figures:  # one plotly.js for every scenario's report.html (each would inline its 4.8 MB)
+        write_plotly_js(out)
     n_jobs = max(1, min(jobs or os.cpu_count() or 1, len(todo)))
     t0 = time.perf_counter()
     started = time.time()
