@@ -279,20 +279,6 @@ def run_rollout_benchmark(
     return rows
 
 
-def _pose_posture_row(form: str, n_steps: int, repeats: int, say: Progress) -> dict[str, Any]:
-    """The general kernel on the KUKA's pose + posture stack, checked against the numpy reference before timing."""
-    plan, params = pose_posture_plan(form, n_steps)  # type: ignore[arg-type]
-    call = _runner("compiled", plan, params)
-    dq = float(np.max(np.abs(call() - _runner("numpy", plan, params)())))
-    if dq > AGREEMENT_TOL:
-        raise BenchmarkMismatchError(f"pose+posture ({form}): compiled and numpy disagree, max |dq| = {dq:.3e} rad")
-    seconds = _best_time(call, repeats)
-    row = {"robot": "kuka_lwr4", "implementation": "compiled", "form": form, "stack": "pose+posture",
-           "us_per_step": seconds * 1e6 / plan.n_steps, "us_per_rollout": seconds * 1e6}
-    say(f"compiled ({form}, pose + posture): {row['us_per_step']:.3f} us/step, {row['us_per_rollout']:.1f} us/rollout")
-    return row
-
-
 def _online_row(form: str, plan: RolloutPlan, params: Array, repeats: int, say: Progress) -> dict[str, Any]:
     """The online controller (:class:`~softprio.deploy.LearnedController`) stepped on the compiled rollout's own
     joint states, one call per control step; checked against the rollout's joint velocities before timing."""
@@ -321,19 +307,30 @@ def _online_row(form: str, plan: RolloutPlan, params: Array, repeats: int, say: 
     return row
 
 
-def _panda_row(form: str, n_steps: int, repeats: int, say: Progress) -> dict[str, Any]:
-    """The compiled kernel on the Panda URDF, checked against the numpy reference before timing."""
-    plan, params = panda_benchmark_plan(form, n_steps)  # type: ignore[arg-type]
+def _checked_compiled_row(plan: RolloutPlan, params: Array, robot: str, form: str, stack: str, label: str,
+                          repeats: int, say: Progress) -> dict[str, Any]:
+    """A compiled row (the Panda URDF, the pose + posture stack), checked against the numpy reference first."""
     call = _runner("compiled", plan, params)
     dq = float(np.max(np.abs(call() - _runner("numpy", plan, params)())))
     if dq > AGREEMENT_TOL:
-        raise BenchmarkMismatchError(f"panda ({form}): compiled and numpy disagree, max |dq| = {dq:.3e} rad")
+        raise BenchmarkMismatchError(f"{label} ({form}): compiled and numpy disagree, max |dq| = {dq:.3e} rad")
     seconds = _best_time(call, repeats)
-    row = {"robot": "panda", "implementation": "compiled", "form": form, "stack": "ee+elbow",
-           "us_per_step": seconds * 1e6 / plan.n_steps,
-           "us_per_rollout": seconds * 1e6}
-    say(f"compiled ({form}, panda URDF): {row['us_per_step']:.3f} us/step, {row['us_per_rollout']:.1f} us/rollout")
+    row = {"robot": robot, "implementation": "compiled", "form": form, "stack": stack,
+           "us_per_step": seconds * 1e6 / plan.n_steps, "us_per_rollout": seconds * 1e6}
+    say(f"compiled ({form}, {label}): {row['us_per_step']:.3f} us/step, {row['us_per_rollout']:.1f} us/rollout")
     return row
+
+
+def _panda_row(form: str, n_steps: int, repeats: int, say: Progress) -> dict[str, Any]:
+    """The compiled kernel on the Panda URDF."""
+    plan, params = panda_benchmark_plan(form, n_steps)  # type: ignore[arg-type]
+    return _checked_compiled_row(plan, params, "panda", form, "ee+elbow", "panda URDF", repeats, say)
+
+
+def _pose_posture_row(form: str, n_steps: int, repeats: int, say: Progress) -> dict[str, Any]:
+    """The general kernel on the KUKA's pose + posture stack."""
+    plan, params = pose_posture_plan(form, n_steps)  # type: ignore[arg-type]
+    return _checked_compiled_row(plan, params, "kuka_lwr4", form, "pose+posture", "pose + posture", repeats, say)
 
 
 def format_rollout_table(rows: list[dict[str, Any]]) -> str:

@@ -38,7 +38,7 @@ Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 # Positions in the int64 buffer's header (online_step reads the whole header by position).
-_I_N, _I_TASKS, _I_H = 0, 1, 4
+_I_N, _I_TASKS = 0, 1
 
 
 @dataclass(frozen=True)
@@ -356,10 +356,3 @@ def alpha_of(packed: PackedStep) -> Array:
     """The task priorities (n_tasks,) used at the last :func:`online_step` (a copy)."""
     _, a = _work_views(packed)
     return packed.work[a:].copy()
-
-
-def references_of(packed: PackedStep) -> Array:
-    """The task references (n_tasks, 3) [m] used at the last :func:`online_step` (a copy)."""
-    nt = packed.n_tasks
-    a = packed.work.shape[0] - nt - int(packed.ints[_I_H])
-    return packed.work[a - 6 * nt : a - 3 * nt].reshape(nt, 3).copy()

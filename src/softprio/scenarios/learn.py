@@ -209,8 +209,7 @@ def ttc_baseline(problem: Problem) -> Baseline:
     c = sc.controller
     best: Baseline | None = None
     for order in itertools.permutations(range(len(problem.tasks))):
-        speed = tuple(c.max_joint_speed) if isinstance(c.max_joint_speed, list) else c.max_joint_speed
-        ctl = StrictHierarchy(order=order, form=c.form, damping=c.damping, max_joint_speed=speed)
+        ctl = StrictHierarchy(order=order, form=c.form, damping=c.damping, max_joint_speed=c.speed_bound)
         plan = RolloutPlan(problem.robot, problem.tasks, ctl, problem.q0, sc.dt, sc.n_steps, problem.plan.profile)
         rollout = plan.run()
         ev = problem.evaluate_outputs(rollout.q, rollout.points, rollout.errors, rollout.angle_errors)

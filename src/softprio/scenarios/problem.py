@@ -163,7 +163,7 @@ class Problem:
 
 def _controller(scenario: Scenario, names: list[str]) -> Controller:
     c = scenario.controller
-    speed = tuple(c.max_joint_speed) if isinstance(c.max_joint_speed, list) else c.max_joint_speed
+    speed = c.speed_bound
     if c.type == "otc":
         return OTC(form=c.form, damping=c.damping, max_joint_speed=speed)
     if c.type == "soft":

@@ -163,6 +163,11 @@ class ControllerSpec(_Strict):
                                                                Field(min_length=1)] = 2.0
     order: list[str] | None = None  # strict: task names, highest priority first
 
+    @property
+    def speed_bound(self) -> float | tuple[float, ...]:
+        """``max_joint_speed`` as the controllers take it: one number, or a tuple of per-joint bounds."""
+        return tuple(self.max_joint_speed) if isinstance(self.max_joint_speed, list) else self.max_joint_speed
+
     @model_validator(mode="after")
     def _check_kind(self) -> ControllerSpec:
         if self.order is not None and self.type != "strict":
