@@ -473,6 +473,23 @@ def bench_optim(
     _report_rows("optim", rows, format_optim_table(rows), json_path)
 
 
+@bench_app.command("learn")
+def bench_learn(
+    json_path: Path | None = typer.Option(None, "--json", help="also write the rows as JSON"),
+    seeds: int = typer.Option(11, "--seeds", min=1, help="runs per scenario and optimiser (seeds 1..N)"),
+    scenarios: list[str] = typer.Option([], "--scenarios", help="a built-in scenario (repeat for several; "
+                                        "default: all)"),
+    max_evals: int | None = typer.Option(None, "--max-evals", min=1, help="rollout budget per run (default: each "
+                                         "scenario's optimizer.max_evals)"),
+) -> None:
+    """The built-in scenarios' learning: our learner against pycma's CMA-ES, same start, step size and rollouts."""
+    from softprio.bench.learn import format_learn_table, run_learn_benchmark
+
+    _check_json_path(json_path)
+    rows = run_learn_benchmark(seeds=seeds, progress=_say, scenarios=scenarios or None, max_evals=max_evals)
+    _report_rows("learn", rows, format_learn_table(rows), json_path)
+
+
 def _show_warning(message: Warning | str, category: type[Warning], filename: str, lineno: int, file: Any = None,
                   line: str | None = None) -> None:
     Console(stderr=True).print(Text.assemble(("warning: ", "yellow"), str(message)), highlight=False, soft_wrap=True)
