@@ -200,6 +200,8 @@ def run(
     sets: list[str] = typer.Option([], "--set", help="KEY=VALUE: set a scenario key (dotted, e.g. "
                                    "priorities.n_rbf=8 or tasks.ee.gain=5), validated like the file; repeatable"),
     no_bound: bool = typer.Option(False, "--no-bound", help="skip the lower bound (about 1.5 s a tracking run)"),
+    oracle: bool = typer.Option(False, "--oracle", help="also compute the trajectory-optimisation oracle (tracking "
+                                "costs; a few seconds): the best joint trajectory found with no controller"),
 ) -> None:
     """Learn the priorities of one scenario; write result.json, trajectory.npz, run.log, figures and report.html.
 
@@ -216,7 +218,7 @@ def run(
         budget = 1 if sc.controller.type == "strict" else (max_evals or sc.optimizer.max_evals)
         display = _Display(quiet, stack, sc.name, budget)
         record = run_scenario(sc, out, seed=seed, max_evals=max_evals, progress=display.progress,
-                              figures=not no_figures, bound=not no_bound, phase=display.phase)
+                              figures=not no_figures, bound=not no_bound, phase=display.phase, oracle=oracle)
         display.finish()
     _print_record(record)
     raise typer.Exit(code=0 if record["feasible"] else 1)
@@ -242,6 +244,8 @@ def reproduce(
     no_figures: bool = typer.Option(False, "--no-figures", help="skip the PNG figures and report.html"),
     seeds: int = typer.Option(1, "--seeds", min=1, help="seeds per scenario: with N > 1, a sweep of N seeds each "
                               "(the scenario's seed and the next N - 1) and a summary of medians and spreads"),
+    oracle: bool = typer.Option(False, "--oracle", help="also compute the trajectory-optimisation oracle of every "
+                                "tracking scenario (the summary then shows cost/oracle)"),
 ) -> None:
     """Run every built-in scenario (the thesis's chapter 3, and the Panda's) and summarise them beside the thesis
     and the bounds.
@@ -253,6 +257,10 @@ def reproduce(
     from softprio.scenarios.runner import reproduce as run_all
 
     if seeds > 1:
+        if oracle:
+            from softprio.errors import ConfigError
+
+            raise ConfigError("--oracle is for a single-seed reproduction (leave out --seeds, or --oracle)")
         _reproduce_seeds(out, seeds, jobs, seed, max_evals, quiet, not no_figures)
     names = scenario_names()
     with ExitStack() as stack:
@@ -268,7 +276,8 @@ def reproduce(
             if not quiet:
                 _print_record(record)
 
-        summary = run_all(out, jobs=jobs, seed=seed, max_evals=max_evals, figures=not no_figures, on_done=on_done)
+        summary = run_all(out, jobs=jobs, seed=seed, max_evals=max_evals, figures=not no_figures, on_done=on_done,
+                          oracle=oracle)
     console.print(f"{len(names)} scenarios in {summary['wall_seconds']:.1f} s; summary in {out / 'summary.md'}",
                   highlight=False, markup=False)
     raise typer.Exit(code=0 if all(r["feasible"] for r in summary["scenarios"]) else 1)

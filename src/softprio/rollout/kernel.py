@@ -774,6 +774,17 @@ def points_and_jacobians(q, ch_fixed, ch_dh, ch_prism, ch_mult, ch_off, ch_off_c
 
 
 @njit(cache=True, nogil=True, fastmath=_FASTMATH, error_model="numpy")
+def trajectory_points_and_jacobians(qs, ch_fixed, ch_dh, ch_prism, ch_mult, ch_off, ch_off_cos, ch_off_sin, ch_jidx,
+                                    ch_len, ch_last_moves, task_chain, pos, jac):
+    """Task points pos (K, n_tasks, 3) and position Jacobians jac (K, n_tasks, 3, n) at K configurations qs (K, n)."""
+    for k in range(qs.shape[0]):
+        p, J = points_and_jacobians(qs[k], ch_fixed, ch_dh, ch_prism, ch_mult, ch_off, ch_off_cos, ch_off_sin,
+                                    ch_jidx, ch_len, ch_last_moves, task_chain)
+        pos[k] = p
+        jac[k] = J
+
+
+@njit(cache=True, nogil=True, fastmath=_FASTMATH, error_model="numpy")
 def alpha_kernel(basis, params, n_tasks, n_rbf, scale, shift, out):
     """Priorities α (N, n_tasks) from the normalised basis (N, n_rbf): softprio.priorities.PriorityProfile."""
     for k in range(basis.shape[0]):

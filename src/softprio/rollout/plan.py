@@ -446,6 +446,22 @@ class RolloutPlan:
             self._ch_off_cos, self._ch_off_sin, self._ch_jidx, self._ch_len, self._ch_last_moves, self._task_chain,
         )  # fmt: skip
 
+    def trajectory_kinematics(self, qs: ArrayLike) -> tuple[Array, Array]:
+        """Task point positions (K, n_tasks, 3) [m] and position Jacobians (K, n_tasks, 3, n) at K configurations
+        ``qs`` (K, n) (compiled, one call)."""
+        from softprio.rollout.kernel import trajectory_points_and_jacobians
+
+        qs = np.ascontiguousarray(qs, dtype=float)
+        if qs.ndim != 2 or qs.shape[1] != self.robot.n_joints:
+            raise InputError(f"qs must have shape (K, {self.robot.n_joints}), got {qs.shape}")
+        nt = len(self.tasks)
+        pos = np.empty((qs.shape[0], nt, 3))
+        jac = np.empty((qs.shape[0], nt, 3, qs.shape[1]))
+        trajectory_points_and_jacobians(
+            qs, self._ch_fixed, self._ch_dh, self._ch_prism, self._ch_mult, self._ch_off, self._ch_off_cos,
+            self._ch_off_sin, self._ch_jidx, self._ch_len, self._ch_last_moves, self._task_chain, pos, jac,
+        )  # fmt: skip
+        return pos, jac
 
 
 def rollout(

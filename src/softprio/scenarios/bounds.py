@@ -50,10 +50,11 @@ class LowerBound:
     errors: dict[str, float]
 
 
-def _distances(problem: Problem, q: Array, idx: list[int], targets: Array) -> tuple[Array, Array]:
+def _distances(problem: Problem, q: Array, idx: list[int], targets: Array, eps: float = _EPS) -> tuple[Array, Array]:
+    """Distances of the points ``idx`` at q to their targets, smoothed by ``eps`` [m], and their gradients."""
     pos, jac = problem.plan.kinematics(q)
     diff = pos[idx] - targets
-    d = np.sqrt(np.sum(diff**2, axis=1) + _EPS**2)
+    d = np.sqrt(np.sum(diff**2, axis=1) + eps**2)
     grad = np.einsum("ti,tij->tj", diff / d[:, None], jac[idx])
     return d, grad
 
@@ -138,8 +139,11 @@ def reaching_bound(problem: Problem, n_starts: int = 12, q_hint: Array | None = 
         val = cost_of(q)
         if feasible(q) and val < best_val:
             best_val, best_q = val, q
-    m, _ = metric(best_q)
-    return LowerBound(best_val, "final-configuration", {names[i]: float(m[slot[i]]) for i in problem.cost_index})
+    # The bound counts the true (unsmoothed) distances at the best configuration.
+    over = np.maximum(_distances(problem, best_q, idx, targets, eps=0.0)[0] - tol, 0.0)
+    vals = [w[j] * over[k] for j, k in enumerate(cost_slots)]
+    best_val = float(max(vals) if balanced else sum(vals))
+    return LowerBound(best_val, "final-configuration", {names[i]: float(over[slot[i]]) for i in problem.cost_index})
 
 
 def _per_step_sum(problem: Problem, lam: Array, q_seed: Array) -> tuple[float, Array]:
@@ -166,8 +170,9 @@ def _per_step_sum(problem: Problem, lam: Array, q_seed: Array) -> tuple[float, A
                 best = res
         assert best is not None
         q_prev = best.x
-        total += float(best.fun)
-        per_task += _distances(problem, best.x, idx, refs[:, k])[0]
+        exact = _distances(problem, best.x, idx, refs[:, k], eps=0.0)[0]  # the bound counts the true errors
+        total += float(lam @ exact)
+        per_task += exact
     return total, per_task
 
 

@@ -34,9 +34,10 @@ from threadpoolctl import threadpool_limits
 
 from softprio.outputs import INCOMPLETE_MARKER, commit, json_text, prepare_output_dir, staging
 from softprio.scenarios.bounds import lower_bound
-from softprio.scenarios.learn import learn, ttc_baseline
+from softprio.scenarios.learn import Baseline, LearnResult, learn, ttc_baseline
 from softprio.scenarios.library import load_scenario, scenario_names
-from softprio.scenarios.problem import build_problem
+from softprio.scenarios.oracle import oracle_unsupported, trajectory_oracle
+from softprio.scenarios.problem import Problem, build_problem
 from softprio.scenarios.schema import Scenario
 
 Progress = Callable[[int, int, float], None]
@@ -107,8 +108,10 @@ def run_scenario(
     bound: bool = True,
     phase: Phase | None = None,
     plotly_js: str | None = None,
+    oracle: bool = False,
 ) -> dict[str, Any]:
-    """Learn ``scenario``, compare with the TTC baseline and the lower bound, write the outputs to ``out_dir``.
+    """Learn ``scenario``, compare with the TTC baseline and the lower bound (and with ``oracle``, the trajectory
+    oracle of :mod:`softprio.scenarios.oracle`), write the outputs to ``out_dir``.
 
     The folder is checked first (a :class:`ConfigError` before any learning); the run is written into a staging
     folder and moved into place when complete (:mod:`softprio.outputs`). ``plotly_js``: see
@@ -130,7 +133,7 @@ def run_scenario(
         # All the linear algebra here is on tiny matrices: one BLAS thread is fastest, and leaves the other cores to
         # the other scenarios of a reproduction (multi-threaded BLAS made a bound computation 7x slower there).
         with threadpool_limits(limits=1):
-            record = _run(scenario, stage, seed, max_evals, progress, figures, bound, say, plotly_js)
+            record = _run(scenario, stage, seed, max_evals, progress, figures, bound, say, plotly_js, oracle)
         say("writing")
         record["wall_seconds"] = float(time.perf_counter() - t0)
         shown = _log_warnings(caught, log)
@@ -179,6 +182,7 @@ def _run(
     bound: bool,
     say: Phase,
     plotly_js: str | None = None,
+    oracle: bool = False,
 ) -> dict[str, Any]:
     say("teaching and setup")
     problem = build_problem(scenario)
@@ -223,6 +227,9 @@ def _run(
     lb = lower_bound(problem, result.rollout.q) if bound else None
     if lb is not None:
         record["lower_bound"] = {"cost": float(lb.cost), "kind": lb.kind, "errors": _floats(lb.errors)}
+    record["oracle"] = None
+    if oracle:
+        record["oracle_note"] = _oracle(problem, result, baseline, record, say)
     r = result.rollout
     frames: dict[str, Any] = {}
     if r.rotations is not None:  # orientation, pose or posture tasks
@@ -244,12 +251,27 @@ def _run(
     return record
 
 
-def _run_named(name: str, out_dir: str, seed: int | None, max_evals: int | None, figures: bool) -> dict[str, Any]:
+def _oracle(problem: Problem, result: LearnResult, baseline: Baseline, record: dict[str, Any], say: Phase) -> str:
+    """Fill ``record["oracle"]`` (see :mod:`softprio.scenarios.oracle`); returns a line on what was done."""
+    why = oracle_unsupported(problem)
+    if why is not None:
+        say(f"oracle: none ({why})")
+        return f"none: {why}"
+    say("oracle")
+    found = trajectory_oracle(problem, {"ttc": baseline.rollout.qdot, "learned": result.rollout.qdot})
+    if found is None:
+        return "none: no start ended feasible"
+    record["oracle"] = found.record()
+    return f"computed in {found.seconds:.1f} s"
+
+
+def _run_named(name: str, out_dir: str, seed: int | None, max_evals: int | None, figures: bool,
+               oracle: bool = False) -> dict[str, Any]:
     from softprio.report.html import PLOTLY_JS
 
     os.environ.setdefault("MPLBACKEND", "Agg")
     return run_scenario(load_scenario(name), Path(out_dir) / name, seed=seed, max_evals=max_evals, figures=figures,
-                        plotly_js=f"../{PLOTLY_JS}")
+                        plotly_js=f"../{PLOTLY_JS}", oracle=oracle)
 
 
 def _worker_init() -> None:
@@ -305,6 +327,7 @@ def reproduce(
     max_evals: int | None = None,
     figures: bool = True,
     on_done: Callable[[dict[str, Any]], None] | None = None,
+    oracle: bool = False,
 ) -> dict[str, Any]:
     """Run the built-in scenarios into ``out_dir/<scenario>/`` and write the summary. With figures, the reports share
     one plotly.js, ``out_dir/plotly.min.js`` (they open offline beside it).
@@ -312,6 +335,7 @@ def reproduce(
     Args:
         jobs: worker processes (default: the number of CPUs, at most the number of scenarios).
         on_done: called with each scenario's record as it finishes.
+        oracle: also compute the trajectory oracle of every tracking scenario (:mod:`softprio.scenarios.oracle`).
 
     Returns the content of ``summary.json``. On Ctrl-C (KeyboardInterrupt) the workers are stopped at once, the
     scenarios that finished are summarised (``"partial": true``, ``"missing"`` names the others) and the
@@ -339,13 +363,14 @@ def reproduce(
     try:
         if n_jobs == 1:
             for name in todo:
-                finished(name, _run_named(name, str(out), seed, max_evals, figures))
+                finished(name, _run_named(name, str(out), seed, max_evals, figures, oracle))
         else:
             pool = ProcessPoolExecutor(max_workers=n_jobs, initializer=_worker_init)
             try:
                 slow_first = sorted(todo, key=_expected_cost, reverse=True)
                 futures: dict[Future[dict[str, Any]], str] = {
-                    pool.submit(_run_named, name, str(out), seed, max_evals, figures): name for name in slow_first
+                    pool.submit(_run_named, name, str(out), seed, max_evals, figures, oracle): name
+                    for name in slow_first
                 }
                 pending = set(futures)
                 while pending:

@@ -28,10 +28,21 @@ def _gap(record: dict[str, Any]) -> tuple[float | None, bool | None]:
     return ratio, ok
 
 
+def _oracle_gap(record: dict[str, Any]) -> tuple[float | None, bool | None]:
+    """(cost / oracle, within the goal of 1.25× the oracle), or (None, None) without an oracle."""
+    oracle = record.get("oracle")
+    if not oracle or oracle.get("cost") is None or record.get("cost") is None:
+        return None, None
+    cost, best = float(record["cost"]), float(oracle["cost"])
+    ratio = cost / best if best > 0 else None
+    return ratio, cost <= 1.25 * best
+
+
 def summary_rows(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
     rows = []
     for r in records:
         ratio, ok = _gap(r)
+        oracle_ratio, oracle_ok = _oracle_gap(r)
         rows.append({
             "scenario": r["scenario"],
             "thesis_result": r["thesis"]["result"],
@@ -46,6 +57,9 @@ def summary_rows(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
             "lower_bound": r.get("lower_bound"),
             "cost_over_bound": ratio,
             "within_goal": ok,
+            "oracle": r.get("oracle"),
+            "cost_over_oracle": oracle_ratio,
+            "within_oracle_goal": oracle_ok,
             "feasible": r["feasible"],
             "constraints": r["constraints"],
             "evaluations": r["evaluations"],
@@ -53,6 +67,24 @@ def summary_rows(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
             "wall_seconds": r.get("wall_seconds"),
         })
     return rows
+
+
+def _oracle_cells(row: dict[str, Any]) -> tuple[str, str]:
+    """The "bound ≤ oracle" and "cost/oracle" cells of a summary row."""
+    oracle = row["oracle"]
+    if not oracle or oracle.get("cost") is None:
+        return "–", "–"
+    lb = row["lower_bound"]
+    cell = f"{oracle['cost']:.4g}"
+    if lb and lb.get("cost") is not None:
+        # Both come from local optimisers; equal to rounding where the per-step optimum is a trajectory.
+        holds = float(lb["cost"]) <= float(oracle["cost"]) * (1.0 + 1e-6) + 1e-12
+        cell = (f"{lb['cost']:.4g} ≤ {cell}" if holds
+                else f"{lb['cost']:.4g} > {cell} (the bound's optimiser missed a per-step optimum)")
+    ratio = row["cost_over_oracle"]
+    if ratio is None:
+        return cell, "–"
+    return cell, f"{ratio:.2f} {'✓' if row['within_oracle_goal'] else '✗'}"
 
 
 def write_summary(out_dir: Path, records: list[dict[str, Any]], wall_seconds: float, jobs: int,
@@ -74,11 +106,14 @@ def write_summary(out_dir: Path, records: list[dict[str, Any]], wall_seconds: fl
         f"{len(rows)} scenarios in {wall_seconds:.1f} s wall ({jobs} worker processes).",
         "Errors: tracking tasks — sum over steps of the position error [m]; reaching tasks — final distance [m].",
         "TTC: the best fixed-order strict hierarchy (no learning). Bound: a cost no controller can beat (final",
-        "configuration optimum for reaching; per-step optima for tracking, a loose bound).",
+        "configuration optimum for reaching; per-step optima for tracking, a loose bound). Oracle: the best",
+        "joint trajectory found by trajectory optimisation with no controller (tracking costs, `--oracle`); it is",
+        "feasible, so the best achievable cost lies in [bound, oracle]. Goals: cost/bound ≤ 1.5 (or within 1 mm),",
+        "cost/oracle ≤ 1.25.",
         "",
         "| scenario | thesis | ours: errors | thesis: errors | TTC: errors | cost | bound | cost/bound | "
-        "A-level | evals | s |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "bound ≤ oracle | cost/oracle | A-level | evals | s |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in rows:
         lb = r["lower_bound"]
@@ -87,12 +122,13 @@ def write_summary(out_dir: Path, records: list[dict[str, Any]], wall_seconds: fl
         ratio = f"{r['cost_over_bound']:.2f}" if r["cost_over_bound"] is not None else "–"
         if r["within_goal"] is not None:
             ratio += " ✓" if r["within_goal"] else " ✗"
+        oracle, o_ratio = _oracle_cells(r)
         cons = "; ".join(f"{c['name']} {'✓' if c['satisfied'] else '✗'} ({_fmt_value(c['value'])})"
                          for c in r["constraints"])
         lines.append(
             f"| {r['scenario']} | {r['thesis_result'] or '–'} | {_fmt_errors(r['errors'])} | "
             f"{_fmt_errors(r['thesis_errors'])} | {_fmt_errors(r['baseline_errors'])} | {cost} | {bound} | "
-            f"{ratio} | {cons or 'none'} | {r['evaluations']} | {r['seconds']:.1f} |"
+            f"{ratio} | {oracle} | {o_ratio} | {cons or 'none'} | {r['evaluations']} | {r['seconds']:.1f} |"
         )
     write_atomic(out_dir / "summary.md", "\n".join(lines) + "\n")
     return summary
