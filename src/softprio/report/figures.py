@@ -64,6 +64,25 @@ def _new_figure(size: tuple[float, float] = (6.4, 4.2)) -> Figure:
     return Figure(figsize=size, layout="constrained")
 
 
+def save_png(fig: Figure, path: Path, dpi: int) -> None:
+    """Render ``fig`` at ``dpi`` and write it as a 256-colour palette PNG.
+
+    The figures are line drawings on white with a few dozen distinct colours: the palette keeps them as they look
+    at about a fifth of the size of matplotlib's true-colour PNG (no dithering; the palest greys may merge into
+    white), and encoding the palette image is faster than encoding the true-colour one.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from PIL import Image
+
+    fig.set_dpi(dpi)
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    rgb = np.asarray(canvas.buffer_rgba())[..., :3]
+    image = Image.fromarray(np.ascontiguousarray(rgb)).quantize(256, method=Image.Quantize.FASTOCTREE,
+                                                                 dither=Image.Dither.NONE)
+    image.save(path, format="PNG")
+
+
 def _marker(ax: Any, m: Marker) -> None:
     ax.scatter(*m.center, marker="*", s=160, color=m.color, edgecolors="k", linewidths=0.5, zorder=5, label=m.label)
     if m.radius > 0:
@@ -282,7 +301,7 @@ def write_figures(
         problem: the problem that was learned (:func:`~softprio.scenarios.build_problem`).
         result: the learning result (:func:`~softprio.scenarios.learn`).
         baseline: the TTC baseline (:func:`~softprio.scenarios.ttc_baseline`), drawn dashed in ``errors.png``.
-        dpi: resolution of the PNGs.
+        dpi: resolution of the PNGs (written as 256-colour palette images, see :func:`save_png`).
 
     Returns:
         the written paths: ``trajectory_<task>.png`` per task with a point (orientation and pose tasks draw their
@@ -305,6 +324,6 @@ def write_figures(
     paths: list[Path] = []
     for fname, fig in figures:
         path = out / fname
-        fig.savefig(path, dpi=dpi)
+        save_png(fig, path, dpi)
         paths.append(path)
     return paths

@@ -20,8 +20,10 @@ _BAND = 0.2  # keep equal to softprio.tasks.TOLERANCE_BAND (a test checks it)
 _RANK_TOL = 1e-12  # keep equal to softprio.control.solve.RANK_TOL (a test checks it)
 _RANK_ABS_TOL = 1e-18  # keep equal to softprio.control.solve.RANK_ABS_TOL
 
-# Helpers are inlined at the Numba level (a call would add reference counting on every array argument), except
-# the rarely taken Jacobi path, which works on scalars only.
+# Helpers are inlined at the Numba level (a call adds reference counting on every array argument), except the
+# rarely taken Jacobi path, which works on scalars only, and the step's solve (_solve_step, _hierarchy): inlining
+# those copies their large bodies into every caller, and the first compile took 31 s instead of 10 s, for 3-11 %
+# faster steps (measured side by side on the KUKA, NAO and Panda scenarios).
 jit = njit(cache=True, nogil=True, fastmath=_FASTMATH, error_model="numpy", inline="always")
 jit_call = njit(cache=True, nogil=True, fastmath=_FASTMATH, error_model="numpy")
 
@@ -370,7 +372,7 @@ def _add_scaled(h, dlt, n, vmax, vscale):
         h[c] += s * dlt[c]
 
 
-@jit
+@jit_call
 def _hierarchy(jacs, vels, acts, pinvs, tpinvs, orders, hh, depth, exact, lam2, vmax, vscale, n, h, dlt, null, jp,
                jpinv):
     """Joint velocity h (n,) of stack ``orders[hh]``; see softprio.control.solve.hierarchy_velocity.
@@ -507,7 +509,7 @@ def _advance_trig(q_cos, q_sin, c, q_old, q_new, k):
     q_sin[c] = so * cd + co * sd
 
 
-@jit
+@jit_call
 def _solve_step(src, vels, acts, pinvs, tpinvs, orders, depths, weights, k, exact, lam2, max_speed, vscale, n, n_tasks,
                 n_h, h, dlt, null, jp, jpinv, qdot):
     """qdot = Σ_h w_k,h · hierarchy_h for the task Jacobians ``src`` (n_tasks, 3, n)."""

@@ -146,8 +146,13 @@ def reaching_bound(problem: Problem, n_starts: int = 12, q_hint: Array | None = 
     return LowerBound(best_val, "final-configuration", {names[i]: float(over[slot[i]]) for i in problem.cost_index})
 
 
-def _per_step_sum(problem: Problem, lam: Array, q_seed: Array) -> tuple[float, Array]:
-    """Σ_k min_q Σ_i lam_i e_i,k(q) over the costed tasks, warm-started along the steps."""
+def _per_step_sum(problem: Problem, lam: Array, q_seed: Array, warm: Array | None = None) -> tuple[float, Array, Array]:
+    """Σ_k min_q Σ_i lam_i e_i,k(q) over the costed tasks.
+
+    Step k starts from ``warm[k]`` when given (another weighting's minimisers), else from the previous step's
+    minimiser (and at k = 1 also from ``q_seed[1]``). Returns the sum and the per-task sums, both of the true
+    (unsmoothed) errors at the minimisers, and the minimisers (N+1, n) (row 0: q0).
+    """
     idx = problem.cost_index.tolist()
     refs = problem.plan.references[idx]  # (c, N+1, 3)
     lo, hi = problem.robot.joint_limits[:, 0], problem.robot.joint_limits[:, 1]
@@ -155,13 +160,18 @@ def _per_step_sum(problem: Problem, lam: Array, q_seed: Array) -> tuple[float, A
     total = 0.0
     per_task = np.zeros(len(idx))
     q_prev = problem.q0.copy()
+    solutions = np.empty((refs.shape[1], problem.q0.shape[0]))
+    solutions[0] = problem.q0
     for k in range(1, refs.shape[1]):
 
         def fun(q: Array, k: int = k) -> tuple[float, Array]:
             d, g = _distances(problem, q, idx, refs[:, k])
             return float(lam @ d), lam @ g
 
-        starts = (q_prev, q_seed[k]) if k == 1 else (q_prev,)
+        if warm is not None:
+            starts: tuple[Array, ...] = (warm[k],)
+        else:
+            starts = (q_prev, q_seed[k]) if k == 1 else (q_prev,)
         best = None
         for start in starts:
             res = scipy_minimize(fun, start, jac=True, bounds=bnds, method="L-BFGS-B",
@@ -170,43 +180,64 @@ def _per_step_sum(problem: Problem, lam: Array, q_seed: Array) -> tuple[float, A
                 best = res
         assert best is not None
         q_prev = best.x
+        solutions[k] = best.x
         exact = _distances(problem, best.x, idx, refs[:, k], eps=0.0)[0]  # the bound counts the true errors
         total += float(lam @ exact)
         per_task += exact
-    return total, per_task
+    return total, per_task, solutions
 
 
-def tracking_bound(problem: Problem, q_hint: Array) -> LowerBound:
-    """Per-step optima of the tracking cost (see the module docstring); ``q_hint`` (N+1, n) seeds each step."""
+def tracking_bound(problem: Problem, q_hint: Array, max_duals: int = 5) -> LowerBound:
+    """Per-step optima of the tracking cost (see the module docstring); ``q_hint`` (N+1, n) seeds the first step.
+
+    For a balanced cost of two tasks the weighting λ = (a, 1 − a) is searched: every a gives a valid bound D(a),
+    D is concave, and its slope at a is w_1 E_1(a) − w_2 E_2(a) (the per-task sums at the minimisers). The slope's
+    root is bracketed in [0, 1] and found by the Illinois variant of false position, at most ``max_duals``
+    evaluations of D; the bound is the best D found.
+    """
     names = problem.task_names
     w = problem.cost_weights
     c = len(w)
     if problem.scenario.cost.aggregate != "balanced" or c == 1:
-        val, per = _per_step_sum(problem, w, q_hint)
+        val, per, _ = _per_step_sum(problem, w, q_hint)
         errors = {names[i]: float(p) for i, p in zip(problem.cost_index, per, strict=True)}
         return LowerBound(val, "per-step", errors)
     if c != 2:
         lam = np.full(c, 1.0 / c)
-        best_val, best_per = _per_step_sum(problem, lam * w, q_hint)
+        best_val, best_per, _ = _per_step_sum(problem, lam * w, q_hint)
     else:
-        # The dual function λ ↦ Σ_k min_q (λ e_1 + (1 − λ) e_2) is concave: golden-section search for its maximum.
-        cache: dict[float, tuple[float, Array]] = {}
+        cache: dict[float, tuple[float, Array, Array]] = {}
 
-        def dual(a: float) -> float:
-            if a not in cache:
-                cache[a] = _per_step_sum(problem, np.array([a, 1.0 - a]) * w, q_hint)
-            return cache[a][0]
+        def slope(a: float) -> float:
+            cache[a] = _per_step_sum(problem, np.array([a, 1.0 - a]) * w, q_hint)
+            per = cache[a][1]
+            return float(w[0] * per[0] - w[1] * per[1])
 
-        ratio = (np.sqrt(5.0) - 1.0) / 2.0
-        lo_a, hi_a = 0.0, 1.0
-        a1, a2 = hi_a - ratio * (hi_a - lo_a), lo_a + ratio * (hi_a - lo_a)
-        for _ in range(6):
-            if dual(a1) < dual(a2):
-                lo_a, a1, a2 = a1, a2, a1 + ratio * (hi_a - a1)
+        # D'(0) ≥ 0 and D'(1) ≤ 0 without evaluating them (at a = 0 only task 2 counts, so task 1's error is
+        # at its largest); start at the middle.
+        lo_a, hi_a, s_lo, s_hi = 0.0, 1.0, None, None
+        a = 0.5
+        side = 0
+        for _ in range(max_duals):
+            s = slope(a)
+            if s > 0.0:
+                lo_a, s_lo = a, s
+                if side == 1 and s_hi is not None:
+                    s_hi *= 0.5  # Illinois: halve the stale end's slope
+                side = 1
             else:
-                hi_a, a2, a1 = a2, a1, a2 - ratio * (a2 - lo_a)
-        best_a = max(cache, key=lambda a: cache[a][0])
-        best_val, best_per = cache[best_a]
+                hi_a, s_hi = a, s
+                if side == -1 and s_lo is not None:
+                    s_lo *= 0.5
+                side = -1
+            if s_lo is not None and s_hi is not None and s_lo != s_hi:
+                a = lo_a + (hi_a - lo_a) * s_lo / (s_lo - s_hi)
+            else:
+                a = 0.5 * (lo_a + hi_a)
+            if hi_a - lo_a < 1e-3:
+                break
+        best_a = max(cache, key=lambda b: cache[b][0])
+        best_val, best_per, _ = cache[best_a]
     errors = {names[i]: float(p) for i, p in zip(problem.cost_index, best_per, strict=True)}
     return LowerBound(best_val, "per-step", errors)
 
