@@ -68,7 +68,7 @@ def test_motion_model_clips_at_the_limits_and_passes_no_gradient_through_a_clipp
 @pytest.mark.parametrize("space", ["velocities", "positions"])
 def test_objective_gradients_match_finite_differences(constrained, space: str) -> None:
     p, result, _ = constrained
-    obj = _Objective(p, _anchors(_closest_approach(p, result.rollout.q), []))
+    obj = _Objective(p, _anchors(_closest_approach(p, result.rollout.q), [], {}))
     obj.rho, obj.rho_speed, obj.tau = 1e4, 1e6, 0.01
     if space == "velocities":
         fun, x = obj, result.rollout.qdot.ravel().copy()
@@ -141,12 +141,13 @@ def test_result_json_and_summary_carry_the_oracle(tmp_path: Path) -> None:
     sc = apply_overrides(builtin_scenario("kuka-constrained-elbow"), {"n_steps": 40, "optimizer.max_evals": 100})
     rec = run_scenario(sc, tmp_path / "c", figures=False, oracle=True)
     assert rec["oracle"]["cost"] <= rec["cost"]
-    assert rec["oracle_note"].startswith("computed in")
+    assert rec["oracle_note"].startswith("cost ") and "computed in" in rec["oracle_note"]
     assert json.loads((tmp_path / "c" / "result.json").read_text())["oracle"]["method"].startswith("L-BFGS-B")
     assert "oracle: " in (tmp_path / "c" / "run.log").read_text()
     nao = apply_overrides(builtin_scenario("nao-ttc-left"), {"optimizer.max_evals": 50})
     rec_nao = run_scenario(nao, tmp_path / "n", figures=False, bound=False, oracle=True)
-    assert rec_nao["oracle"] is None and rec_nao["oracle_note"].startswith("none: the cost has reaching tasks")
+    assert rec_nao["oracle"] is None
+    assert rec_nao["oracle_note"] == "none: the oracle takes tracking costs only, and this cost has reaching tasks"
     plain = run_scenario(sc, tmp_path / "p", figures=False, bound=False)
     assert plain["oracle"] is None and "oracle_note" not in plain
     summary = write_summary(tmp_path, [rec, rec_nao], wall_seconds=1.0, jobs=1)
@@ -169,5 +170,56 @@ def test_cli_run_with_oracle_and_reproduce_refuses_it_with_seeds(tmp_path: Path)
     assert rec["oracle"]["cost"] <= rec["cost"]
     proc = subprocess.run([sys.executable, "-m", "softprio.cli", "reproduce", "--out", str(tmp_path / "s"), "--seeds",
                            "2", "--oracle", "--quiet"], capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 2 and "--oracle is for a single-seed reproduction" in proc.stderr
+    assert proc.returncode == 2 and "--oracle cannot be combined with --seeds 2: drop one of them" in proc.stderr
     assert not (tmp_path / "s").exists() or not any((tmp_path / "s").iterdir())
+
+
+@pytest.mark.parametrize(("bound", "oracle", "cell", "ratio"), [
+    (0.5, 0.8, "0.5 ≤ 0.8", "1.25 ✓"),
+    (1e-9, 1e-11, "1e-09 ≈ 1e-11", "> 1000 ✗"),
+    (0.9, 0.8, "0.9 > 0.8 (the bound's optimiser missed a per-step optimum)", "1.25 ✓"),
+])
+def test_summary_cells_of_bound_and_oracle(bound: float, oracle: float, cell: str, ratio: str) -> None:
+    from softprio.scenarios.summary import _oracle_cells, summary_rows
+
+    record = {"scenario": "s", "thesis": {"result": "", "errors": {}}, "errors": {}, "baseline": {"order": [],
+              "errors": {}, "cost": 1.0}, "cost": 1.0 if oracle == 0.8 else 1e-3, "cost_tasks": [], "aggregate": "sum",
+              "lower_bound": {"cost": bound}, "oracle": {"cost": oracle}, "feasible": True, "constraints": [],
+              "evaluations": 1, "seconds": 0.1}
+    assert _oracle_cells(summary_rows([record])[0]) == (cell, ratio)
+
+
+def test_oracle_from_standing_still_anchors_on_the_reference(constrained) -> None:
+    # With no other start, the feature point's step comes from the reference (standing still never passes it).
+    p, _, _ = constrained
+    oracle = trajectory_oracle(p, {}, max_iter=200)
+    assert oracle is not None and oracle.chosen == "still, optimised"
+    assert np.all(oracle.evaluation.g <= 0.0) and executable(p, oracle.q)
+
+
+@pytest.mark.parametrize(("peak", "max_evals"), [(0.3, 5), (0.8, 5), (0.5, 1)])
+def test_balanced_bound_finds_the_dual_maximum_by_false_position(monkeypatch, peak: float, max_evals: int) -> None:
+    # A concave dual D(a) = 1 − (a − peak)², stubbed: its slope D'(a) = w1 E1 − w2 E2 is what the search follows.
+    import softprio.scenarios.bounds as bounds
+
+    p = build_problem(builtin_scenario("panda-balanced"))
+    seen: list[float] = []
+
+    def fake(problem: Problem, lam: np.ndarray, q_seed: np.ndarray) -> tuple[float, np.ndarray]:
+        a = float(lam[0] / problem.cost_weights[0])
+        seen.append(a)
+        d, slope = 1.0 - (a - peak) ** 2, -2.0 * (a - peak)
+        return d, np.array([d + (1.0 - a) * slope, d - a * slope]) / problem.cost_weights
+
+    monkeypatch.setattr(bounds, "_per_step_sum", fake)
+    lb = bounds.tracking_bound(p, np.zeros((p.scenario.n_steps + 1, p.robot.n_joints)))
+    assert lb.cost == pytest.approx(1.0, abs=1e-4)
+    assert len(seen) <= max_evals and len(set(seen)) == len(seen)  # no dual evaluated twice
+
+
+def test_reaching_bound_without_a_feasible_configuration_is_no_bound() -> None:
+    from softprio.scenarios.bounds import reaching_bound
+
+    sc = apply_overrides(builtin_scenario("nao-tolerance-left"), {"tasks.left.target": [3.0, 3.0, 3.0]})
+    lb = reaching_bound(build_problem(sc), n_starts=2)
+    assert lb.cost == float("inf")

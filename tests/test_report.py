@@ -58,9 +58,15 @@ def test_write_figures_writes_valid_pngs(which: str, request: pytest.FixtureRequ
     paths = write_figures(tmp_path / "fig", pr, res, base)
     expected = [f"trajectory_{t}.png" for t in pr.task_names] + ["priorities.png", "learning_curve.png", "errors.png"]
     assert [p.name for p in paths] == expected
+    from PIL import Image
+
     for p in paths:
         data = p.read_bytes()
         assert data[:8] == PNG and len(data) > 5000, p
+        with Image.open(p) as image:  # 256-colour palette images, 120 dpi
+            assert image.mode == "P" and image.size[0] >= 600, (p, image.mode, image.size)
+            assert round(image.info["dpi"][0]) == 120
+            assert len(image.getcolors(256) or []) > 3  # drawn: more than a blank page
 
 
 def test_kuka_trajectory_colours_follow_the_thesis(kuka: Run) -> None:

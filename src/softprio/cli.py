@@ -260,7 +260,7 @@ def reproduce(
         if oracle:
             from softprio.errors import ConfigError
 
-            raise ConfigError("--oracle is for a single-seed reproduction (leave out --seeds, or --oracle)")
+            raise ConfigError(f"--oracle cannot be combined with --seeds {seeds}: drop one of them")
         _reproduce_seeds(out, seeds, jobs, seed, max_evals, quiet, not no_figures)
     names = scenario_names()
     with ExitStack() as stack:

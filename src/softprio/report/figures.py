@@ -80,7 +80,7 @@ def save_png(fig: Figure, path: Path, dpi: int) -> None:
     rgb = np.asarray(canvas.buffer_rgba())[..., :3]
     image = Image.fromarray(np.ascontiguousarray(rgb)).quantize(256, method=Image.Quantize.FASTOCTREE,
                                                                  dither=Image.Dither.NONE)
-    image.save(path, format="PNG")
+    image.save(path, format="PNG", dpi=(dpi, dpi))
 
 
 def _marker(ax: Any, m: Marker) -> None:

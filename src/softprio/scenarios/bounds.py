@@ -7,7 +7,8 @@
   are kept, pass-through constraints (which may hold at any earlier time) are dropped.
 - **Tracking**: per-step optima of the same cost. For ``sum``: Σ_k min_q Σ_i w_i e_i,k(q); for ``balanced``,
   the Lagrangian dual bound max_λ Σ_k min_q Σ_i λ_i w_i e_i,k(q) over λ on the simplex (max_i E_i ≥ Σ λ_i E_i
-  for every λ; the dual is concave in λ and maximised by golden-section search). A-level constraints are dropped.
+  for every λ; the dual is concave in λ, and for two tasks its maximum is sought by false position on its slope).
+  A-level constraints are dropped.
   Each step is optimised on its own (L-BFGS-B warm-started from the previous step's optimum), ignoring that
   consecutive configurations must be joined by a motion: a loose bound for conflicting tasks, and a bound only as
   far as the local optimiser finds each step's optimum.
@@ -50,11 +51,18 @@ class LowerBound:
     errors: dict[str, float]
 
 
-def _distances(problem: Problem, q: Array, idx: list[int], targets: Array, eps: float = _EPS) -> tuple[Array, Array]:
-    """Distances of the points ``idx`` at q to their targets, smoothed by ``eps`` [m], and their gradients."""
+def _exact_distances(problem: Problem, q: Array, idx: list[int], targets: Array) -> Array:
+    """True (unsmoothed) distances of the points ``idx`` at q to their targets [m]: what a bound reports."""
+    pos, _ = problem.plan.kinematics(q)
+    return np.asarray(np.linalg.norm(pos[idx] - targets, axis=1))
+
+
+def _distances(problem: Problem, q: Array, idx: list[int], targets: Array) -> tuple[Array, Array]:
+    """Distances of the points ``idx`` at q to their targets, smoothed by ε (see ``_EPS``) [m], and their
+    gradients (what the optimisers see)."""
     pos, jac = problem.plan.kinematics(q)
     diff = pos[idx] - targets
-    d = np.sqrt(np.sum(diff**2, axis=1) + eps**2)
+    d = np.sqrt(np.sum(diff**2, axis=1) + _EPS**2)
     grad = np.einsum("ti,tij->tj", diff / d[:, None], jac[idx])
     return d, grad
 
@@ -139,19 +147,20 @@ def reaching_bound(problem: Problem, n_starts: int = 12, q_hint: Array | None = 
         val = cost_of(q)
         if feasible(q) and val < best_val:
             best_val, best_q = val, q
+    if not np.isfinite(best_val):  # no start ended feasible: no bound
+        return LowerBound(float("inf"), "final-configuration", {names[i]: float("nan") for i in problem.cost_index})
     # The bound counts the true (unsmoothed) distances at the best configuration.
-    over = np.maximum(_distances(problem, best_q, idx, targets, eps=0.0)[0] - tol, 0.0)
+    over = np.maximum(_exact_distances(problem, best_q, idx, targets) - tol, 0.0)
     vals = [w[j] * over[k] for j, k in enumerate(cost_slots)]
     best_val = float(max(vals) if balanced else sum(vals))
     return LowerBound(best_val, "final-configuration", {names[i]: float(over[slot[i]]) for i in problem.cost_index})
 
 
-def _per_step_sum(problem: Problem, lam: Array, q_seed: Array, warm: Array | None = None) -> tuple[float, Array, Array]:
+def _per_step_sum(problem: Problem, lam: Array, q_seed: Array) -> tuple[float, Array]:
     """Σ_k min_q Σ_i lam_i e_i,k(q) over the costed tasks.
 
-    Step k starts from ``warm[k]`` when given (another weighting's minimisers), else from the previous step's
-    minimiser (and at k = 1 also from ``q_seed[1]``). Returns the sum and the per-task sums, both of the true
-    (unsmoothed) errors at the minimisers, and the minimisers (N+1, n) (row 0: q0).
+    Step k starts from the previous step's minimiser (and k = 1 also from ``q_seed[1]``). Returns the sum and the
+    per-task sums, both of the true (unsmoothed) errors at the minimisers.
     """
     idx = problem.cost_index.tolist()
     refs = problem.plan.references[idx]  # (c, N+1, 3)
@@ -160,18 +169,13 @@ def _per_step_sum(problem: Problem, lam: Array, q_seed: Array, warm: Array | Non
     total = 0.0
     per_task = np.zeros(len(idx))
     q_prev = problem.q0.copy()
-    solutions = np.empty((refs.shape[1], problem.q0.shape[0]))
-    solutions[0] = problem.q0
     for k in range(1, refs.shape[1]):
 
         def fun(q: Array, k: int = k) -> tuple[float, Array]:
             d, g = _distances(problem, q, idx, refs[:, k])
             return float(lam @ d), lam @ g
 
-        if warm is not None:
-            starts: tuple[Array, ...] = (warm[k],)
-        else:
-            starts = (q_prev, q_seed[k]) if k == 1 else (q_prev,)
+        starts = (q_prev, q_seed[k]) if k == 1 else (q_prev,)
         best = None
         for start in starts:
             res = scipy_minimize(fun, start, jac=True, bounds=bnds, method="L-BFGS-B",
@@ -180,11 +184,10 @@ def _per_step_sum(problem: Problem, lam: Array, q_seed: Array, warm: Array | Non
                 best = res
         assert best is not None
         q_prev = best.x
-        solutions[k] = best.x
-        exact = _distances(problem, best.x, idx, refs[:, k], eps=0.0)[0]  # the bound counts the true errors
+        exact = _exact_distances(problem, best.x, idx, refs[:, k])  # the bound counts the true errors
         total += float(lam @ exact)
         per_task += exact
-    return total, per_task, solutions
+    return total, per_task
 
 
 def tracking_bound(problem: Problem, q_hint: Array, max_duals: int = 5) -> LowerBound:
@@ -199,14 +202,14 @@ def tracking_bound(problem: Problem, q_hint: Array, max_duals: int = 5) -> Lower
     w = problem.cost_weights
     c = len(w)
     if problem.scenario.cost.aggregate != "balanced" or c == 1:
-        val, per, _ = _per_step_sum(problem, w, q_hint)
+        val, per = _per_step_sum(problem, w, q_hint)
         errors = {names[i]: float(p) for i, p in zip(problem.cost_index, per, strict=True)}
         return LowerBound(val, "per-step", errors)
     if c != 2:
         lam = np.full(c, 1.0 / c)
-        best_val, best_per, _ = _per_step_sum(problem, lam * w, q_hint)
+        best_val, best_per = _per_step_sum(problem, lam * w, q_hint)
     else:
-        cache: dict[float, tuple[float, Array, Array]] = {}
+        cache: dict[float, tuple[float, Array]] = {}
 
         def slope(a: float) -> float:
             cache[a] = _per_step_sum(problem, np.array([a, 1.0 - a]) * w, q_hint)
@@ -219,6 +222,8 @@ def tracking_bound(problem: Problem, q_hint: Array, max_duals: int = 5) -> Lower
         a = 0.5
         side = 0
         for _ in range(max_duals):
+            if a in cache:  # false position came back to a point it has (a slope of exactly 0 there)
+                break
             s = slope(a)
             if s > 0.0:
                 lo_a, s_lo = a, s
@@ -234,10 +239,10 @@ def tracking_bound(problem: Problem, q_hint: Array, max_duals: int = 5) -> Lower
                 a = lo_a + (hi_a - lo_a) * s_lo / (s_lo - s_hi)
             else:
                 a = 0.5 * (lo_a + hi_a)
-            if hi_a - lo_a < 1e-3:
+            if hi_a - lo_a < 1e-3 or s == 0.0:
                 break
         best_a = max(cache, key=lambda b: cache[b][0])
-        best_val, best_per, _ = cache[best_a]
+        best_val, best_per = cache[best_a]
     errors = {names[i]: float(p) for i, p in zip(problem.cost_index, best_per, strict=True)}
     return LowerBound(best_val, "per-step", errors)
 

@@ -75,6 +75,8 @@ class Oracle:
         evaluation: its full score.
         starts: per start, ``{"start", "start_cost", "cost", "feasible", "iterations"}`` (the start trajectory's
             cost, and the optimised one's).
+        chosen: which trajectory is the oracle: ``"<start>, optimised"``, or ``"<start>, as given"`` when no
+            optimised one beat a feasible start.
     """
 
     cost: float
@@ -84,11 +86,12 @@ class Oracle:
     q: Array
     evaluation: Evaluation
     starts: list[dict[str, object]] = field(default_factory=list)
+    chosen: str = ""
 
     def record(self) -> dict[str, object]:
         """The ``"oracle"`` entry of ``result.json``."""
         return {"cost": float(self.cost), "errors": dict(self.errors), "method": self.method,
-                "seconds": float(self.seconds), "starts": list(self.starts)}
+                "seconds": float(self.seconds), "chosen": self.chosen, "starts": list(self.starts)}
 
 
 def oracle_unsupported(problem: Problem) -> str | None:
@@ -97,7 +100,7 @@ def oracle_unsupported(problem: Problem) -> str | None:
         return "the oracle handles position tasks only (this scenario has orientation, pose or posture tasks)"
     costed = [problem.tasks[i] for i in problem.cost_index]
     if not all(isinstance(t, TrackingTask) for t in costed):
-        return "the cost has reaching tasks: their final-configuration bound is the reference instead"
+        return "the oracle takes tracking costs only, and this cost has reaching tasks"
     return None
 
 
@@ -154,6 +157,7 @@ class _Objective:
         self.rho = 1.0
         self.rho_speed = 1.0
         self.tau = 1.0
+        self.top = 0.0
         self.speed = plan.joint_speed_bounds
         n1 = self.n_steps + 1
         self.q = np.empty((n1, self.n))
@@ -218,6 +222,7 @@ class _Objective:
 
         terms = [metric(int(i)) for i in self.cost_index]
         vals = np.array([self.w[j] * m for j, (m, _) in enumerate(terms)])
+        self.top = float(vals.max())  # the largest weighted metric: the scale of the log-sum-exp's temperature
         if self.balanced and len(vals) > 1:
             top = float(vals.max())
             ex = np.exp((vals - top) / self.tau)
@@ -275,37 +280,51 @@ def executable(problem: Problem, q: Array) -> bool:
 
 
 def _closest_approach(problem: Problem, q: Array) -> dict[int, tuple[int, float]]:
-    """Per pass-through constraint (feature_point, pass_through): the step at which trajectory q (N+1, n) comes
-    closest to its centre, and that distance minus the radius (≤ 0: the constraint holds)."""
+    """Per pass-through constraint (feature_point, pass_through): the step k ≥ 1 at which trajectory q (N+1, n)
+    comes closest to its centre, and that distance minus the radius (≤ 0: the constraint holds)."""
     points, _ = problem.plan.trajectory_kinematics(q)
     out: dict[int, tuple[int, float]] = {}
     for j, spec in enumerate(problem.scenario.constraints):
         if spec.type in ("feature_point", "pass_through"):
             i = problem.task_names.index(str(spec.task))
             center, radius = problem._centers[j]
-            d = np.linalg.norm(points[:, i] - center, axis=1)
+            d = np.linalg.norm(points[1:, i] - center, axis=1)  # q_0 is fixed: steps 1 … N only
             k = int(np.argmin(d))
-            out[j] = (k, float(d[k] - radius))
+            out[j] = (k + 1, float(d[k] - radius))
     return out
 
 
-def _anchors(own: dict[int, tuple[int, float]], others: list[dict[int, tuple[int, float]]]) -> dict[int, int]:
+def _reference_approach(problem: Problem) -> dict[int, int]:
+    """Per pass-through constraint, the step k ≥ 1 at which the task's reference comes closest to the centre."""
+    out: dict[int, int] = {}
+    for j, spec in enumerate(problem.scenario.constraints):
+        if spec.type in ("feature_point", "pass_through"):
+            i = problem.task_names.index(str(spec.task))
+            center, _ = problem._centers[j]
+            out[j] = 1 + int(np.argmin(np.linalg.norm(problem.plan.references[i, 1:] - center, axis=1)))
+    return out
+
+
+def _anchors(own: dict[int, tuple[int, float]], others: list[dict[int, tuple[int, float]]],
+             reference: dict[int, int]) -> dict[int, int]:
     """The step k* of each pass-through constraint for one start: where the start itself meets the constraint,
-    else where the start that comes closest does."""
+    else where the given start that comes closest comes closest (``others``), else, with no given start, where
+    the task's reference comes closest."""
     out: dict[int, int] = {}
     for j, (k, gap) in own.items():
-        if gap > 0.0 and others:
-            k = min((o[j] for o in others), key=lambda kg: kg[1])[0]
+        if gap > 0.0:
+            k = min((o[j] for o in others), key=lambda kg: kg[1])[0] if others else reference[j]
         out[j] = k
     return out
 
 
 def _stage(obj: _Objective, fun: Callable[[Array], tuple[float, Array]], x: Array, rho: float, tau_frac: float,
            bounds: list[tuple[float, float]], max_iter: int) -> tuple[Array, int]:
-    """One warm-started L-BFGS-B run of ``fun`` with penalty weight ρ and temperature τ = tau_frac × its value."""
-    obj.rho, obj.rho_speed, obj.tau = rho, rho * _SPEED_PENALTY, 1.0
-    scale, _ = fun(x)
-    obj.tau = max(tau_frac * scale, 1e-12)
+    """One warm-started L-BFGS-B run of ``fun`` with penalty weight ρ and temperature τ = tau_frac × the largest
+    weighted metric at the start."""
+    obj.rho, obj.rho_speed = rho, rho * _SPEED_PENALTY
+    fun(x)
+    obj.tau = max(tau_frac * obj.top, 1e-12)
     res = scipy_minimize(fun, x, jac=True, method="L-BFGS-B", bounds=bounds,
                          options={"maxiter": max_iter, "maxcor": 20, "ftol": 1e-13, "gtol": 1e-11})
     lo, hi = np.array([a for a, _ in bounds]), np.array([c for _, c in bounds])
@@ -351,6 +370,7 @@ def trajectory_oracle(problem: Problem, starts: dict[str, Array], max_iter: int 
     box = [(-float(b[j]), float(b[j])) for _ in range(n_steps) for j in range(n)]
     all_starts = {**starts, "still": np.zeros((n_steps, n))}
     best: tuple[float, Array, Evaluation] | None = None
+    chosen = ""
     report: list[dict[str, object]] = []
     for name, u0 in all_starts.items():
         if np.shape(u0) != (n_steps, n):
@@ -358,9 +378,11 @@ def trajectory_oracle(problem: Problem, starts: dict[str, Array], max_iter: int 
     probe = _Objective(problem, {})
     approach = {name: _closest_approach(problem, probe.trajectory(np.clip(u0, -b, b).ravel()))
                 for name, u0 in all_starts.items()}
+    reference = _reference_approach(problem)
     for name, u0 in all_starts.items():
         u = np.clip(np.asarray(u0, dtype=float), -b, b).ravel()
-        obj = _Objective(problem, _anchors(approach[name], list(approach.values())))
+        given = [v for key, v in approach.items() if key != "still"]
+        obj = _Objective(problem, _anchors(approach[name], given, reference))
         q_start = obj.trajectory(u)
         ev_start = _score(problem, q_start)
         u, iterations = _solve(obj, u, box, max_iter)
@@ -370,9 +392,12 @@ def trajectory_oracle(problem: Problem, starts: dict[str, Array], max_iter: int 
         report.append({"start": name, "start_cost": float(ev_start.cost), "cost": float(ev.cost), "feasible": bool(ok),
                        "iterations": iterations})
         # The start's own trajectory is a candidate too: the oracle is never worse than a trajectory it was given.
-        for cand_q, cand in ((q, ev if ok else None), (q_start, ev_start if ev_start.feasible else None)):
+        start_ok = ev_start.feasible and executable(problem, q_start)
+        for label, cand_q, cand in ((f"{name}, optimised", q, ev if ok else None),
+                                    (f"{name}, as given", q_start, ev_start if start_ok else None)):
             if cand is not None and (best is None or cand.cost < best[0]):
                 best = (float(cand.cost), cand_q, cand)
+                chosen = label
     if best is None:
         return None
     cost, q, ev = best
@@ -380,4 +405,4 @@ def trajectory_oracle(problem: Problem, starts: dict[str, Array], max_iter: int 
     method = (f"L-BFGS-B (scipy), analytic gradients: {len(_STAGES)} penalty stages on the configurations "
               f"({n_steps}×{n}), then the joint velocities in the exact motion model; starts: {', '.join(all_starts)}")
     return Oracle(cost, {nm: float(e) for nm, e in zip(names, ev.errors, strict=True)}, method,
-                  time.perf_counter() - t0, q, ev, report)
+                  time.perf_counter() - t0, q, ev, report, chosen)

@@ -255,14 +255,16 @@ def _oracle(problem: Problem, result: LearnResult, baseline: Baseline, record: d
     """Fill ``record["oracle"]`` (see :mod:`softprio.scenarios.oracle`); returns a line on what was done."""
     why = oracle_unsupported(problem)
     if why is not None:
-        say(f"oracle: none ({why})")
+        say(f"oracle: none: {why}")
         return f"none: {why}"
     say("oracle")
     found = trajectory_oracle(problem, {"ttc": baseline.rollout.qdot, "learned": result.rollout.qdot})
     if found is None:
-        return "none: no start ended feasible"
-    record["oracle"] = found.record()
-    return f"computed in {found.seconds:.1f} s"
+        note = "none: no start ended feasible"
+    else:
+        record["oracle"] = found.record()
+        note = f"cost {found.cost:.6g} ({found.chosen}), computed in {found.seconds:.1f} s"
+    return note
 
 
 def _run_named(name: str, out_dir: str, seed: int | None, max_evals: int | None, figures: bool,

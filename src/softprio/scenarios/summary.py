@@ -69,6 +69,14 @@ def summary_rows(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return rows
 
 
+_ZERO = 1e-6  # a bound or oracle below this [m, summed over the steps] is zero to the optimisers' accuracy
+
+
+def _fmt_ratio(ratio: float) -> str:
+    """A cost ratio: two decimals, or "> 1000" against a reference that is zero in effect."""
+    return "> 1000" if ratio > 1000.0 else f"{ratio:.2f}"
+
+
 def _oracle_cells(row: dict[str, Any]) -> tuple[str, str]:
     """The "bound ≤ oracle" and "cost/oracle" cells of a summary row."""
     oracle = row["oracle"]
@@ -77,14 +85,19 @@ def _oracle_cells(row: dict[str, Any]) -> tuple[str, str]:
     lb = row["lower_bound"]
     cell = f"{oracle['cost']:.4g}"
     if lb and lb.get("cost") is not None:
-        # Both come from local optimisers; equal to rounding where the per-step optimum is a trajectory.
-        holds = float(lb["cost"]) <= float(oracle["cost"]) * (1.0 + 1e-6) + 1e-12
-        cell = (f"{lb['cost']:.4g} ≤ {cell}" if holds
-                else f"{lb['cost']:.4g} > {cell} (the bound's optimiser missed a per-step optimum)")
+        # Both come from local optimisers: equal to rounding where the per-step optima join into a trajectory, and
+        # "≈" where both are zero in effect.
+        b, o = float(lb["cost"]), float(oracle["cost"])
+        if b <= o * (1.0 + 1e-6):
+            cell = f"{b:.4g} ≤ {cell}"
+        elif b <= o + _ZERO:
+            cell = f"{b:.4g} ≈ {cell}"
+        else:
+            cell = f"{b:.4g} > {cell} (the bound's optimiser missed a per-step optimum)"
     ratio = row["cost_over_oracle"]
     if ratio is None:
         return cell, "–"
-    return cell, f"{ratio:.2f} {'✓' if row['within_oracle_goal'] else '✗'}"
+    return cell, f"{_fmt_ratio(ratio)} {'✓' if row['within_oracle_goal'] else '✗'}"
 
 
 def write_summary(out_dir: Path, records: list[dict[str, Any]], wall_seconds: float, jobs: int,
@@ -119,7 +132,7 @@ def write_summary(out_dir: Path, records: list[dict[str, Any]], wall_seconds: fl
         lb = r["lower_bound"]
         bound = f"{lb['cost']:.4g}" if lb and lb.get("cost") is not None else "–"
         cost = f"{r['cost']:.4g}" if r["cost"] is not None else "–"
-        ratio = f"{r['cost_over_bound']:.2f}" if r["cost_over_bound"] is not None else "–"
+        ratio = _fmt_ratio(r["cost_over_bound"]) if r["cost_over_bound"] is not None else "–"
         if r["within_goal"] is not None:
             ratio += " ✓" if r["within_goal"] else " ✗"
         oracle, o_ratio = _oracle_cells(r)
