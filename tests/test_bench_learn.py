@@ -118,7 +118,9 @@ def test_pycma_is_seeded_and_leaves_no_files(tmp_path: Path, monkeypatch: pytest
 
 
 def test_missing_pycma_is_a_note(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(bench, "pycma_available", lambda: False)
+    import softprio.bench.optim as optim_bench
+
+    monkeypatch.setattr(optim_bench, "pycma_available", lambda: False)
     notes: list[str] = []
     rows = bench.run_learn_benchmark(seeds=1, scenarios=[SMALL], max_evals=20, progress=notes.append)
     assert [r["optimizer"] for r in rows] == ["softprio"]

@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from softprio.bench.optim import pycma_available
+from softprio.bench.optim import PYCMA_MISSING_NOTE, add_pycma
 from softprio.errors import ConfigError
 from softprio.scenarios.library import builtin_scenario, scenario_names
 from softprio.scenarios.problem import Evaluation, Problem, build_problem
@@ -72,7 +72,6 @@ Array = NDArray[np.float64]
 REL_TOL = 0.01
 #: Absolute tolerance of the target for a reaching cost [m] (0.1 mm).
 REACHING_ABS_TOL = 1e-4
-PYCMA_MISSING_NOTE = "pycma is not installed (pip install 'softprio[bench]'): pycma rows skipped"
 
 
 @dataclass(frozen=True)
@@ -315,11 +314,7 @@ def run_learn_benchmark(
         raise ConfigError(f"max_evals must be None or an integer >= 1, got {max_evals!r}")
     loaded = _scenarios(scenarios)
     runners: list[tuple[str, Callable[[Problem, int, int], RunTrace]]] = [("softprio", softprio_trace)]
-    if include_pycma:
-        if pycma_available():
-            runners.append(("pycma", pycma_trace))
-        elif progress is not None:
-            progress(PYCMA_MISSING_NOTE)
+    add_pycma(runners, pycma_trace, include_pycma, progress)
     rows: list[dict[str, Any]] = []
     for scenario in loaded:
         problem = build_problem(scenario)

@@ -26,7 +26,7 @@ import numpy as np
 from softprio.optim import minimize
 from softprio.optim.problems import PROBLEMS, Problem
 
-__all__ = ["format_optim_table", "pycma_available", "run_optim_benchmark"]
+__all__ = ["add_pycma", "format_optim_table", "pycma_available", "run_optim_benchmark"]
 
 REL_TOL = 1e-6
 PYCMA_MISSING_NOTE = "pycma is not installed (pip install 'softprio[bench]'): pycma rows skipped"
@@ -39,6 +39,18 @@ def pycma_available() -> bool:
     except ImportError:
         return False
     return True
+
+
+def add_pycma(runners: list[tuple[str, Any]], pycma_runner: Any, include: bool,
+              progress: Callable[[str], None] | None) -> None:
+    """Append ``("pycma", pycma_runner)`` to ``runners`` when asked for and pycma is installed; say so through
+    ``progress`` when it was asked for but is missing."""
+    if not include:
+        return
+    if pycma_available():
+        runners.append(("pycma", pycma_runner))
+    elif progress is not None:
+        progress(PYCMA_MISSING_NOTE)
 
 
 def _softprio_run(problem: Problem, seed: int, max_evals: int) -> int | None:
@@ -130,11 +142,7 @@ def run_optim_benchmark(
     """
     names = list(PROBLEMS) if problems is None else list(problems)
     optimizers: list[tuple[str, Callable[[Problem, int, int], int | None]]] = [("softprio", _softprio_run)]
-    if include_pycma:
-        if pycma_available():
-            optimizers.append(("pycma", _pycma_run))
-        elif progress is not None:
-            progress(PYCMA_MISSING_NOTE)
+    add_pycma(optimizers, _pycma_run, include_pycma, progress)
     rows: list[dict[str, Any]] = []
     for name in names:
         problem = PROBLEMS[name]
