@@ -223,3 +223,13 @@ def test_reaching_bound_without_a_feasible_configuration_is_no_bound() -> None:
     sc = apply_overrides(builtin_scenario("nao-tolerance-left"), {"tasks.left.target": [3.0, 3.0, 3.0]})
     lb = reaching_bound(build_problem(sc), n_starts=2)
     assert lb.cost == float("inf")
+
+
+def test_the_report_shows_the_bound_and_the_oracle(tmp_path: Path) -> None:
+    sc = apply_overrides(builtin_scenario("kuka-ttc-ee"), {"n_steps": 40, "optimizer.max_evals": 60})
+    rec = run_scenario(sc, tmp_path / "r", oracle=True)
+    page = (tmp_path / "r" / "report.html").read_text(encoding="utf-8")
+    assert f"<td>lower bound</td><td>{rec['lower_bound']['cost']:.6g} (per-step: no controller does better)" in page
+    assert f"<td>oracle</td><td>{rec['oracle']['cost']:.6g} (the best trajectory found by trajectory" in page
+    run_scenario(sc, tmp_path / "p", bound=False)
+    assert "<td>oracle</td>" not in (tmp_path / "p" / "report.html").read_text(encoding="utf-8")

@@ -246,9 +246,25 @@ def _run(
         say("figures")
         record["figures"] = [p.name for p in write_figures(out, problem, result, baseline)]
         say("report")
-        write_html_report(out / "report.html", problem, result, baseline, summary=None, plotly_js=plotly_js)
+        write_html_report(out / "report.html", problem, result, baseline, summary=_references(record) or None,
+                          plotly_js=plotly_js)
         record["report"] = "report.html"
     return record
+
+
+def _references(record: dict[str, Any]) -> dict[str, str]:
+    """The report's rows for the lower bound and the oracle (those that were computed or asked for)."""
+    rows: dict[str, str] = {}
+    lb, oracle, cost = record.get("lower_bound"), record.get("oracle"), float(record["cost"])
+    if lb is not None:
+        rows["lower bound"] = f"{lb['cost']:.6g} ({lb['kind']}: no controller does better)"
+    if oracle is not None:
+        ratio = f"; cost/oracle {cost / oracle['cost']:.3g}" if oracle["cost"] > 0 else ""
+        rows["oracle"] = (f"{oracle['cost']:.6g} (the best trajectory found by trajectory optimisation, no controller"
+                          f"{ratio})")
+    elif "oracle_note" in record:
+        rows["oracle"] = record["oracle_note"]
+    return rows
 
 
 def _oracle(problem: Problem, result: LearnResult, baseline: Baseline, record: dict[str, Any], say: Phase) -> str:
