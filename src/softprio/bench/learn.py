@@ -46,6 +46,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from softprio.bench.optim import PYCMA_MISSING_NOTE, add_pycma
+from softprio.bench.table import aligned
 from softprio.errors import ConfigError
 from softprio.scenarios.library import builtin_scenario, scenario_names
 from softprio.scenarios.problem import Evaluation, Problem, build_problem
@@ -379,12 +380,7 @@ def format_learn_table(rows: Sequence[dict[str, Any]]) -> str:
             b = theirs["median_evals"] if theirs else None
             line.append(f"{a / b:.2f}" if a is not None and b is not None and b > 0 else "-")
         lines.append(line)
-    widths = [max(len(line[i]) for line in lines) for i in range(len(header))]
-    text = [
-        "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(line, widths, strict=True)))
-        for line in lines
-    ]
-    text.insert(1, "  ".join("-" * w for w in widths))
+    text = aligned(lines)
     footer = [
         "evals: median rollouts to the first feasible cost <= target, over successful runs; cost: median final best "
         "feasible cost over all runs",

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from softprio.bench.table import aligned
 from softprio.optim import minimize
 from softprio.optim.problems import PROBLEMS, Problem
 
@@ -184,12 +185,7 @@ def format_optim_table(rows: Sequence[dict[str, Any]]) -> str:
             b = theirs["median_evals"] if theirs else None
             line.append(f"{a / b:.2f}" if a is not None and b is not None and b > 0 and math.isfinite(a) else "-")
         lines.append(line)
-    widths = [max(len(line[i]) for line in lines) for i in range(len(header))]
-    text = [
-        "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(line, widths, strict=True)))
-        for line in lines
-    ]
-    text.insert(1, "  ".join("-" * w for w in widths))
+    text = aligned(lines)
     footer = "median objective evaluations to reach f* + 1e-6 |f*| at a feasible point, over successful runs"
     if has_pycma:
         footer += "; ratio = softprio / pycma"

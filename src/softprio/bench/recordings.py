@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from softprio.bench.table import aligned
 from softprio.demos.recordings import load_recordings, save_recording_csv, write_joint_state_bag
 from softprio.errors import InputError
 from softprio.robots import panda
@@ -108,12 +109,7 @@ def format_recordings_table(rows: list[dict[str, Any]]) -> str:
     for r in rows:
         lines.append((r["format"], str(r["recordings"]), str(r["samples"]), f"{r['load_fk_s']:.3f}",
                       f"{r['load_fk_s'] / r['goal_s']:.2f}"))
-    widths = [max(len(line[c]) for line in lines) for c in range(5)]
-    out = []
-    for i, line in enumerate(lines):
-        out.append("  ".join(line[c].ljust(widths[c]) if c == 0 else line[c].rjust(widths[c]) for c in range(5)))
-        if i == 0:
-            out.append("  ".join("-" * w for w in widths))
+    out = aligned(lines)
     out.append("load+FK: best of the repeats, both points (ee, elbow) of the Panda; x goal: that time over the goal "
                f"of {GOAL_SECONDS:g} s per 10 recordings of 30 s at 1 kHz (below 1 meets it)")
     return "\n".join(out)

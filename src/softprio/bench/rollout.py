@@ -52,6 +52,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from softprio.bench.peers import PEER_MODULES, peer_rollout, peer_unavailable_reason
+from softprio.bench.table import aligned
 from softprio.control import OTC
 from softprio.control.controllers import FORMS, Form
 from softprio.errors import InputError, SoftprioError
@@ -351,13 +352,7 @@ def format_rollout_table(rows: list[dict[str, Any]]) -> str:
         ratio = f"{r['us_per_step'] / ref:.{digits}f}" if ref else "-"
         lines.append((r.get("robot", "kuka_lwr4"), r.get("stack", "ee+elbow"), r["implementation"], r["form"],
                       f"{r['us_per_step']:.3f}", f"{r['us_per_rollout']:.1f}", ratio))
-    widths = [max(len(line[c]) for line in lines) for c in range(len(header))]
-    out = []
-    for i, line in enumerate(lines):
-        cells = [line[c].ljust(widths[c]) if c < 4 else line[c].rjust(widths[c]) for c in range(len(header))]
-        out.append("  ".join(cells).rstrip())
-        if i == 0:
-            out.append("  ".join("-" * w for w in widths))
+    out = aligned(lines, left=4)
     present = {r["implementation"] for r in rows}
     for peer, reason in missing_implementations().items():
         if peer not in present:
