@@ -161,28 +161,44 @@ def _copy_run(src: Path, dst: Path) -> Path:
     return dst
 
 
+def _remanifest(folder: Path) -> None:
+    """Record the edited files as if softprio had written them: what reaches the checks behind the integrity one."""
+    from softprio.outputs import write_manifest
+
+    write_manifest(folder, "run")
+
+
 def test_bad_run_folders_are_refused(nao_run: Path, tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="does not exist"):
         LearnedController.load(tmp_path / "nowhere")
-    with pytest.raises(ConfigError, match=r"no result\.json"):
+    with pytest.raises(ConfigError, match=r"has no manifest\.json"):
         LearnedController.load(tmp_path)
     bad = _copy_run(nao_run, tmp_path / "shape")
     rec = json.loads((bad / "result.json").read_text())
     rec["params"] = rec["params"][:-2]
     (bad / "result.json").write_text(json.dumps(rec))
+    with pytest.raises(ConfigError, match=r"files changed since softprio wrote them: 'result\.json'"):
+        LearnedController.load(bad)
+    _remanifest(bad)
     with pytest.raises(ConfigError, match=r"stored parameters have shape \(8,\).*needs \(10,\)"):
         LearnedController.load(bad)
     changed = _copy_run(nao_run, tmp_path / "changed")
     data = dict(np.load(changed / "trajectory.npz"))
     data["q"] = data["q"] + 1e-3
     np.savez(changed / "trajectory.npz", **data)
+    _remanifest(changed)
     with pytest.raises(ConfigError, match="changed since the run"):
         LearnedController.load(changed)
     (changed / "result.json").write_text("{not json")
+    _remanifest(changed)
     with pytest.raises(ConfigError, match="not readable JSON"):
         LearnedController.load(changed)
     (changed / "result.json").write_text(json.dumps({"hello": 1}))
+    _remanifest(changed)
     with pytest.raises(ConfigError, match="not written by"):
+        LearnedController.load(changed)
+    (changed / "trajectory.npz").unlink()
+    with pytest.raises(ConfigError, match=r"missing files: 'trajectory\.npz'"):
         LearnedController.load(changed)
 
 

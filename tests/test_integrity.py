@@ -19,7 +19,7 @@ from softprio import ConfigError, DemonstrationError, InputError, ModelError, Op
 from softprio.control import OTC, StrictHierarchy
 from softprio.demos import DemonstrationSet, extract_feature_point, fit_reference, load, synthesize_demonstrations
 from softprio.optim import minimize
-from softprio.outputs import INCOMPLETE_MARKER, json_text
+from softprio.outputs import MANIFEST, json_text
 from softprio.priorities import PriorityProfile
 from softprio.robots import Robot, kuka_lwr4
 from softprio.rollout import RolloutPlan
@@ -96,29 +96,32 @@ def test_markup_like_user_text_is_printed_verbatim(tmp_path: Path) -> None:
 # -- 2. a run's folder is one consistent run ---------------------------------------------------------------------
 
 
-def test_a_rerun_replaces_only_what_softprio_wrote(tmp_path: Path) -> None:
+def test_a_rerun_replaces_a_whole_run_and_refuses_a_folder_with_a_users_file(tmp_path: Path) -> None:
     out = tmp_path / "out"
     first = run_scenario(parse_scenario(SMALL), out, figures=True, bound=False)
-    assert set(first["files"]) == {p.name for p in out.iterdir()}
+    assert {*first["files"], MANIFEST} == {p.name for p in out.iterdir()}
     assert "report.html" in first["files"] and first["files"][-1] == "result.json"
-    (out / "my_notes.txt").write_text("mine", encoding="utf-8")
     second = run_scenario(parse_scenario(SMALL), out, figures=False, bound=False)
-    on_disk = {p.name for p in out.iterdir()}
-    assert on_disk == {*second["files"], "my_notes.txt"}  # old PNGs and report removed, the user's file kept
-    assert not any(name.endswith(".png") for name in on_disk)
+    assert {p.name for p in out.iterdir()} == {*second["files"], MANIFEST}  # old PNGs and report gone with the run
     assert json.loads((out / "result.json").read_text())["files"] == second["files"]
+    assert [p.name for p in tmp_path.iterdir()] == ["out"]  # no staging folder beside it
+    (out / "my_notes.txt").write_text("mine", encoding="utf-8")
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    with pytest.raises(ConfigError, match=r"entries softprio did not write there: 'my_notes.txt'"):
+        run_scenario(parse_scenario(SMALL), out, figures=False, bound=False)
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
 
 
 def test_the_output_folder_is_checked_before_learning(tmp_path: Path) -> None:
     out = tmp_path / "out"
     (out / "result.json").mkdir(parents=True)
     t0 = time.perf_counter()
-    with pytest.raises(ConfigError, match=r"has folders where output files go: \['result.json'\]"):
+    with pytest.raises(ConfigError, match=r"entries softprio did not write there: 'result.json'"):
         run_scenario(parse_scenario({**SMALL, "optimizer": {"max_evals": 100000}}), out, figures=False)
     assert time.perf_counter() - t0 < 5  # refused at once, not after the learning
     (tmp_path / "file").write_text("x", encoding="utf-8")
     proc = cli("run", "nao-balanced", "--out", str(tmp_path / "file"), "--quiet")
-    assert proc.returncode == 2 and "cannot use" in proc.stderr
+    assert proc.returncode == 2 and "it is a file, not a folder" in proc.stderr
 
 
 def test_json_is_strict(tmp_path: Path) -> None:
@@ -159,14 +162,14 @@ def test_ctrl_c_during_a_rerun_keeps_the_previous_run(tmp_path: Path) -> None:
     env = {**os.environ, "MPLBACKEND": "Agg"}
     proc = subprocess.Popen([sys.executable, "-m", "softprio.cli", "run", str(long), "--out", str(out), "--quiet"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    assert _wait_for(lambda: any(p.name.startswith(".softprio-partial-") for p in out.iterdir()), 60)
+    assert _wait_for(lambda: any(".softprio-stage-" in p.name for p in tmp_path.iterdir()), 60)
     time.sleep(0.5)
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=30)
     assert proc.returncode == 130
     assert "interrupted" in stderr and "Traceback" not in stdout + stderr
-    assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # untouched; no staging folder left
-    assert not (out / INCOMPLETE_MARKER).exists()
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # untouched
+    assert not any(".softprio-stage-" in p.name for p in tmp_path.iterdir())  # no staging folder left
 
 
 # -- 3. interrupts -----------------------------------------------------------------------------------------------
@@ -195,7 +198,7 @@ def test_ctrl_c_stops_reproduce_workers_and_writes_a_partial_summary(tmp_path: P
     summarised = {r["scenario"] for r in summary["scenarios"]}
     assert finished_before <= summarised and not summarised & set(summary["missing"])
     assert "Partial (interrupted)" in (out / "summary.md").read_text()
-    assert not list(out.glob("*/.softprio-partial-*"))
+    assert not list(out.glob(".*.softprio-stage-*"))
 
 
 # -- 4. values nothing checked -----------------------------------------------------------------------------------
@@ -409,7 +412,8 @@ def test_a_result_json_softprio_did_not_write_deletes_nothing(tmp_path: Path) ->
     (out / "data.csv").write_text("mine", encoding="utf-8")
     for forged in ('{"files": ["data.csv"]}', '{"files": "data.csv", "written_by": "softprio"}'):
         (out / "result.json").write_text(forged, encoding="utf-8")
-        run_scenario(parse_scenario(SMALL), out, figures=False, bound=False)
+        with pytest.raises(ConfigError, match=r"has no manifest\.json"):
+            run_scenario(parse_scenario(SMALL), out, figures=False, bound=False)
         assert (out / "data.csv").read_text() == "mine"
         (out / "result.json").unlink()
 

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from softprio import ConfigError, ModelError
+from softprio.outputs import write_manifest
 from softprio.robots import Robot, kuka_lwr4, nao_two_arms, panda, start_configuration
 from softprio.scenarios.library import load_scenario
 from softprio.scenarios.runner import run_scenario
@@ -226,8 +227,13 @@ def test_cli_execute_and_its_bad_input(executions, tmp_path: Path) -> None:
     rec = json.loads((bad_shape / "result.json").read_text())
     rec["params"] = rec["params"][:3]
     (bad_shape / "result.json").write_text(json.dumps(rec))
+    edited = tmp_path / "edited"
+    shutil.copytree(bad_shape, edited)
+    write_manifest(bad_shape, "run")
     cases = [
-        (("execute", str(tmp_path), "--out", str(tmp_path / "x")), "is not a softprio run's output"),
+        (("execute", str(tmp_path), "--out", str(tmp_path / "x")), "has no manifest.json"),
+        (("execute", str(edited), "--out", str(tmp_path / "x")), "files changed since softprio wrote them"),
+        (("execute", str(run), "--out", str(run / "sub")), "is inside the run folder"),
         (("execute", str(bad_shape), "--out", str(tmp_path / "x")), "stored parameters have shape (3,)"),
         (("execute", str(run), "--out", str(tmp_path / "x"), "--push", "eef:40@0.6+0.3"),
          "unknown point 'eef'"),
@@ -260,15 +266,17 @@ def test_execute_never_writes_into_another_run(executions, tmp_path: Path) -> No
     other = tmp_path / "other"
     shutil.copytree(executions["kuka-balanced-ee-teach"][0], other)
     before = sorted(p.name for p in other.iterdir())
-    with pytest.raises(ConfigError, match="holds a softprio run"):
+    with pytest.raises(ConfigError, match="holds a softprio 'run' folder; an execution goes in a folder of its own"):
         execute_run(run, other, video=False)
     assert sorted(p.name for p in other.iterdir()) == before
-    # an execution folder with a file of the user's: executed twice, only softprio's files change
+    # an execution folder is replaced whole by the next execution; one with a file of the user's is refused
     folder = tmp_path / "exec"
-    folder.mkdir()
-    (folder / "notes.txt").write_text("mine")
     execute_run(run, folder, push="left_hand:2@0.5+0.3", video=False)
     execute_run(run, folder, video=False)
+    assert json.loads((folder / "execution.json").read_text())["push"] is None
+    (folder / "notes.txt").write_text("mine")
+    with pytest.raises(ConfigError, match=r"entries softprio did not write there: 'notes\.txt'"):
+        execute_run(run, folder, video=False)
     assert (folder / "notes.txt").read_text() == "mine"
     assert (run / "report.html").stat().st_mode & 0o777 == (run / "result.json").stat().st_mode & 0o777
 
@@ -280,10 +288,11 @@ def test_the_open_loop_replays_the_stored_velocities(executions, tmp_path: Path)
     data = dict(np.load(changed / "trajectory.npz"))
     data["qdot"] = 1.5 * data["qdot"]
     np.savez(changed / "trajectory.npz", **data)
+    write_manifest(changed, "run")
     with pytest.raises(ConfigError, match="'qdot' is not the velocity of its 'q'"):
         execute_run(changed, tmp_path / "x", video=False)
     (changed / "trajectory.npz").unlink()
-    with pytest.raises(ConfigError, match=r"trajectory\.npz is missing"):
+    with pytest.raises(ConfigError, match=r"missing files: 'trajectory\.npz'"):
         execute_run(changed, tmp_path / "x", video=False)
 
 

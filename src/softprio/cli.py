@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import signal
 import sys
 import warnings
 from contextlib import ExitStack
@@ -535,29 +534,39 @@ def bench_sweep(
     _report_rows("sweep", rows, format_sweep_table(rows), json_path)
 
 
-def _interrupted() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C during the shutdown: no traceback
-    Console(stderr=True).print(Text("interrupted", style="yellow"), highlight=False)
-    sys.exit(130)
+def _interrupted(exc: BaseException | None = None) -> None:
+    from softprio.launch import quiet_exit
+
+    quiet_exit(exc if exc is not None else KeyboardInterrupt())
+
+
+def _error_line(message: str) -> None:
+    Console(stderr=True).print(Text.assemble(("error: ", "red"), message), highlight=False, soft_wrap=True)
 
 
 def main() -> None:
     """Console-script entry point.
 
     Exit status: 0 success (``run``/``reproduce``: feasible), 1 an infeasible result, 2 bad input (a package error
-    or a usage error, as a one-line message), 130 after Ctrl-C (one line, "interrupted").
+    or a usage error, as a one-line message), 130 after Ctrl-C and 143 after SIGTERM (one line, "interrupted" or
+    "terminated").
     """
+    from softprio.launch import install_handlers
+
+    install_handlers()
     warnings.showwarning = _show_warning
     try:
         code = app(standalone_mode=False)
-    except KeyboardInterrupt:
-        _interrupted()
+    except KeyboardInterrupt as exc:
+        _interrupted(exc)
     except SoftprioError as exc:
-        Console(stderr=True).print(Text.assemble(("error: ", "red"), str(exc)), highlight=False, soft_wrap=True)
+        _error_line(str(exc))
         sys.exit(2)
     except Exception as exc:
-        if hasattr(exc, "show") and hasattr(exc, "exit_code"):  # a usage error of the command line parser
-            exc.show()
+        if hasattr(exc, "format_message") and hasattr(exc, "exit_code"):  # a usage error of the parser
+            ctx = getattr(exc, "ctx", None)
+            command = ctx.command_path if ctx is not None else "softprio"
+            _error_line(f"{exc.format_message()} (see '{command} --help')")
             sys.exit(int(exc.exit_code))
         raise
     if code == 130:  # the parser turned a Ctrl-C into its exit status

@@ -34,3 +34,13 @@ class OptimizationError(SoftprioError, ValueError):
 
 class StartConfigurationWarning(UserWarning):
     """A start configuration is usable but poor: a task point's Jacobian has lost rank there (a singular pose)."""
+
+
+class OutputError(ConfigError):
+    """An output folder cannot be used or read: it holds files softprio did not write, it is incomplete or changed
+    since softprio wrote it, it was written by another format version, or writing it failed (a full disk)."""
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (a scheduler, a container or CI stopping the process), raised like Ctrl-C's KeyboardInterrupt so that
+    every interrupt path (partial summaries, stopped workers) serves both; the command line exits with 143."""

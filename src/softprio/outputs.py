@@ -1,17 +1,31 @@
-"""Output folders that always hold one consistent run, and strict JSON.
+"""Output folders softprio owns: written whole and swapped in, recorded file by file, never mixed, never foreign.
 
-A run is written into a hidden staging folder inside its output folder (``DIR/.softprio-partial-XXXX/``). Only when
-every file is complete does :func:`commit` move them into ``DIR``:
+**The rule.** A folder softprio writes (a run, an execution, a sweep's run) is built complete in a hidden sibling
+staging folder, ``PARENT/.NAME.softprio-stage-XXXX/``, and then takes the place of ``PARENT/NAME`` by directory
+renames (an atomic exchange where the system has one, ``renameat2(RENAME_EXCHANGE)`` on Linux). At every instant
+``NAME`` is the old complete folder or the new complete one; nothing is moved into a live folder file by file.
 
-1. it marks ``DIR`` incomplete (an empty ``DIR/.softprio-incomplete``);
-2. it removes the files of the previous run that the new one does not write again — only names the previous
-   ``result.json`` lists in ``files``, and only regular files: a file softprio did not write is never deleted;
-3. it moves the new files in (``os.replace``, atomic per file), ``result.json`` last;
-4. it removes the marker and the staging folder.
+Each such folder holds ``manifest.json``: the format (:data:`FORMAT`, :data:`FORMAT_VERSION`), its kind (``run``,
+``execution``, ``failed-run``) and every file with its size and SHA-256. A new output may take the place of
 
-An interrupted run (Ctrl-C, a crash) leaves ``DIR`` as it was, apart from the staging folder, which is removed on
-the way out where Python still runs; a folder that still shows ``.softprio-incomplete`` was interrupted in the
-moment of the move.
+- nothing (the folder does not exist yet), or an empty folder;
+- a folder of a kind it may replace whose files are exactly those its manifest lists, unchanged, with names
+  softprio writes.
+
+Anything else (a user's file, a changed or missing file, a symlink, a subfolder, a folder written by an older
+format) is refused with one line naming the entries, before any work: softprio never deletes or overwrites a file it
+cannot prove it wrote, and a copied or edited record proves nothing, since its hashes must match the files.
+
+Readers (:func:`verify`) check the same before they trust a folder: a missing, extra or changed file, a symlink, or
+another format version is one clear :class:`~softprio.errors.OutputError`.
+
+Concurrent writers of one folder: the commit holds an exclusive lock on the parent folder and checks that the
+folder is still what it was when the writer started; the first commit wins, the others fail cleanly and the folder
+stays whole. A staging folder is locked by its writer for its whole life, so a later command removes the ones whose
+writer died (SIGKILL) and never one in use.
+
+*Containers* (a reproduction's folder, a sweep's folder and its ``runs/``) hold named files written one at a time
+(:func:`write_atomic`) beside such folders; :func:`prepare_container` refuses a container that holds anything else.
 
 JSON is strict (:func:`json_text`): NaN and ±inf are written as ``null``, so ``jq`` and ``JSON.parse`` read it.
 """
@@ -19,22 +33,42 @@ JSON is strict (:func:`json_text`): NaN and ±inf are written as ``null``, so ``
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import errno
+import fcntl
+import hashlib
 import json
 import math
 import os
+import re
+import secrets
 import shutil
+import stat
 import tempfile
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from softprio.errors import ConfigError
+from softprio.errors import OutputError
 
-#: The marker of a folder in the middle of an update.
-INCOMPLETE_MARKER = ".softprio-incomplete"
-_STAGING_PREFIX = ".softprio-partial-"
+#: The record of a folder's files, written last into every folder softprio owns.
+MANIFEST = "manifest.json"
+#: The format's name and version in every manifest; a folder of another version is refused by readers.
+FORMAT = "softprio-folder"
+FORMAT_VERSION = 1
+_STAGE = ".softprio-stage-"
+_OLD = ".softprio-old-"
+#: File names softprio writes into the folders it owns (a manifest naming anything else is not softprio's).
+_OWN_NAME = re.compile(r"[a-z0-9][a-z0-9_.-]*\.(json|npz|log|html|png|gif|txt)")
+#: Which kinds of folder a new one of each kind may replace.
+REPLACES = {"run": ("run",), "execution": ("execution",), "failed-run": ("run", "failed-run")}
+_CONTAINER = ".softprio-container.json"
+
+
+# -- strict JSON -------------------------------------------------------------------------------------------------
 
 
 def to_json_value(obj: Any) -> Any:
@@ -59,74 +93,405 @@ def json_text(obj: Any) -> str:
     return json.dumps(to_json_value(obj), indent=2, allow_nan=False) + "\n"
 
 
-def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
+# -- single files ------------------------------------------------------------------------------------------------
+
+
+def write_atomic(path: Path, text: str | bytes) -> None:
+    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename (a symlink at ``path`` is
+    replaced, never followed). A full disk or another write failure is an :class:`OutputError`."""
     try:
-        mode = path.stat().st_mode & 0o777  # keep the file's permissions (mkstemp creates 0600)
+        mode = path.lstat().st_mode & 0o777  # keep the file's permissions (mkstemp creates 0600)
     except OSError:
         umask = os.umask(0)
         os.umask(umask)
         mode = 0o666 & ~umask
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as exc:
+        raise OutputError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(text.encode("utf-8") if isinstance(text, str) else text)
         os.chmod(tmp, mode)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
+        if isinstance(exc, OSError):
+            raise OutputError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
         raise
 
 
-def prepare_output_dir(path: str | Path, planned: Iterable[str] = ()) -> Path:
-    """Create (if needed) and check an output folder before any work: writable, and no folder where a planned
-    output file goes. A :class:`ConfigError` names what is wrong."""
-    out = Path(path)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ConfigError(f"cannot use {str(out)!r} as output directory: {exc.strerror or exc}") from None
-    if not os.access(out, os.W_OK | os.X_OK):
-        raise ConfigError(f"output directory {str(out)!r} is not writable")
-    blocked = sorted(name for name in planned if (out / name).is_dir())
-    if blocked:
-        raise ConfigError(f"output directory {str(out)!r} has folders where output files go: {blocked}")
+def file_digest(path: Path) -> tuple[int, str]:
+    """(size [bytes], SHA-256 hex) of the regular file ``path``, read without following a symlink."""
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+    with os.fdopen(fd, "rb") as fh:
+        digest = hashlib.file_digest(fh, "sha256")
+        size = os.fstat(fh.fileno()).st_size
+    return size, digest.hexdigest()
+
+
+# -- manifests and verification ----------------------------------------------------------------------------------
+
+
+def _entries(folder: Path) -> dict[str, str]:
+    """Every entry of ``folder`` with what it is: "file", "symlink", "folder" or "other" (nothing followed)."""
+    out: dict[str, str] = {}
+    with os.scandir(folder) as it:
+        for entry in it:
+            mode = entry.stat(follow_symlinks=False).st_mode
+            out[entry.name] = ("symlink" if stat.S_ISLNK(mode) else "file" if stat.S_ISREG(mode)
+                               else "folder" if stat.S_ISDIR(mode) else "other")
     return out
 
 
+def write_manifest(folder: Path, kind: str, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Record every file of ``folder`` (sizes and hashes) in ``folder/manifest.json``; returns the manifest."""
+    entries = _entries(folder)
+    odd = sorted(n for n, what in entries.items() if what != "file" or not _OWN_NAME.fullmatch(n))
+    if odd:
+        raise OutputError(f"internal: {str(folder)!r} holds entries an output folder may not hold: {odd}")
+    files = {}
+    for name in sorted(entries):
+        if name != MANIFEST:
+            size, sha = file_digest(folder / name)
+            files[name] = {"size": size, "sha256": sha}
+    manifest = {"format": FORMAT, "version": FORMAT_VERSION, "kind": kind, "files": files, **(extra or {})}
+    (folder / MANIFEST).write_text(json_text(manifest), encoding="utf-8")
+    return manifest
+
+
+def _names(items: Iterable[str], limit: int = 6) -> str:
+    items = sorted(items)
+    shown = ", ".join(repr(n) for n in items[:limit])
+    return shown + (f" and {len(items) - limit} more" if len(items) > limit else "")
+
+
+def _problems(folder: Path) -> tuple[dict[str, Any] | None, str | None]:
+    """The manifest of ``folder`` and None, or None and one line on why the folder is not a whole softprio folder."""
+    entries = _entries(folder)
+    if entries.get(MANIFEST) != "file":
+        return None, (f"has no manifest.json, so softprio did not write it (or wrote it before manifests): it holds "
+                      f"{_names(entries)}")
+    try:
+        manifest = json.loads((folder / MANIFEST).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        return None, "has a manifest.json that is not readable JSON"
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+        return None, "has a manifest.json that is not softprio's"
+    if manifest.get("version") != FORMAT_VERSION:
+        return None, (f"was written in format version {manifest.get('version')!r}; this softprio reads version "
+                      f"{FORMAT_VERSION}: run it again with this version")
+    files = manifest.get("files")
+    if (not isinstance(files, dict) or not all(isinstance(v, dict) for v in files.values())
+            or not all(isinstance(n, str) and _OWN_NAME.fullmatch(n) for n in files)):
+        return None, "has a manifest.json whose file list is not softprio's"
+    foreign = [n for n, what in entries.items() if n != MANIFEST and (n not in files or what != "file")]
+    missing = [n for n in files if n not in entries]
+    changed = []
+    for name, want in files.items():
+        if entries.get(name) == "file":
+            size, sha = file_digest(folder / name)
+            if size != want.get("size") or sha != want.get("sha256"):
+                changed.append(name)
+    parts = []
+    if foreign:
+        parts.append(f"entries softprio did not write there: {_names(foreign)}")
+    if missing:
+        parts.append(f"missing files: {_names(missing)}")
+    if changed:
+        parts.append(f"files changed since softprio wrote them: {_names(changed)}")
+    if parts:
+        return None, "is not as softprio wrote it: " + "; ".join(parts)
+    return manifest, None
+
+
+def verify(folder: str | Path, kinds: tuple[str, ...] = ("run",), what: str = "run folder") -> dict[str, Any]:
+    """The manifest of the whole, unchanged softprio folder ``folder`` of one of ``kinds``; an
+    :class:`OutputError` (one line) if it is missing, incomplete, mixed, changed, foreign or of another version."""
+    path = Path(folder)
+    where = f"{what} {str(path)!r}"
+    if not path.is_dir():
+        raise OutputError(f"{where} does not exist or is not a folder")
+    manifest, why = _problems(path)
+    if manifest is None:
+        raise OutputError(f"{where} {why}")
+    if manifest.get("kind") not in kinds:
+        raise OutputError(f"{where} holds a softprio {manifest.get('kind')!r} folder, not a {' or '.join(kinds)}")
+    return manifest
+
+
+# -- writing a folder --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Target:
+    """An output folder checked for a new output of ``kind``; ``state`` is what it held then (None: nothing)."""
+
+    path: Path
+    kind: str
+    state: str | None
+
+
+def _state(path: Path, kind: str) -> str | None:
+    """What ``path`` holds, as a token (None: nothing; "": an empty folder; else the manifest's hash), or an
+    :class:`OutputError` if a new ``kind`` output may not take its place."""
+    try:
+        st = path.lstat()
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        raise OutputError(f"cannot use {str(path)!r} as output folder: {exc.strerror or exc}") from None
+    if not stat.S_ISDIR(st.st_mode):
+        raise OutputError(f"cannot use {str(path)!r} as output folder: it is a file, not a folder")
+    try:
+        if not _entries(path):
+            return ""
+        manifest, why = _problems(path)
+    except OSError as exc:
+        raise OutputError(f"cannot use {str(path)!r} as output folder: {exc.strerror or exc}") from None
+    if manifest is None:
+        raise OutputError(f"output folder {str(path)!r} {why}; softprio only replaces a folder it wrote, unchanged: "
+                          "choose a new or empty folder, or remove those entries")
+    if manifest.get("kind") not in REPLACES.get(kind, (kind,)):
+        article = "an" if kind[0] in "aeiou" else "a"
+        raise OutputError(f"output folder {str(path)!r} holds a softprio {manifest.get('kind')!r} folder; {article} "
+                          f"{kind} goes in a folder of its own")
+    return state_of(path)
+
+
+def prepare_output(path: str | Path, kind: str = "run") -> Target:
+    """Check an output folder before any work (see the module docstring) and clean the staging folders that dead
+    writers left beside it. The folder itself is created only by the commit; its parent is created now."""
+    if not isinstance(path, str | os.PathLike):
+        raise OutputError(f"an output folder must be a path, got {path!r}")
+    out = Path(path)
+    if out.is_symlink() and out.resolve().is_dir():  # the user's own link to a folder: the folder is the target
+        out = out.resolve()
+    out = Path(os.path.abspath(out))
+    if out.name in ("", ".", "..") or out == out.parent:
+        raise OutputError(f"cannot use {str(path)!r} as output folder: give a folder that softprio can write whole")
+    if out.name.startswith(".") and (_STAGE in out.name or _OLD in out.name):
+        raise OutputError(f"{str(path)!r} is a softprio staging folder, not an output folder")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise OutputError(f"cannot use {str(path)!r} as output folder: {str(out.parent)!r} is not a folder") from None
+    except OSError as exc:
+        raise OutputError(f"cannot use {str(path)!r} as output folder: {exc.strerror or exc}") from None
+    if not out.parent.is_dir():
+        raise OutputError(f"cannot use {str(path)!r} as output folder: {str(out.parent)!r} is not a folder")
+    if not os.access(out.parent, os.W_OK | os.X_OK):
+        raise OutputError(f"cannot use {str(path)!r} as output folder: its parent {str(out.parent)!r} is not "
+                          "writable (softprio writes a new folder beside it and swaps it in)")
+    state = _state(out, kind)
+    if state is not None and not os.access(out, os.W_OK | os.X_OK):
+        raise OutputError(f"output folder {str(path)!r} is not writable")
+    remove_leftovers(out)
+    return Target(out, kind, state)
+
+
+def _try_lock(fd: int) -> bool:
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        return False
+    return True
+
+
+def remove_leftovers(out: Path) -> list[str]:
+    """Remove the staging folders of ``out`` whose writers are gone (their lock is free); returns their names."""
+    removed: list[str] = []
+    try:
+        candidates = list(out.parent.glob(f".{glob_escape(out.name)}{_STAGE}*"))
+        candidates += list(out.parent.glob(f".{glob_escape(out.name)}{_OLD}*"))
+    except OSError:
+        return removed
+    for cand in candidates:
+        if cand.is_symlink() or not cand.is_dir():
+            continue
+        try:
+            fd = os.open(cand, os.O_RDONLY | os.O_DIRECTORY | getattr(os, "O_NOFOLLOW", 0))
+        except OSError:
+            continue
+        try:
+            if _try_lock(fd):
+                shutil.rmtree(cand, ignore_errors=True)
+                removed.append(cand.name)
+        finally:
+            os.close(fd)
+    return removed
+
+
+def glob_escape(name: str) -> str:
+    """``name`` with glob's special characters quoted."""
+    return re.sub(r"([*?\[])", r"[\1]", name)
+
+
+class Stage:
+    """A staging folder beside a target, locked for its writer's life (see :func:`staged`)."""
+
+    def __init__(self, target: Target) -> None:
+        self.target = target
+        parent = target.path.parent
+        self.path = Path(tempfile.mkdtemp(dir=parent, prefix=f".{target.path.name}{_STAGE}"))
+        self._fd = os.open(self.path, os.O_RDONLY | os.O_DIRECTORY)
+        fcntl.flock(self._fd, fcntl.LOCK_EX)
+        self.committed = False
+
+    def close(self) -> None:
+        """Remove the staging folder: the new files (not committed), the old folder (committed by an exchange) or
+        nothing (committed into a place that was empty)."""
+        shutil.rmtree(self.path, ignore_errors=True)
+        with contextlib.suppress(OSError):
+            os.close(self._fd)
+
+    def commit(self, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+        """Record the staged files in the manifest and swap the folder in; returns the manifest."""
+        manifest = write_manifest(self.path, self.target.kind, extra)
+        out = self.target.path
+        parent_fd = os.open(out.parent, os.O_RDONLY | os.O_DIRECTORY)
+        try:
+            fcntl.flock(parent_fd, fcntl.LOCK_EX)
+            try:
+                now = _state(out, self.target.kind)
+            except OutputError as exc:
+                raise OutputError(f"{exc} (it changed while this {self.target.kind} was computing; nothing was "
+                                  "written)") from None
+            if now != self.target.state:
+                raise OutputError(f"output folder {str(out)!r} was written by another softprio process while this "
+                                  f"{self.target.kind} was computing; this one was not written")
+            if now is None:
+                os.rename(self.path, out)
+                self.committed = True
+            else:
+                _swap(self.path, out)  # the old folder is now at self.path; close() removes it
+                self.committed = True
+        finally:
+            os.close(parent_fd)
+        return manifest
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap the names ``a`` and ``b`` atomically (Linux ``renameat2``); False where the system cannot."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    at_fdcwd, rename_exchange = -100, 2
+    if fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.EINVAL, errno.ENOSYS, errno.ENOTSUP):
+        return False
+    raise OSError(err, os.strerror(err), str(b))
+
+
+def _swap(stage: Path, out: Path) -> None:
+    """Put the folder at ``stage`` in the place of ``out``, leaving the old one at ``stage``."""
+    if _exchange(stage, out):
+        return
+    # No atomic exchange: two renames. Between them ``out`` is absent; the old folder waits under a staging name.
+    old = out.parent / f".{out.name}{_OLD}{secrets.token_hex(4)}"
+    os.rename(out, old)
+    try:
+        os.rename(stage, out)
+    except BaseException:
+        os.rename(old, out)
+        raise
+    os.rename(old, stage)
+
+
 @contextlib.contextmanager
-def staging(out: Path) -> Iterator[Path]:
-    """A fresh hidden staging folder inside ``out``, removed when the block ends (committed or not)."""
-    stage = Path(tempfile.mkdtemp(dir=out, prefix=_STAGING_PREFIX))
+def staged(target: Target) -> Iterator[Stage]:
+    """A fresh staging folder for ``target``; call ``stage.commit()`` when every file is in it. Whatever happens,
+    the staging folder is gone when the block ends. A write failure (a full disk) is an :class:`OutputError` and
+    leaves the target as it was."""
+    try:
+        stage = Stage(target)
+    except OSError as exc:
+        raise OutputError(f"cannot write into {str(target.path.parent)!r}: {exc.strerror or exc}") from None
     try:
         yield stage
+    except OSError as exc:
+        raise OutputError(f"writing {str(target.path)!r} failed: {exc.strerror or exc}; the folder was left as it "
+                          "was") from None
     finally:
-        shutil.rmtree(stage, ignore_errors=True)
+        stage.close()
 
 
-def previous_files(out: Path, record_name: str = "result.json") -> list[str]:
-    """The files the run now in ``out`` wrote (the ``files`` of its record, ``result.json`` or another, e.g.
-    ``execution.json``), or [] without a readable one written by softprio."""
+def state_of(folder: str | Path) -> str:
+    """A token of what the softprio folder ``folder`` holds now (the hash of its manifest, which holds the hashes of
+    its files): equal tokens, equal folders."""
+    return hashlib.sha256((Path(folder) / MANIFEST).read_bytes()).hexdigest()
+
+
+def rewrite(folder: str | Path, kind: str, replace: dict[str, str | bytes], expect: str | None = None
+            ) -> dict[str, Any]:
+    """Replace some files of the whole softprio folder ``folder`` (e.g. a section added to a run's report.html) by
+    writing the updated folder beside it and swapping it in; returns the new manifest. ``expect``: the folder's
+    :func:`state_of` when the caller read it; an :class:`OutputError` if it has changed since."""
+    manifest = verify(folder, (kind,))
+    target = prepare_output(folder, kind)
+    if expect is not None and target.state != expect:
+        raise OutputError(f"{str(folder)!r} changed since it was read (another run was written there)")
+    with staged(target) as stage:
+        for name in manifest["files"]:
+            if name not in replace:
+                shutil.copy2(target.path / name, stage.path / name, follow_symlinks=False)
+        for name, data in replace.items():
+            (stage.path / name).write_bytes(data.encode("utf-8") if isinstance(data, str) else data)
+        extra = {k: v for k, v in manifest.items() if k not in ("format", "version", "kind", "files")}
+        return stage.commit(extra)
+
+
+# -- containers --------------------------------------------------------------------------------------------------
+
+
+def prepare_container(path: str | Path, kind: str, allowed: Callable[[str, str], bool]) -> Path:
+    """Create (if needed) and check a folder that holds softprio's files and folders one by one (a reproduction, a
+    sweep). ``allowed(name, what)`` says which entries it may hold ("file" or "folder"). A folder that holds
+    anything else, or that is not empty and was not made by softprio as a ``kind`` container, is refused."""
+    if not isinstance(path, str | os.PathLike):
+        raise OutputError(f"an output folder must be a path, got {path!r}")
+    out = Path(path)
     try:
-        record = json.loads((out / record_name).read_text(encoding="utf-8"))
-        files = record.get("files", []) if record.get("written_by") == "softprio" else []
-    except (OSError, ValueError, AttributeError):
-        return []
-    if not isinstance(files, list):
-        return []
-    return [f for f in files if isinstance(f, str) and f == Path(f).name and not f.startswith(".")]
+        out.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise OutputError(f"cannot use {str(path)!r} as output folder: it is a file, not a folder") from None
+    except OSError as exc:
+        raise OutputError(f"cannot use {str(path)!r} as output folder: {exc.strerror or exc}") from None
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise OutputError(f"output folder {str(path)!r} is not writable")
+    entries = _entries(out)
+    marker = entries.pop(_CONTAINER, None)
+    mine = marker == "file" and _container_kind(out) == kind
+    if entries and not mine:
+        raise OutputError(f"output folder {str(path)!r} is not empty and is not a softprio {kind} folder (it holds "
+                          f"{_names(entries)}): choose a new or empty folder")
+    foreign = [n for n, what in entries.items() if not (allowed(n, what) or _is_leftover(n))]
+    if foreign:
+        raise OutputError(f"output folder {str(path)!r} holds entries a softprio {kind} does not write: "
+                          f"{_names(foreign)}; choose a new or empty folder, or remove them")
+    if marker is None:
+        write_atomic(out / _CONTAINER, json_text({"format": FORMAT, "version": FORMAT_VERSION, "kind": kind}))
+    return out
 
 
-def commit(stage: Path, out: Path, files: list[str], last: str = "result.json") -> None:
-    """Move the run in ``stage`` into ``out`` (see the module docstring); ``files`` are the names in ``stage``."""
-    marker = out / INCOMPLETE_MARKER
-    marker.touch()
-    for name in previous_files(out, last):  # only what the same kind of output wrote before
-        if name not in files and name != last:
-            target = out / name
-            if target.is_file() and not target.is_symlink():
-                target.unlink()
-    for name in sorted(files, key=lambda n: n == last):
-        os.replace(stage / name, out / name)
-    marker.unlink()
+def _container_kind(out: Path) -> str | None:
+    try:
+        data = json.loads((out / _CONTAINER).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        return None
+    return data.get("kind") if isinstance(data, dict) and data.get("format") == FORMAT else None
+
+
+def _is_leftover(name: str) -> bool:
+    return name.startswith(".") and (_STAGE in name or _OLD in name or name.endswith(".tmp"))
+
+
+def container_marker() -> str:
+    """The name of the file that marks a softprio container."""
+    return _CONTAINER

@@ -195,14 +195,16 @@ def load_run(run_dir: str | Path) -> tuple[Any, Array | None, dict[str, Any]]:
     """The :class:`~softprio.scenarios.problem.Problem`, learned parameters (None for a strict hierarchy) and
     ``result.json`` record of a ``softprio run`` output folder, checked against its ``trajectory.npz``."""
     from softprio.npzio import read_npz
+    from softprio.outputs import verify
     from softprio.scenarios.library import BUILTIN_SCENARIOS, builtin_scenario
     from softprio.scenarios.problem import build_problem
     from softprio.scenarios.runner import spec_scenario
 
+    if not isinstance(run_dir, str | Path):
+        raise ConfigError(f"a run folder must be a path, got {run_dir!r}")
     folder = Path(run_dir)
     where = f"run folder {str(folder)!r}"
-    if not folder.is_dir():
-        raise ConfigError(f"{where} does not exist or is not a folder")
+    verify(folder, ("run",))  # whole and unchanged: nothing missing, mixed or foreign
     result = folder / "result.json"
     if not result.is_file():
         raise ConfigError(f"{where} is not a softprio run's output: it has no result.json (run 'softprio run' first)")

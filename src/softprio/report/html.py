@@ -429,6 +429,18 @@ th { background: #f4f4f4; } table.kv thead { display: none; } td code { font-siz
 """
 
 
+def _safe_script(fragment: str) -> str:
+    """A plotly fragment whose inline script cannot be closed early by text in the figure (a task named
+    ``</script><script>…``): every ``</`` inside its script becomes ``<\\/``, which JavaScript reads the same."""
+    start = fragment.find("<script")
+    end = fragment.rfind("</script>")
+    if start < 0 or end < start:
+        return fragment
+    body_start = fragment.index(">", start) + 1
+    body = fragment[body_start:end].replace("</", "<\\/").replace("<!--", "<\\!--")
+    return fragment[:body_start] + body + fragment[end:]
+
+
 def write_html_report(
     path: Path,
     problem: Problem,
@@ -461,9 +473,11 @@ def write_html_report(
     figs = report_figures(problem, result, baseline)
     config = {"displaylogo": False, "responsive": True}
 
-    def div(key: str) -> str:
-        return str(pio.to_html(figs[key], full_html=False, include_plotlyjs=False, config=config, auto_play=False,
-                               div_id=f"fig-{key}"))  # fmt: skip
+    ids = iter(range(len(figs)))
+
+    def div(key: str) -> str:  # ids are generated: a task's name never reaches an attribute or a script
+        return _safe_script(str(pio.to_html(figs[key], full_html=False, include_plotlyjs=False, config=config,
+                                            auto_play=False, div_id=f"fig-{next(ids)}")))
 
     script = (f'<script type="text/javascript">{get_plotlyjs()}</script>' if plotly_js is None
               else f'<script type="text/javascript" src="{html.escape(plotly_js, quote=True)}"></script>')

@@ -14,8 +14,9 @@ For one scenario, ``DIR`` receives
   numpy or scikit-learn go here, not to the terminal);
 - figures (PNG) and ``report.html`` (see :mod:`softprio.report`).
 
-The folder is checked before learning and written as one consistent run (see :mod:`softprio.outputs`): an
-interrupted run leaves the previous one in place; a rerun replaces only the files softprio wrote.
+The folder is checked before learning and written whole, then swapped in (see :mod:`softprio.outputs`): an
+interrupted run leaves the previous one in place; a rerun replaces a folder only if it is an unchanged softprio run
+(its ``manifest.json`` lists every file with its hash), and refuses any other folder before it learns.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ from typing import Any
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from softprio.outputs import INCOMPLETE_MARKER, commit, json_text, prepare_output_dir, staging
+from softprio.outputs import json_text, prepare_container, prepare_output, remove_leftovers, staged, verify
 from softprio.scenarios.bounds import lower_bound
 from softprio.scenarios.learn import Baseline, LearnResult, learn, ttc_baseline
 from softprio.scenarios.library import load_scenario, scenario_names
@@ -43,19 +44,6 @@ from softprio.scenarios.schema import Scenario
 Progress = Callable[[int, int, float], None]
 #: Called with the name of each phase as it starts ("teaching and setup", "learning", "TTC baseline", ...).
 Phase = Callable[[str], None]
-
-
-def planned_files(scenario: Scenario, figures: bool) -> list[str]:
-    """The names of the files a run of ``scenario`` writes (``result.json`` last)."""
-    from softprio.report.figures import figure_filename
-
-    names = ["trajectory.npz", "run.log"]
-    if figures:
-        names += [figure_filename("trajectory", t.name) for t in scenario.tasks if t.type != "posture"]
-        names += [figure_filename(k) for k in ("priorities", "learning_curve", "errors")] + ["report.html"]
-        if any(t.type in ("orientation", "pose", "posture") for t in scenario.tasks):
-            names.append(figure_filename("orientation_errors"))
-    return [*names, "result.json"]
 
 
 def scenario_spec(scenario: Scenario) -> dict[str, Any]:
@@ -124,11 +112,12 @@ def run_scenario(
         from softprio.scenarios.overrides import with_seed
 
         scenario, seed = with_seed(scenario, seed), None
-    out = prepare_output_dir(out_dir, planned_files(scenario, figures))
+    target = prepare_output(out_dir, "run")
     t0 = time.perf_counter()
     log: list[str] = []
     say = _phase_logger(log, phase, t0)
-    with staging(out) as stage, warnings.catch_warnings(record=True) as caught:
+    with staged(target) as staging, warnings.catch_warnings(record=True) as caught:
+        stage = staging.path
         warnings.simplefilter("always")
         # All the linear algebra here is on tiny matrices: one BLAS thread is fastest, and leaves the other cores to
         # the other scenarios of a reproduction (multi-threaded BLAS made a bound computation 7x slower there).
@@ -142,7 +131,7 @@ def run_scenario(
         files = sorted(p.name for p in stage.iterdir() if p.is_file())
         record["files"] = [*files, "result.json"]
         (stage / "result.json").write_text(json_text(record), encoding="utf-8")
-        commit(stage, out, record["files"])
+        staging.commit()
     for w in shown:  # outside the recording block: re-issued inside it, they would be recorded again
         warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     return record
@@ -293,8 +282,28 @@ def _run_named(name: str, out_dir: str, seed: int | None, max_evals: int | None,
 
 
 def _worker_init() -> None:
-    """Workers leave Ctrl-C to the main process, which stops them (a terminal sends SIGINT to every process)."""
+    """Workers leave Ctrl-C to the main process, which stops them (a terminal sends SIGINT to every process); they
+    end on SIGTERM (how the main process stops them), and on Linux when the main process dies, however it dies."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    die_with_parent()
+
+
+def die_with_parent() -> None:
+    """Ask the kernel to send this process SIGTERM when its parent dies (Linux ``prctl(PR_SET_PDEATHSIG)``; nothing
+    elsewhere)."""
+    import ctypes
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):
+        return
+    if os.getppid() == 1:  # the parent died before the request: go now
+        os._exit(143)
 
 
 def _stop_pool(pool: ProcessPoolExecutor) -> None:
@@ -309,25 +318,34 @@ def _stop_pool(pool: ProcessPoolExecutor) -> None:
 
 def _remove_staging(out: Path, names: Sequence[str]) -> None:
     """Staging folders of terminated workers (they had no chance to remove their own)."""
-    import shutil
-
     for name in names:
-        for stage in (out / name).glob(".softprio-partial-*"):
-            shutil.rmtree(stage, ignore_errors=True)
+        remove_leftovers(out / name)
 
 
 def _finished_on_disk(folder: Path, since: float) -> dict[str, Any] | None:
-    """The record of a run committed into ``folder`` after ``since`` (a wall-clock time), or None."""
+    """The record of a whole run committed into ``folder`` after ``since`` (a wall-clock time), or None."""
     import json
+
+    from softprio.errors import OutputError
 
     result = folder / "result.json"
     try:
-        if (folder / INCOMPLETE_MARKER).exists() or result.stat().st_mtime < since:
+        verify(folder)
+        if result.stat().st_mtime < since:
             return None
         record = json.loads(result.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+    except (OSError, ValueError, OutputError):
         return None
     return record if isinstance(record, dict) else None
+
+
+def reproduction_entry(name: str, what: str) -> bool:
+    """The entries a reproduction's folder may hold: its summary, the shared plotly.js, scenario folders."""
+    from softprio.report.html import PLOTLY_JS
+
+    if what == "file":
+        return name in ("summary.json", "summary.md", PLOTLY_JS)
+    return what == "folder" and name in scenario_names()
 
 
 def _expected_cost(name: str) -> int:
@@ -359,13 +377,15 @@ def reproduce(
     scenarios that finished are summarised (``"partial": true``, ``"missing"`` names the others) and the
     KeyboardInterrupt is raised again.
     """
-    from softprio.report.html import PLOTLY_JS, write_plotly_js
+    from softprio.report.html import write_plotly_js
     from softprio.scenarios.summary import write_summary
 
-    out = prepare_output_dir(out_dir, ["summary.json", "summary.md", PLOTLY_JS])
     todo = list(names) if names is not None else scenario_names()
-    for name in todo:  # fail fast, before any work, on a bad name or an unusable scenario folder
-        prepare_output_dir(out / name, planned_files(load_scenario(name), figures))
+    for name in todo:  # fail fast, before any work, on a bad name
+        load_scenario(name)
+    out = prepare_container(out_dir, "reproduction", reproduction_entry)
+    for name in todo:  # and on a scenario folder a run may not replace
+        prepare_output(out / name, "run")
     if figures:  # one plotly.js for every scenario's report.html (each would inline its 4.8 MB)
         write_plotly_js(out)
     n_jobs = max(1, min(jobs or os.cpu_count() or 1, len(todo)))
@@ -400,8 +420,9 @@ def reproduce(
                 _remove_staging(out, todo)
                 raise
             pool.shutdown()
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (softprio.errors.Terminated)
         previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut the summary short
+        previous_term = signal.signal(signal.SIGTERM, signal.SIG_IGN)
         try:
             for name in todo:  # finished in a worker, but not yet reported when Ctrl-C came
                 if name not in records and (rec := _finished_on_disk(out / name, started)) is not None:
@@ -411,6 +432,7 @@ def reproduce(
             write_summary(out, ordered, wall_seconds=time.perf_counter() - t0, jobs=n_jobs, missing=missing)
         finally:
             signal.signal(signal.SIGINT, previous)
+            signal.signal(signal.SIGTERM, previous_term)
         raise
     ordered = [records[name] for name in todo]
     return write_summary(out, ordered, wall_seconds=time.perf_counter() - t0, jobs=n_jobs)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import base64
 import html
+import os
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -61,7 +62,7 @@ def execute_run(run_dir: str | Path, out_dir: str | Path, push: str | None = Non
     """
     from softprio.deploy import LearnedController
     from softprio.deploy.controller import load_run
-    from softprio.outputs import commit, json_text, prepare_output_dir, staging
+    from softprio.outputs import json_text, prepare_output, staged, state_of
     from softprio.sim.execute import closed_loop_command, open_loop_command, parse_push, score, simulate
     from softprio.sim.model import PHYSICS_DT, SERVO_TIME_CONSTANT, build_sim_model
 
@@ -69,21 +70,14 @@ def execute_run(run_dir: str | Path, out_dir: str | Path, push: str | None = Non
     version = mujoco_version()
     run = Path(run_dir)
     problem, params, _ = load_run(run)
+    run_state = state_of(run)
     if problem.plan.general:
         raise ConfigError(f"run {str(run)!r} has orientation, pose or posture tasks; execution runs position tasks "
                           "(tracking, reaching) so far")
     stored = _stored_trajectory(run, problem)
     the_push = (parse_push(push, problem.robot.point_names, problem.plan.horizon) if push is not None else None)
-    names = problem.task_names
-    from softprio.report.figures import figure_filename
-
-    planned = [figure_filename("execution", n) for n in names] + ["report.html", "motion.gif", "execution.json"]
-    out = prepare_output_dir(out_dir, planned)
-    if out.resolve() == run.resolve():
-        raise ConfigError(f"--out {str(out_dir)!r} is the run folder itself; give another folder")
-    if (out / "result.json").exists() or (out / "summary.json").exists() or (out / "sweep.json").exists():
-        raise ConfigError(f"--out {str(out_dir)!r} holds a softprio run, reproduction or sweep; an execution goes in a "
-                          "folder of its own")
+    _check_apart(Path(out_dir), run)
+    target = prepare_output(out_dir, "execution")
     t0 = time.perf_counter()
     plan = problem.plan
     ctrl = LearnedController.from_problem(problem, params)
@@ -120,7 +114,8 @@ def execute_run(run_dir: str | Path, out_dir: str | Path, push: str | None = Non
         "push": None if the_push is None else {**the_push.describe(), "closed_loop": scored("push_closed_loop"),
                                                "open_loop": scored("push_open_loop")},
     }
-    with staging(out) as stage:
+    with staged(target) as staging:
+        stage = staging.path
         tell("figures")
         figures = _write_figures(stage, problem, kinematic.q, runs, the_push)
         if video:
@@ -136,11 +131,21 @@ def execute_run(run_dir: str | Path, out_dir: str | Path, push: str | None = Non
         files = sorted(p.name for p in stage.iterdir() if p.is_file())
         doc["files"] = [*files, "execution.json"]
         (stage / "execution.json").write_text(json_text(doc), encoding="utf-8")
-        commit(stage, out, doc["files"], last="execution.json")
-    report = run / "report.html"
-    if report.is_file():
-        _insert_section(report, section)
+        staging.commit()
+    if (run / "report.html").is_file():
+        _insert_section(run, section, run_state, tell)
     return doc
+
+
+def _check_apart(out: Path, run: Path) -> None:
+    """An execution's folder is neither the run's folder, nor inside it, nor around it."""
+    o, r = Path(os.path.abspath(out.resolve())), Path(os.path.abspath(run.resolve()))
+    if o == r:
+        raise ConfigError(f"--out {str(out)!r} is the run folder itself; give another folder")
+    if r in o.parents:
+        raise ConfigError(f"--out {str(out)!r} is inside the run folder; give a folder outside it")
+    if o in r.parents:
+        raise ConfigError(f"--out {str(out)!r} holds the run folder; give a folder of its own")
 
 
 def _stored_trajectory(run: Path, problem: Any) -> Array:
@@ -302,11 +307,17 @@ def _page(doc: dict[str, Any], section: str) -> str:
             f"<h1>{html.escape(title)}</h1>{gif}{section}</body></html>\n")
 
 
-def _insert_section(report: Path, section: str) -> None:
-    """Put ``section`` into the run's report.html, replacing an earlier one (written atomically)."""
-    from softprio.outputs import write_atomic
+def _insert_section(run: Path, section: str, state: str, tell: Say) -> None:
+    """Put ``section`` into the run's report.html, replacing an earlier one: the run folder is written again whole
+    (:func:`softprio.outputs.rewrite`), and only if it is still the run that was executed."""
+    from softprio.errors import OutputError
+    from softprio.outputs import rewrite
 
-    text = report.read_text(encoding="utf-8")
+    try:
+        text = (run / "report.html").read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError):
+        tell("the run's report.html is not readable UTF-8: the execution section was not added to it")
+        return
     start, end = text.find(SECTION_START), text.find(SECTION_END)
     if start >= 0 and end > start:
         text = text[:start] + section + text[end + len(SECTION_END):]
@@ -315,4 +326,7 @@ def _insert_section(report: Path, section: str) -> None:
         text = text[:cut] + section + "\n" + text[cut:]
     else:
         return
-    write_atomic(report, text)
+    try:
+        rewrite(run, "run", {"report.html": text}, expect=state)
+    except OutputError as exc:
+        tell(f"the run's report.html was not updated: {exc}")

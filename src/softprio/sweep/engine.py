@@ -29,7 +29,7 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from softprio.errors import SoftprioError
+from softprio.errors import SoftprioError, Terminated
 from softprio.sweep.spec import PlannedRun, RunOptions
 from softprio.sweep.store import RunStore
 from softprio.sweep.task import RunOutput, error_message, execute_run
@@ -61,7 +61,7 @@ class _Interrupts:
 
     def __init__(self) -> None:
         self._depth = 0
-        self._pending = False
+        self._pending = 0  # the signal that came during a protected block
         self._previous: dict[int, Any] = {}
 
     def __enter__(self) -> _Interrupts:
@@ -76,9 +76,9 @@ class _Interrupts:
 
     def _handle(self, signum: int, frame: FrameType | None) -> None:
         if self._depth:
-            self._pending = True
+            self._pending = signum
             return
-        raise KeyboardInterrupt
+        raise Terminated if signum == signal.SIGTERM else KeyboardInterrupt
 
     @contextlib.contextmanager
     def protected(self) -> Iterator[None]:
@@ -88,8 +88,8 @@ class _Interrupts:
         finally:
             self._depth -= 1
         if self._pending and not self._depth:
-            self._pending = False
-            raise KeyboardInterrupt
+            signum, self._pending = self._pending, 0
+            raise Terminated if signum == signal.SIGTERM else KeyboardInterrupt
 
     @contextlib.contextmanager
     def ignored(self) -> Iterator[None]:

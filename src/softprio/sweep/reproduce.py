@@ -13,7 +13,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from softprio.outputs import json_text, prepare_output_dir, write_atomic
+from softprio.outputs import json_text, write_atomic
 from softprio.scenarios.library import builtin_scenario, scenario_names
 from softprio.scenarios.summary import summary_rows
 from softprio.seeding import MAX_SEED, check_seed
@@ -61,7 +61,9 @@ def reproduce_seeds(
     On an interrupt the summary of the finished runs is written, marked partial, and :class:`KeyboardInterrupt` is
     raised again.
     """
-    out = prepare_output_dir(out_dir, ["summary.json", "summary.md"])
+    from softprio.sweep.sweep import prepare_sweep_folder
+
+    out = prepare_sweep_folder(out_dir)
     spec, runs = seed_runs(n_seeds, names, seed, max_evals)
     title = f"softprio reproduce --seeds {n_seeds}"
     try:

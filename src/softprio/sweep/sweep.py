@@ -6,19 +6,39 @@ interrupts, and :mod:`softprio.sweep.results` for what ``DIR`` receives.
 
 from __future__ import annotations
 
+import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from softprio.outputs import prepare_output_dir
+from softprio.outputs import prepare_container
 from softprio.sweep.engine import OnRun, SweepProgress, _Interrupts, run_sweep
 from softprio.sweep.results import write_results
 from softprio.sweep.spec import PlannedRun, SweepSpec, load_sweep_file, plan_runs
 
 #: The files a sweep writes into its folder (besides ``runs/``, ``sweep.log`` and the box plots).
 SWEEP_FILES = ("sweep.json", "sweep.md", "sweep.csv")
+_PLOT = re.compile(r"sweep_[A-Za-z0-9_.-]+\.png")
+
+
+def sweep_entry(name: str, what: str) -> bool:
+    """The entries a sweep's folder may hold: its files, ``sweep.log``, box plots, ``runs/``, and the summary of
+    ``softprio reproduce --seeds``."""
+    if what == "file":
+        return name in (*SWEEP_FILES, "sweep.log", "summary.json", "summary.md") or bool(_PLOT.fullmatch(name))
+    return what == "folder" and name == "runs"
+
+
+def prepare_sweep_folder(out: str | Path) -> Path:
+    """Create and check a sweep's folder and its ``runs/`` before any work
+    (:func:`softprio.outputs.prepare_container`)."""
+    from softprio.sweep.store import RunStore
+
+    folder = prepare_container(out, "sweep", sweep_entry)
+    RunStore(folder).prepare()
+    return folder
 
 
 @dataclass(frozen=True)
@@ -50,7 +70,7 @@ def execute_sweep(
     On an interrupt (Ctrl-C, SIGTERM) the results of the finished runs are written, marked partial, and the
     :class:`KeyboardInterrupt` is raised again.
     """
-    folder = prepare_output_dir(out, SWEEP_FILES)
+    folder = prepare_sweep_folder(out)
     t0 = time.perf_counter()
     state: dict[str, SweepProgress] = {}
 

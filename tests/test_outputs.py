@@ -1,0 +1,441 @@
+"""Output folders softprio owns: whole under any fault, never mixed, never a user's file deleted or overwritten.
+
+The fault-injection tests kill a writer (SIGKILL, SIGINT) at instants spread over a rerun's commit, slowed down in
+the writer's process so that every step of it (manifest, lock, check, swap, removal of the old folder) is hit; after
+each the folder is byte for byte the old run or the new one, and the next command leaves no staging folder.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from softprio import ConfigError
+from softprio.errors import OutputError
+from softprio.outputs import (
+    MANIFEST,
+    prepare_container,
+    prepare_output,
+    remove_leftovers,
+    rewrite,
+    staged,
+    verify,
+    write_atomic,
+)
+
+FILES_OLD = {"result.json": b'{"v": "old"}\n', "trajectory.npz": b"o" * 5000, "errors.png": b"old-png"}
+FILES_NEW = {"result.json": b'{"v": "new"}\n', "trajectory.npz": b"n" * 7000, "priorities.png": b"new-png",
+             "report.html": b"<html>new</html>"}
+
+
+def write_folder(out: Path, files: dict[str, bytes], kind: str = "run") -> dict:
+    target = prepare_output(out, kind)
+    with staged(target) as stage:
+        for name, data in files.items():
+            (stage.path / name).write_bytes(data)
+        return stage.commit()
+
+
+def contents(folder: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in folder.iterdir()}
+
+
+def leftovers(parent: Path) -> list[str]:
+    return [p.name for p in parent.iterdir() if ".softprio-" in p.name]
+
+
+# -- the rule: what a new output may replace -----------------------------------------------------------------------
+
+
+def test_a_whole_folder_is_replaced_and_the_old_files_go_with_it(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    write_folder(out, FILES_OLD)
+    assert set(verify(out)["files"]) == set(FILES_OLD)
+    write_folder(out, FILES_NEW)
+    assert contents(out) == {**FILES_NEW, MANIFEST: (out / MANIFEST).read_bytes()}
+    assert leftovers(tmp_path) == []
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    write_folder(empty, FILES_OLD)
+    assert set(verify(empty)["files"]) == set(FILES_OLD)
+
+
+@pytest.mark.parametrize("case", ["user file", "copied record", "forged names", "edited file", "subfolder",
+                                  "old format", "other kind"])
+def test_a_folder_softprio_cannot_prove_it_wrote_is_refused_and_untouched(tmp_path: Path, case: str) -> None:
+    out = tmp_path / "out"
+    if case == "user file":
+        write_folder(out, FILES_OLD)
+        (out / "notes.txt").write_text("mine")
+    elif case == "copied record":  # a run's result.json and manifest copied beside the user's own figures
+        write_folder(tmp_path / "other", FILES_OLD)
+        out.mkdir()
+        for name in ("result.json", MANIFEST):
+            (out / name).write_bytes((tmp_path / "other" / name).read_bytes())
+        (out / "errors.png").write_bytes(b"my own figure")
+        (out / "report.html").write_bytes(b"my own report")
+    elif case == "forged names":  # a record claiming files softprio never writes
+        out.mkdir()
+        (out / "thesis.docx").write_bytes(b"chapter 1")
+        (out / "notes.txt").write_bytes(b"todo")
+        forged = {"format": "softprio-folder", "version": 1, "kind": "run",
+                  "files": {"thesis.docx": {"size": 9, "sha256": "x"}, "notes.txt": {"size": 4, "sha256": "y"}}}
+        (out / MANIFEST).write_text(json.dumps(forged))
+    elif case == "edited file":
+        write_folder(out, FILES_OLD)
+        (out / "errors.png").write_bytes(b"edited by hand")
+    elif case == "subfolder":
+        write_folder(out, FILES_OLD)
+        (out / "data").mkdir()
+        (out / "data" / "x.csv").write_text("1")
+    elif case == "old format":  # written before manifests: result.json with files and written_by only
+        out.mkdir()
+        (out / "result.json").write_text(json.dumps({"written_by": "softprio", "files": ["result.json", "a.png"]}))
+        (out / "a.png").write_bytes(b"png")
+    else:
+        write_folder(out, FILES_OLD, kind="execution")
+    before = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    with pytest.raises(OutputError) as err:
+        write_folder(out, FILES_NEW)
+    assert "\n" not in str(err.value)
+    assert {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+    assert leftovers(tmp_path) == []
+
+
+def test_symlinks_inside_an_output_folder_are_never_followed(tmp_path: Path) -> None:
+    out, outside = tmp_path / "out", tmp_path / "outside"
+    outside.mkdir()
+    write_folder(out, FILES_OLD)
+    (out / ".softprio-incomplete").symlink_to(outside / "created")
+    (out / "errors.png").unlink()
+    (out / "errors.png").symlink_to(outside / "victim.png")
+    (outside / "victim.png").write_bytes(b"old-png")  # the same bytes: still refused, a symlink is not a file
+    with pytest.raises(OutputError, match="entries softprio did not write there"):
+        write_folder(out, FILES_NEW)
+    with pytest.raises(OutputError, match="entries softprio did not write there"):
+        verify(out)
+    assert sorted(p.name for p in outside.iterdir()) == ["victim.png"]
+    assert (outside / "victim.png").read_bytes() == b"old-png"
+    # a symlink named like a staging folder beside the output is not followed or removed either
+    link = tmp_path / ".out.softprio-stage-evil"
+    link.symlink_to(outside)
+    remove_leftovers(out)
+    assert link.is_symlink() and (outside / "victim.png").exists()
+    # write_atomic replaces a symlink at its path, never writing through it
+    write_atomic(tmp_path / "link.json", "{}")
+    (tmp_path / "s.json").symlink_to(outside / "victim.png")
+    write_atomic(tmp_path / "s.json", "{}")
+    assert (outside / "victim.png").read_bytes() == b"old-png" and not (tmp_path / "s.json").is_symlink()
+
+
+def test_readers_refuse_mixed_incomplete_and_foreign_folders(tmp_path: Path) -> None:
+    old, new = tmp_path / "old", tmp_path / "new"
+    write_folder(old, FILES_OLD)
+    write_folder(new, FILES_NEW)
+    mixed = tmp_path / "mixed"  # the old record beside the new figures: what a file-by-file move could leave
+    mixed.mkdir()
+    for name in ("result.json", MANIFEST):
+        (mixed / name).write_bytes((old / name).read_bytes())
+    for name in ("priorities.png", "report.html", "trajectory.npz"):
+        (mixed / name).write_bytes((new / name).read_bytes())
+    with pytest.raises(OutputError, match="is not as softprio wrote it"):
+        verify(mixed)
+    incomplete = tmp_path / "incomplete"
+    write_folder(incomplete, FILES_OLD)
+    (incomplete / "errors.png").unlink()
+    with pytest.raises(OutputError, match=r"missing files: 'errors\.png'"):
+        verify(incomplete)
+    with pytest.raises(OutputError, match="holds a softprio 'run' folder, not a execution"):
+        verify(old, ("execution",))
+    manifest = json.loads((old / MANIFEST).read_text())
+    (old / MANIFEST).write_text(json.dumps({**manifest, "version": 0}))
+    with pytest.raises(OutputError, match="format version 0; this softprio reads version 1"):
+        verify(old)
+
+
+def test_bad_output_paths_are_one_clear_line(tmp_path: Path) -> None:
+    (tmp_path / "file").write_text("x")
+    cases = [(5, "must be a path"), (tmp_path / "file", "it is a file, not a folder"),
+             (tmp_path / "file" / "sub", "is not a folder"),
+             (tmp_path / ".out.softprio-stage-abc", "is a softprio staging folder")]
+    for path, message in cases:
+        with pytest.raises(OutputError, match=message):
+            prepare_output(path)  # type: ignore[arg-type]
+
+
+def test_a_write_failure_leaves_the_folder_as_it_was(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    write_folder(out, FILES_OLD)
+    before = contents(out)
+    target = prepare_output(out)
+    with pytest.raises(OutputError, match=r"writing '.*out' failed: No space left on device; the folder was left"):
+        with staged(target) as stage:
+            (stage.path / "result.json").write_bytes(b"{}")
+            raise OSError(28, "No space left on device")
+    assert contents(out) == before and leftovers(tmp_path) == []
+
+
+def test_concurrent_commits_one_wins_the_others_fail_cleanly(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    write_folder(out, FILES_OLD)
+    n = 24
+    barrier = threading.Barrier(n)
+    outcomes: list[str] = []
+
+    def writer(k: int) -> None:
+        target = prepare_output(out)
+        barrier.wait()
+        try:
+            with staged(target) as stage:
+                for name, data in FILES_NEW.items():
+                    (stage.path / name).write_bytes(data + str(k).encode())
+                stage.commit()
+            outcomes.append(f"won {k}")
+        except OutputError as exc:
+            assert "was written by another softprio process" in str(exc)
+            outcomes.append("refused")
+        except BaseException as exc:  # noqa: BLE001 -- recorded, then failed below
+            outcomes.append(f"{type(exc).__name__}: {exc}")
+
+    threads = [threading.Thread(target=writer, args=(k,)) for k in range(n)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert sum(o.startswith("won") for o in outcomes) == 1 and outcomes.count("refused") == n - 1, outcomes
+    winner = int(next(o for o in outcomes if o.startswith("won")).split()[1])
+    verify(out)
+    assert (out / "result.json").read_bytes() == FILES_NEW["result.json"] + str(winner).encode()
+    assert leftovers(tmp_path) == []
+
+
+def test_rewrite_replaces_files_of_a_whole_folder_only_if_unchanged(tmp_path: Path) -> None:
+    from softprio.outputs import state_of
+
+    out = tmp_path / "out"
+    write_folder(out, FILES_OLD)
+    seen = state_of(out)
+    rewrite(out, "run", {"errors.png": b"with a section"}, expect=seen)
+    assert (out / "errors.png").read_bytes() == b"with a section" and verify(out)
+    with pytest.raises(OutputError, match="changed since it was read"):
+        rewrite(out, "run", {"errors.png": b"again"}, expect=seen)
+
+
+def test_containers_hold_only_what_softprio_writes_there(tmp_path: Path) -> None:
+    def allowed(name: str, what: str) -> bool:
+        return (what, name) in (("file", "summary.json"), ("folder", "a"))
+
+    box = prepare_container(tmp_path / "box", "reproduction", allowed)
+    write_atomic(box / "summary.json", "{}")
+    write_folder(box / "a", FILES_OLD)
+    prepare_container(box, "reproduction", allowed)  # again: fine
+    with pytest.raises(OutputError, match="is not a softprio sweep folder"):
+        prepare_container(box, "sweep", allowed)
+    (box / "mine.txt").write_text("x")
+    with pytest.raises(OutputError, match=r"does not write: 'mine\.txt'"):
+        prepare_container(box, "reproduction", allowed)
+    user = tmp_path / "user"
+    user.mkdir()
+    (user / "summary.json").write_text("my own summary")
+    with pytest.raises(OutputError, match="is not empty and is not a softprio reproduction folder"):
+        prepare_container(user, "reproduction", allowed)
+    assert (user / "summary.json").read_text() == "my own summary"
+
+
+# -- fault injection -----------------------------------------------------------------------------------------------
+
+_DRIVER = r"""
+import sys, time, json
+from pathlib import Path
+import softprio.outputs as o
+
+STEP = float(sys.argv[3])
+def slow(f):
+    def g(*a, **k):
+        time.sleep(STEP)
+        try:
+            return f(*a, **k)
+        finally:
+            time.sleep(STEP)
+    return g
+for name in ("write_manifest", "_state", "_swap", "file_digest"):
+    setattr(o, name, slow(getattr(o, name)))
+o.shutil.rmtree = slow(o.shutil.rmtree)
+o.os.rename = slow(o.os.rename)
+files = json.loads(Path(sys.argv[2]).read_text())
+target = o.prepare_output(sys.argv[1])
+with o.staged(target) as stage:
+    for name, text in files.items():
+        (stage.path / name).write_text(text)
+    print("commit", flush=True)
+    stage.commit()
+print("done", flush=True)
+"""
+
+
+def _commit_duration(tmp_path: Path, script: Path, files: Path, step: float) -> float:
+    out = tmp_path / "probe"
+    write_folder(out, FILES_OLD)
+    proc = subprocess.Popen([sys.executable, str(script), str(out), str(files), str(step)], stdout=subprocess.PIPE,
+                            text=True)
+    assert proc.stdout is not None
+    assert proc.stdout.readline().strip() == "commit"
+    t0 = time.monotonic()
+    assert proc.stdout.readline().strip() == "done"
+    duration = time.monotonic() - t0
+    proc.wait(timeout=30)
+    return duration
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
+def test_a_kill_at_any_instant_of_the_commit_leaves_the_old_or_the_new_run(tmp_path: Path, sig: int) -> None:
+    script = tmp_path / "driver.py"
+    script.write_text(_DRIVER)
+    new = {k: v.decode() for k, v in FILES_NEW.items()}
+    files = tmp_path / "files.json"
+    files.write_text(json.dumps(new))
+    step = 0.01
+    duration = _commit_duration(tmp_path, script, files, step)
+    instants = [duration * k / 21 for k in range(22)]  # 22 instants from the commit's start to its end
+    seen = {"old": 0, "new": 0}
+    for k, delay in enumerate(instants):
+        out = tmp_path / f"out{k}"
+        write_folder(out, FILES_OLD)
+        old = contents(out)
+        proc = subprocess.Popen([sys.executable, str(script), str(out), str(files), str(step)],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        assert proc.stdout is not None
+        assert proc.stdout.readline().strip() == "commit"
+        time.sleep(delay)
+        proc.send_signal(sig)
+        proc.communicate(timeout=30)
+        now = contents(out)
+        if now == old:
+            seen["old"] += 1
+        else:
+            verify(out)  # whole, every byte as its manifest records
+            assert {n: b for n, b in now.items() if n != MANIFEST} == FILES_NEW
+            seen["new"] += 1
+        prepare_output(out)  # the next command on the folder
+        assert not [p for p in leftovers(tmp_path) if p.startswith(f".out{k}.")], leftovers(tmp_path)
+    assert seen["old"] >= 1 and seen["new"] >= 1, seen
+
+
+# -- whole commands under SIGINT and SIGTERM ---------------------------------------------------------------------
+
+
+def _cli_popen(args: list[str], **kw: object) -> subprocess.Popen[str]:
+    env = {**os.environ, "MPLBACKEND": "Agg", "COLUMNS": "200"}
+    return subprocess.Popen([sys.executable, "-m", "softprio.launch", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env, start_new_session=True,
+                            **kw)  # type: ignore[call-overload]
+
+
+def _group_gone(pgid: int, timeout: float = 10) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        try:
+            os.killpg(pgid, 0)
+        except ProcessLookupError:
+            return True
+        time.sleep(0.05)
+    return False
+
+
+TIMINGS = (0.05, 0.15, 0.3, 0.5, 0.8, 1.2, 1.8, 2.5, 3.5, 5.0)
+
+
+def _interrupt_at_timings(tmp_path: Path, make_args, check=None) -> None:  # type: ignore[no-untyped-def]
+    for sig, status in ((signal.SIGINT, 130), (signal.SIGTERM, 143)):
+        for k, delay in enumerate(TIMINGS):
+            where = tmp_path / f"{sig.name}-{k}"
+            where.mkdir()
+            proc = _cli_popen(make_args(where))
+            time.sleep(delay)
+            os.killpg(proc.pid, sig) if sig == signal.SIGINT else proc.send_signal(sig)
+            stdout, stderr = proc.communicate(timeout=120)
+            assert proc.returncode in (status, 0, 1), (sig.name, delay, proc.returncode, stderr)
+            assert "Traceback" not in stdout + stderr, (sig.name, delay, stderr)
+            if proc.returncode == status:
+                assert stderr.strip().splitlines()[-1] in ("interrupted", "terminated"), stderr
+            assert _group_gone(proc.pid), f"processes left after {sig.name} at {delay} s"
+            assert not list(where.rglob(".*.softprio-stage-*")), (sig.name, delay)
+            if check is not None:
+                check(where, proc.returncode == status)
+
+
+SMALL_RUN = """
+name = "small"
+robot = "nao_two_arms"
+n_steps = 40
+[[tasks]]
+name = "left"
+point = "left_hand"
+type = "reaching"
+target = [0.2, 0.15, 0.15]
+[[tasks]]
+name = "right"
+point = "right_hand"
+type = "reaching"
+target = [0.2, -0.15, 0.15]
+[cost]
+tasks = ["left", "right"]
+aggregate = "balanced"
+[optimizer]
+max_evals = 400
+"""
+
+
+def test_run_under_sigint_and_sigterm(tmp_path: Path) -> None:
+    toml = tmp_path / "s.toml"
+    toml.write_text(SMALL_RUN)
+
+    def check(where: Path, interrupted: bool) -> None:
+        out = where / "out"
+        if out.exists():
+            verify(out)  # a run that got to its commit is whole
+        else:
+            assert interrupted
+
+    _interrupt_at_timings(tmp_path, lambda w: ["run", str(toml), "--out", str(w / "out"), "--quiet"], check)
+
+
+def test_reproduce_under_sigint_and_sigterm(tmp_path: Path) -> None:
+    def check(where: Path, interrupted: bool) -> None:
+        summary = where / "out" / "summary.json"
+        if summary.exists():
+            data = json.loads(summary.read_text())
+            assert data["partial"] is interrupted
+        for folder in (where / "out").glob("*"):
+            if folder.is_dir():
+                verify(folder)
+
+    _interrupt_at_timings(tmp_path, lambda w: ["reproduce", "--out", str(w / "out"), "--jobs", "2", "--max-evals",
+                                               "100", "--no-figures", "--quiet"], check)
+
+
+def test_a_usage_error_is_one_line(tmp_path: Path) -> None:
+    proc = _cli_popen(["run", "--bogus"])
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 2 and stderr.count("\n") == 1 and stderr.startswith("error: No such option: --bogus")
+
+
+def test_a_config_error_from_a_rerun_is_one_line_and_exit_2(tmp_path: Path) -> None:
+    toml = tmp_path / "s.toml"
+    toml.write_text(SMALL_RUN.replace("max_evals = 400", "max_evals = 20"))
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "report.html").write_text("my own report")
+    proc = _cli_popen(["run", str(toml), "--out", str(out), "--quiet"])
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 2 and "has no manifest.json" in stderr and "it holds 'report.html'" in stderr
+    assert (out / "report.html").read_text() == "my own report"
+    assert isinstance(OutputError("x"), ConfigError)
