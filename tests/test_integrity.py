@@ -116,7 +116,7 @@ def test_the_output_folder_is_checked_before_learning(tmp_path: Path) -> None:
     out = tmp_path / "out"
     (out / "result.json").mkdir(parents=True)
     t0 = time.perf_counter()
-    with pytest.raises(ConfigError, match=r"entries softprio did not write there: 'result.json'"):
+    with pytest.raises(ConfigError, match=r"has no manifest\.json.*it holds 'result\.json'"):
         run_scenario(parse_scenario({**SMALL, "optimizer": {"max_evals": 100000}}), out, figures=False)
     assert time.perf_counter() - t0 < 5  # refused at once, not after the learning
     (tmp_path / "file").write_text("x", encoding="utf-8")
@@ -361,9 +361,17 @@ def test_reproduce_checks_every_scenario_folder_first(tmp_path: Path) -> None:
     from softprio.scenarios.runner import reproduce
 
     (tmp_path / "nao-balanced" / "trajectory.npz").mkdir(parents=True)
-    with pytest.raises(ConfigError, match=r"nao-balanced' has folders where output files go: \['trajectory.npz'\]"):
+    with pytest.raises(ConfigError, match=r"is not empty and is not a softprio reproduction folder"):
         reproduce(tmp_path, names=["nao-ttc-left", "nao-balanced"], jobs=1, figures=False)
-    assert not (tmp_path / "nao-ttc-left" / "result.json").exists()  # nothing ran
+    out = tmp_path / "repro"
+    from softprio.outputs import prepare_container
+    from softprio.scenarios.runner import reproduction_entry
+
+    prepare_container(out, "reproduction", reproduction_entry)
+    (out / "nao-balanced" / "trajectory.npz").mkdir(parents=True)
+    with pytest.raises(ConfigError, match=r"nao-balanced' has no manifest\.json.*it holds 'trajectory\.npz'"):
+        reproduce(out, names=["nao-ttc-left", "nao-balanced"], jobs=1, figures=False)
+    assert not (out / "nao-ttc-left").exists()  # nothing ran
 
 
 def test_a_summary_takes_records_read_back_from_strict_json(tmp_path: Path) -> None:

@@ -353,7 +353,7 @@ def test_cli_refuses_an_output_path_that_is_a_file(tmp_path: Path) -> None:
     proc = subprocess.run([sys.executable, "-m", "softprio.cli", "run", "nao-ttc-left", "--out", str(target),
                            "--max-evals", "5", "--quiet"], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
-    assert "cannot use" in proc.stderr and "as output directory" in proc.stderr
+    assert "cannot use" in proc.stderr and "it is a file, not a folder" in proc.stderr
 
 
 def test_panda_constrained_scenario_is_feasible_and_beats_its_ttc(results) -> None:

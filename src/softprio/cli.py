@@ -560,15 +560,26 @@ def main() -> None:
     except KeyboardInterrupt as exc:
         _interrupted(exc)
     except SoftprioError as exc:
+        from softprio.launch import interrupted
+
+        if interrupted():
+            _interrupted(exc)
         _error_line(str(exc))
         sys.exit(2)
     except Exception as exc:
+        from softprio.launch import interrupted
+
+        if interrupted():  # a library turned the interrupt into an error of its own
+            _interrupted(exc)
         if hasattr(exc, "format_message") and hasattr(exc, "exit_code"):  # a usage error of the parser
             ctx = getattr(exc, "ctx", None)
             command = ctx.command_path if ctx is not None else "softprio"
             _error_line(f"{exc.format_message()} (see '{command} --help')")
             sys.exit(int(exc.exit_code))
         raise
+    from softprio.launch import work_done
+
+    work_done()
     if code == 130:  # the parser turned a Ctrl-C into its exit status
         _interrupted()
     sys.exit(code if isinstance(code, int) else 0)
