@@ -202,7 +202,7 @@ def test_concurrent_commits_one_wins_the_others_fail_cleanly(tmp_path: Path) -> 
         except OutputError as exc:
             assert "was written by another softprio process" in str(exc)
             outcomes.append("refused")
-        except BaseException as exc:  # noqa: BLE001 -- recorded, then failed below
+        except BaseException as exc:  # recorded, then failed below
             outcomes.append(f"{type(exc).__name__}: {exc}")
 
     threads = [threading.Thread(target=writer, args=(k,)) for k in range(n)]
