@@ -39,6 +39,8 @@ def robots(
         None, help="a built-in robot's name, a scenario TOML file or a URDF/xacro file (default: every built-in)"),
     point: list[str] = typer.Option([], "--point", help="NAME=LINK: a URDF point to show (default: the leaf links)"),
     package: list[str] = typer.Option([], "--package", help="NAME=FOLDER of a ROS package, for $(find NAME) in xacro"),
+    xacro_any_file: bool = typer.Option(False, "--xacro-any-file", help="let a xacro file read files outside its "
+                                        "package and the --package folders (refused by default)"),
 ) -> None:
     """Joints, limits, the start configuration and the points there: of the built-in robots, a scenario's robot
     (at the scenario's start), or a URDF (its leaf links, or --point, as the points)."""
@@ -50,7 +52,8 @@ def robots(
                 robot = factory()
                 _print_robot(robot, start_configuration(robot))
         return
-    robot, q0 = _robot_of(path, _pairs(point, "--point", "NAME=LINK"), _pairs(package, "--package", "NAME=FOLDER"))
+    robot, q0 = _robot_of(path, _pairs(point, "--point", "NAME=LINK"), _pairs(package, "--package", "NAME=FOLDER"),
+                          xacro_any_file)
     _print_robot(robot, q0)
 
 
@@ -66,7 +69,8 @@ def _pairs(items: list[str], option: str, form: str) -> dict[str, str]:
     return out
 
 
-def _robot_of(path: str, points: dict[str, str], packages: dict[str, str]) -> tuple[Any, Any]:
+def _robot_of(path: str, points: dict[str, str], packages: dict[str, str], any_file: bool = False
+              ) -> tuple[Any, Any]:
     """The robot and start configuration of a scenario file (as ``softprio run`` starts it, warnings included), or
     of a URDF/xacro file with the given points or its leaf links."""
     from softprio.errors import ConfigError
@@ -82,18 +86,18 @@ def _robot_of(path: str, points: dict[str, str], packages: dict[str, str]) -> tu
         return robot, q0
     if p.suffix.lower() in (".urdf", ".xacro"):
         if points:
-            robot = Robot.from_urdf(p, points, packages=packages)
+            robot = Robot.from_urdf(p, points, packages=packages, xacro_any_file=any_file)
             return robot, start_configuration(robot)
         usable = []
-        for link in leaf_links(p, packages):
+        for link in leaf_links(p, packages, any_file):
             try:
-                Robot.from_urdf(p, {link: link}, packages=packages)
+                Robot.from_urdf(p, {link: link}, packages=packages, xacro_any_file=any_file)
                 usable.append(link)
             except SoftprioError as exc:
                 console.print(Text(f"leaf link {link!r} left out: {exc}", style="dim"))
         if not usable:
             raise ConfigError(f"{path!r}: no leaf link of this URDF has a usable chain; name points with --point")
-        robot = Robot.from_urdf(p, {link: link for link in usable}, packages=packages)
+        robot = Robot.from_urdf(p, {link: link for link in usable}, packages=packages, xacro_any_file=any_file)
         return robot, start_configuration(robot)
     raise ConfigError(f"{path!r}: expected a built-in robot {sorted(BUILTIN_ROBOTS)}, a scenario (.toml) or a URDF "
                       "(.urdf, .xacro) file")
@@ -193,7 +197,8 @@ def run(
     seed: int | None = typer.Option(None, "--seed", min=0, max=2**32 - 1,
                                     help="seed of everything random: teacher, k-means, GMR, optimiser, the bound's "
                                          "starts (default: the scenario's seed)"),
-    max_evals: int | None = typer.Option(None, "--max-evals", min=1, help="rollout budget of the learning"),
+    max_evals: int | None = typer.Option(None, "--max-evals", min=1, max=10_000_000,
+                                    help="rollout budget of the learning"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar, only the result line"),
     no_figures: bool = typer.Option(False, "--no-figures", help="skip the PNG figures and report.html"),
     sets: list[str] = typer.Option([], "--set", help="KEY=VALUE: set a scenario key (dotted, e.g. "
@@ -238,7 +243,8 @@ def reproduce(
     jobs: int | None = typer.Option(None, "--jobs", min=1, help="worker processes (default: CPUs)"),
     seed: int | None = typer.Option(None, "--seed", min=0, max=2**32 - 1,
                                     help="seed of everything random, for every scenario (default: each one's)"),
-    max_evals: int | None = typer.Option(None, "--max-evals", min=1, help="rollout budget per scenario"),
+    max_evals: int | None = typer.Option(None, "--max-evals", min=1, max=10_000_000,
+                                    help="rollout budget per scenario"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
     no_figures: bool = typer.Option(False, "--no-figures", help="skip the PNG figures and report.html"),
     seeds: int = typer.Option(1, "--seeds", min=1, help="seeds per scenario: with N > 1, a sweep of N seeds each "

@@ -96,7 +96,9 @@ class PriorityProfile:
 
     def check_params(self, params: ArrayLike) -> Array:
         """``params`` as a float array of shape (n_params,), or :class:`InputError`."""
-        p = np.asarray(params, dtype=float)
+        from softprio.checks import as_array
+
+        p = as_array(params, "priority parameters")
         if p.shape != (self.n_params,):
             raise InputError(
                 f"priority parameters must have shape ({self.n_params},) = n_tasks {self.n_tasks} × "

@@ -116,7 +116,13 @@ class JointRecordings:
     def to_npz(self, path: str | Path) -> Path:
         """Write the recordings to one NPZ file (``t_i``, ``q_i``, ``joint_names``, ``sources``), readable by
         :func:`load_recordings`; returns the path."""
+        if not isinstance(path, str | Path) or not str(path):
+            raise DemonstrationError(f"to_npz needs a file path ending in .npz, got {path!r}")
         out = Path(path)
+        if out.suffix.lower() != ".npz":
+            raise DemonstrationError(f"to_npz writes an .npz file; give a path ending in .npz, got {str(out)!r}")
+        if out.is_dir():
+            raise DemonstrationError(f"to_npz: {str(out)!r} is a folder; give a file path ending in .npz")
         arrays: dict[str, Any] = {"joint_names": np.array(self.joint_names), "sources": np.array(self.sources)}
         for i, (t, q) in enumerate(zip(self.times, self.q, strict=True)):
             arrays[f"t_{i}"] = t
@@ -432,9 +438,18 @@ def load_recordings(
     Returns:
         :class:`JointRecordings`, one per file (or per stretch with ``split_gap``), times starting at 0.
     """
-    if split_gap is not None and not (np.isfinite(split_gap) and split_gap > 0):
+    from softprio.checks import as_float
+
+    if not isinstance(robot, Robot):
+        raise DemonstrationError(f"robot must be a softprio Robot (whose joints the recordings hold), got {robot!r}")
+    if not isinstance(topic, str) or not topic:
+        raise DemonstrationError(f"topic must be a ROS topic name, e.g. {DEFAULT_TOPIC!r}, got {topic!r}")
+    if split_gap is not None:
+        split_gap = as_float(split_gap, "split_gap [s]", DemonstrationError)
+    limit_tolerance = as_float(limit_tolerance, "limit_tolerance [rad, m]", DemonstrationError)
+    if split_gap is not None and not split_gap > 0:
         raise DemonstrationError(f"split_gap must be a number > 0 [s], got {split_gap}")
-    if not (np.isfinite(limit_tolerance) and limit_tolerance >= 0):
+    if not limit_tolerance >= 0:
         raise DemonstrationError(f"limit_tolerance must be a number >= 0, got {limit_tolerance}")
     pieces = []
     for path in expand_sources(sources):

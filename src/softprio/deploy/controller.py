@@ -25,6 +25,7 @@ already past a limit.
 from __future__ import annotations
 
 import json
+import numbers
 import warnings
 from pathlib import Path
 from typing import Any
@@ -54,6 +55,8 @@ class LearnedController:
     """
 
     def __init__(self, plan: RolloutPlan, params: ArrayLike | None = None, speed: float = 1.0) -> None:
+        if not isinstance(plan, RolloutPlan):
+            raise InputError(f"plan must be a RolloutPlan (or use LearnedController.load(run_folder)), got {plan!r}")
         speed = as_float(speed, "speed")
         p = None if params is None or (not plan.controller.uses_priorities and np.size(params) == 0) else params
         self.plan = plan
@@ -133,11 +136,12 @@ class LearnedController:
         qa = q if type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (self._n,) else self._check_q(q)
         if out is None:
             out = np.empty(self._n)
-        elif type(out) is not np.ndarray or out.dtype != np.float64 or out.shape != (self._n,):
-            raise InputError(f"out must be a float64 array of shape ({self._n},), got {out!r}")
+        elif (type(out) is not np.ndarray or out.dtype != np.float64 or out.shape != (self._n,)
+              or not out.flags.writeable or not out.flags.c_contiguous):
+            raise InputError(f"out must be a writeable float64 array of shape ({self._n},), got {out!r}")
         p = self._packed
         try:
-            tt = float(t) - self._t0 if isinstance(t, float | int) and not isinstance(t, bool) else float("nan")
+            tt = float(t) - self._t0 if isinstance(t, numbers.Real) and not isinstance(t, bool) else float("nan")
         except (TypeError, ValueError, OverflowError):
             tt = float("nan")
         if online_step(p.floats, p.ints, p.work, p.locked, qa, tt, out) < 0:
@@ -149,6 +153,9 @@ class LearnedController:
     def _check_q(self, q: ArrayLike) -> Array:
         from softprio.checks import as_array
 
+        kind = np.asarray(q).dtype.kind if isinstance(q, np.ndarray | list | tuple) else "f"
+        if kind not in "iuf":
+            raise InputError(f"q must be real joint positions [rad, m], got an array of {np.asarray(q).dtype}")
         qa = np.ascontiguousarray(as_array(q, "q"))
         if qa.shape != (self._n,):
             raise InputError(f"q must have shape ({self._n},) for joints {self.joint_names}, got {qa.shape}")

@@ -9,6 +9,7 @@ in metres, their speeds in m/s).
 from __future__ import annotations
 
 import difflib
+import numbers
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Literal
@@ -34,7 +35,7 @@ def _per_joint_bound(values: ArrayLike | None, n: int, what: str) -> Array:
     """A per-joint positive bound, shape (n,), ``inf`` where unknown."""
     if values is None:
         return np.full(n, np.inf)
-    arr = np.array(values, dtype=float).ravel()
+    arr = np.array(as_array(values, what, ModelError), dtype=float).ravel()
     if arr.shape != (n,):
         raise ModelError(f"{what} must have {n} entries (one per joint), got shape {arr.shape}")
     if np.any(np.isnan(arr)) or np.any(arr <= 0):
@@ -85,7 +86,7 @@ class Robot:
         if joint_limits is None:
             limits = np.tile([-np.inf, np.inf], (n, 1))
         else:
-            limits = np.array(joint_limits, dtype=float)
+            limits = np.array(as_array(joint_limits, "joint_limits", ModelError), dtype=float)
             if limits.shape != (n, 2):
                 raise ModelError(f"joint_limits must have shape ({n}, 2), got {limits.shape}")
             if np.any(np.isnan(limits)) or np.any(limits[:, 0] >= limits[:, 1]):
@@ -158,8 +159,18 @@ class Robot:
             raise ModelError(f"a DH table must be rows (d, a, alpha[, offset]), got {table!r}")
         rows = list(table)
         points = {point: SerialChain.from_dh(rows, convention, base, tool)}
+        if extra_points is not None and not isinstance(extra_points, Mapping):
+            raise ModelError(f"extra_points must map point names to row counts, e.g. {{'elbow': 3}}, got "
+                             f"{extra_points!r}")
         for pname, spec in (extra_points or {}).items():
-            k, ptool = (spec, None) if isinstance(spec, int) else (int(spec[0]), spec[1])
+            if isinstance(spec, tuple | list) and len(spec) == 2:
+                k, ptool = spec[0], spec[1]
+            else:
+                k, ptool = spec, None
+            if isinstance(k, bool) or not isinstance(k, numbers.Integral):
+                raise ModelError(f"extra point {pname!r} must be a number of leading rows k (or (k, tool)), got "
+                                 f"{spec!r}")
+            k = int(k)
             if not 1 <= k <= len(rows):
                 raise ModelError(f"extra point {pname!r} uses {k} rows; the table has {len(rows)}")
             points[pname] = SerialChain.from_dh(rows[:k], convention, base, ptool)
@@ -175,6 +186,7 @@ class Robot:
         root: str | None = None,
         name: str | None = None,
         packages: Mapping[str, str | Path] | None = None,
+        xacro_any_file: bool = False,
     ) -> Robot:
         """A robot from a URDF file, a xacro file, or URDF text; see :func:`softprio.robots.urdf.robot_from_urdf`.
 
@@ -185,13 +197,15 @@ class Robot:
             root: the link the chains start from (default: the tree's root link).
             name: the robot's name (default: the URDF's ``name`` attribute).
             packages: package name → folder, for ``$(find pkg)`` and ``package://`` in xacro files.
+            xacro_any_file: let a xacro file include or ``load_yaml`` files outside its own package and
+                ``packages`` (refused by default: a downloaded robot file cannot read the rest of the disk).
 
         Supported joints: revolute, continuous, prismatic, fixed and mimic ones (:mod:`softprio.robots.urdf`); a bad
         file raises :class:`~softprio.errors.ModelError` naming the file and the element.
         """
         from softprio.robots.urdf import robot_from_urdf
 
-        return robot_from_urdf(source, points, root=root, name=name, packages=packages)
+        return robot_from_urdf(source, points, root=root, name=name, packages=packages, xacro_any_file=xacro_any_file)
 
     # -- input checks -----------------------------------------------------------------------------------------
 

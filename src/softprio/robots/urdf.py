@@ -28,6 +28,8 @@ from __future__ import annotations
 import contextlib
 import difflib
 import io
+import os
+import re
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -121,29 +123,113 @@ def _looks_like_xml(source: str) -> bool:
     return source.lstrip().startswith("<")
 
 
-def read_urdf_source(source: str | Path, packages: Mapping[str, str | Path] | None = None) -> UrdfText:
-    """The URDF XML of ``source``: a ``.urdf`` file, a ``.xacro`` file (expanded), or URDF text.
+def read_urdf_source(source: str | Path, packages: Mapping[str, str | Path] | None = None,
+                     xacro_any_file: bool = False) -> UrdfText:
+    """The URDF XML of ``source``: a ``.urdf`` file (read as bytes, in the encoding its XML declaration names), a
+    ``.xacro`` file (expanded), or URDF text.
 
-    ``packages`` maps ROS package names to folders, for ``$(find pkg)`` in xacro files.
+    ``packages`` maps ROS package names to folders, for ``$(find pkg)`` in xacro files. A xacro file may read
+    (``xacro:include``, ``xacro.load_yaml``) only files inside its own ROS package (the nearest folder above it with
+    a ``package.xml``, else its own folder) and the given packages' folders, unless ``xacro_any_file``: a downloaded
+    robot file cannot read the rest of the disk.
     """
     if not isinstance(source, str | Path):
         raise ModelError(f"a URDF source must be a file path or URDF text, got {source!r}")
     if isinstance(source, str) and _looks_like_xml(source):
-        return UrdfText(source, "URDF text")
+        # text is decoded already: its declaration's encoding no longer applies
+        undeclared = re.sub(r"^\s*<\?xml[^>]*\?>", "", source, count=1)
+        return UrdfText(xml_text(undeclared.encode("utf-8"), "URDF text"), "URDF text")
     path = Path(source)
     where = f"URDF file {str(path)!r}"
     if not path.is_file():
         raise ModelError(f"{where} does not exist")
     if path.suffix.lower() == ".xacro":
-        return UrdfText(_expand_xacro(path, packages), f"xacro file {str(path)!r}", path.parent)
+        return UrdfText(_expand_xacro(path, packages, xacro_any_file), f"xacro file {str(path)!r}", path.parent)
+    if path.stat().st_size > MAX_URDF_BYTES:
+        raise ModelError(f"{where} has {path.stat().st_size / 2**20:.0f} MiB; the limit for a URDF is "
+                         f"{MAX_URDF_BYTES / 2**20:.0f} MiB")
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ModelError(f"{where} cannot be read: {exc}") from None
-    return UrdfText(text, where, path.parent)
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ModelError(f"{where} cannot be read: {exc.strerror or exc}") from None
+    return UrdfText(xml_text(data, where), where, path.parent)
 
 
-def _expand_xacro(path: Path, packages: Mapping[str, str | Path] | None) -> str:
+#: The largest URDF file, and the most links, softprio reads (a robot has tens of links; beyond these it is not one).
+MAX_URDF_BYTES = 64 * 2**20
+MAX_URDF_LINKS = 1000
+#: The farthest a joint may sit from its parent link [m].
+MAX_ORIGIN_M = 1e4
+#: The elements of a URDF's <robot> that softprio reads; the others (gazebo, transmission, ...) are ignored.
+URDF_ELEMENTS = ("link", "joint", "material")
+
+
+def _safe_parser() -> Any:
+    from lxml import etree
+
+    return etree.XMLParser(resolve_entities=False, no_network=True, load_dtd=False, huge_tree=False)
+
+
+def xml_text(data: bytes, where: str) -> str:
+    """The XML in ``data`` as text without its declaration: decoded as the declaration (or a byte-order mark) says
+    (UTF-8, UTF-16, Latin-1, ...); entities are not expanded and nothing is fetched."""
+    from lxml import etree
+
+    try:
+        root = etree.fromstring(data, parser=_safe_parser())
+    except etree.XMLSyntaxError as exc:
+        raise ModelError(f"{where} is not XML: {exc}") from None
+    if root is None:
+        raise ModelError(f"{where} is not XML: it is empty")
+    return str(etree.tostring(root, encoding="unicode"))
+
+
+def _package_root(path: Path) -> Path:
+    """The folder of the ROS package ``path`` lies in (the nearest with a ``package.xml``), else its own folder."""
+    for folder in path.resolve().parents:
+        if (folder / "package.xml").is_file():
+            return folder
+    return path.resolve().parent
+
+
+class _OutsideFolders(Exception):
+    """A xacro file asked for a file outside the folders it may read."""
+
+
+def _outside_in(exc: BaseException | None) -> _OutsideFolders | None:
+    """The refusal inside ``exc`` (xacro wraps the errors of expressions in its own, in ``exc.exc``)."""
+    seen = 0
+    while exc is not None and seen < 20:
+        if isinstance(exc, _OutsideFolders):
+            return exc
+        exc = getattr(exc, "exc", None) or exc.__cause__ or exc.__context__
+        seen += 1
+    return None
+
+
+@contextlib.contextmanager
+def _xacro_files(folder: Path, roots: list[Path] | None) -> Iterator[None]:
+    """Relative includes and ``load_yaml`` files resolved from ``folder`` (the xacro file's own; xacro would take the
+    working directory), and with ``roots``, every one outside them refused (symlinks resolved)."""
+    import xacro
+
+    original, saved_root = xacro.abs_filename_spec, xacro.root_dir
+
+    def checked(filename_spec: str) -> str:
+        name = original(filename_spec)
+        real = Path(os.path.realpath(os.path.join(xacro.root_dir, name)))
+        if roots is not None and not any(real == r or r in real.parents for r in roots):
+            raise _OutsideFolders(str(real))
+        return str(name)
+
+    xacro.abs_filename_spec, xacro.root_dir = checked, str(folder)
+    try:
+        yield
+    finally:
+        xacro.abs_filename_spec, xacro.root_dir = original, saved_root
+
+
+def _expand_xacro(path: Path, packages: Mapping[str, str | Path] | None, any_file: bool = False) -> str:
     try:
         from xacrodoc import XacroDoc
         from xacrodoc import packages as xacro_packages
@@ -155,10 +241,19 @@ def _expand_xacro(path: Path, packages: Mapping[str, str | Path] | None) -> str:
             raise ModelError(f"xacro file {str(path)!r}: package folders that do not exist: {missing}")
         xacro_packages.update_package_cache({k: str(Path(v).resolve()) for k, v in packages.items()})
     errors = io.StringIO()
+    roots = [_package_root(path)] + [Path(v).resolve() for v in (packages or {}).values()]
+    guard = _xacro_files(path.resolve().parent, None if any_file else roots)
     try:
-        with contextlib.redirect_stderr(errors):  # xacro also prints its errors; they are in the message below
+        with contextlib.redirect_stderr(errors), guard:  # xacro prints its errors too; they are in the message below
             return str(XacroDoc.from_file(str(path)).to_urdf_string())
     except Exception as exc:  # xacro raises many types (XacroException, NameError, OSError, KeyError, ...)
+        outside = _outside_in(exc)
+        if outside is not None:
+            allowed = ", ".join(repr(str(r)) for r in roots)
+            raise ModelError(f"xacro file {str(path)!r} reads {str(outside)!r}, outside its package and the given "
+                             f"packages ({allowed}); if you trust the file, allow it: xacro_any_file=True in Python, "
+                             "robot.xacro_any_file = true in a scenario, --xacro-any-file on the command line"
+                             ) from None
         hint = ""
         if "package" in str(exc).lower() and "not found" in str(exc).lower():
             hint = ("; give its folder: packages={'name': folder} in Python, robot.packages in a scenario, or "
@@ -186,14 +281,22 @@ def parse_urdf(text: UrdfText) -> Any:
     from urdf_parser_py.urdf import URDF
 
     try:
-        root = etree.fromstring(text.xml.encode("utf-8"))
+        root = etree.fromstring(text.xml.encode("utf-8"), parser=_safe_parser())
     except etree.XMLSyntaxError as exc:
         raise ModelError(f"{text.where} is not XML: {exc}") from None
     if not isinstance(root.tag, str) or etree.QName(root).localname != "robot":
         raise ModelError(f"{text.where} is not a URDF: its root element is <{root.tag}>, expected <robot>")
+    # Only links, joints and materials make the kinematics; <gazebo>, <transmission>, <ros2_control> and tags of
+    # other tools are for those tools, and are left out rather than parsed.
+    for child in list(root):
+        if not isinstance(child.tag, str) or etree.QName(child).localname not in URDF_ELEMENTS:
+            root.remove(child)
+    n_links = sum(1 for c in root if etree.QName(c).localname == "link")
+    if n_links > MAX_URDF_LINKS:
+        raise ModelError(f"{text.where} has {n_links} links; softprio reads URDFs of at most {MAX_URDF_LINKS}")
     try:
         with _quiet_parser():
-            return URDF.from_xml_string(text.xml)
+            return URDF.from_xml_string(etree.tostring(root, encoding="unicode"))
     except Exception as exc:  # ParseError, AssertionError, ValueError, ...
         detail = " ".join(str(exc).split())
         raise ModelError(f"{text.where} is not a valid URDF: {detail}") from None
@@ -275,6 +378,9 @@ def _joint_origin(joint: Any, where: str) -> Array:
     o = joint.origin
     xyz = _finite(None if o is None else o.xyz, [0.0, 0.0, 0.0], f"{where}: joint {joint.name!r} <origin xyz>")
     rpy = _finite(None if o is None else o.rpy, [0.0, 0.0, 0.0], f"{where}: joint {joint.name!r} <origin rpy>")
+    if np.max(np.abs(xyz)) > MAX_ORIGIN_M:
+        raise ModelError(f"{where}: joint {joint.name!r} <origin xyz=\"{' '.join(f'{v:g}' for v in xyz)}\"> is more "
+                         f"than {MAX_ORIGIN_M:g} m away: not a robot's joint (chains of such numbers overflow)")
     return origin_transform(xyz, rpy)
 
 
@@ -295,7 +401,9 @@ def _point_offset(spec: PointSpec, point: str) -> tuple[str, Array]:
         link, offset = spec
     except (TypeError, ValueError):
         raise ModelError(f"point {point!r} must be a link name or (link, offset), got {spec!r}") from None
-    arr = np.asarray(offset, dtype=float)
+    from softprio.checks import as_array
+
+    arr = as_array(offset, f"point {point!r}: offset", ModelError)
     if arr.shape == (3,):
         t = np.eye(4)
         t[:3, 3] = arr
@@ -320,6 +428,9 @@ def _limits(joint: Any, where: str) -> tuple[float, float, float, float]:
             value = getattr(lim, attr)
             if value is not None and not np.isfinite(float(value)):
                 raise ModelError(f"{where}: joint {joint.name!r} <limit {attr}=\"{value}\"> is not finite")
+            if attr in ("velocity", "effort") and value is not None and float(value) < 0:
+                raise ModelError(f"{where}: joint {joint.name!r} <limit {attr}=\"{value}\"> is negative; a limit is "
+                                 "a magnitude (0 or absent: no limit)")
         if joint.type != "continuous":
             lower, upper = float(lim.lower or 0.0), float(lim.upper or 0.0)
             unit = "m" if joint.type == "prismatic" else "rad"
@@ -346,6 +457,7 @@ def robot_from_urdf(
     root: str | None = None,
     name: str | None = None,
     packages: Mapping[str, str | Path] | None = None,
+    xacro_any_file: bool = False,
 ) -> Robot:
     """The implementation of :meth:`Robot.from_urdf` (same arguments; the module docstring gives the joint mapping).
 
@@ -357,7 +469,12 @@ def robot_from_urdf(
     if not isinstance(points, Mapping):
         raise ModelError(f"points must map point names to links, e.g. {{'ee': 'tool0'}}; got {type(points).__name__} "
                          f"{points!r}")
-    text = read_urdf_source(source, packages)
+    if packages is not None and (not isinstance(packages, Mapping)
+                                 or not all(isinstance(k, str) and isinstance(v, str | Path)
+                                            for k, v in packages.items())):
+        raise ModelError(f"packages must map ROS package names to folders, e.g. {{'my_pkg': 'src/my_pkg'}}; got "
+                         f"{packages!r}")
+    text = read_urdf_source(source, packages, xacro_any_file)
     where = text.where
     model = parse_urdf(text)
     tree = _tree(model, where)
@@ -468,9 +585,10 @@ def _body_inertial(model: Any, tree: _Tree, joint: Any, where: str) -> tuple[flo
     return float(mass), com, total
 
 
-def leaf_links(source: str | Path, packages: Mapping[str, str | Path] | None = None) -> list[str]:
+def leaf_links(source: str | Path, packages: Mapping[str, str | Path] | None = None,
+               xacro_any_file: bool = False) -> list[str]:
     """Links of a URDF that are no joint's parent (the tips of its tree), in file order."""
-    text = read_urdf_source(source, packages)
+    text = read_urdf_source(source, packages, xacro_any_file)
     tree = _tree(parse_urdf(text), text.where)
     parents = {j.parent for j in tree.joints.values()}
     return [n for n in tree.links if n not in parents and n != tree.root]

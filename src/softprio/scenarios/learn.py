@@ -100,7 +100,13 @@ def learn(
     """
     sc = problem.scenario
     seed = sc.seed if seed is None else int(seed)
-    budget = sc.optimizer.max_evals if max_evals is None else int(max_evals)
+    if max_evals is not None:
+        from softprio.checks import as_int
+        from softprio.errors import ConfigError
+        from softprio.scenarios.schema import MAX_EVALS
+
+        max_evals = as_int(max_evals, "max_evals", ConfigError, low=1, high=MAX_EVALS)
+    budget = sc.optimizer.max_evals if max_evals is None else max_evals
     plan = problem.plan
     # Load (or, on the first run after installing, compile) the rollout kernel before the clock starts, so that
     # ``seconds`` is the learning alone.

@@ -114,9 +114,16 @@ def apply_overrides(scenario: Scenario, overrides: Mapping[str, Any], source: st
     :class:`ConfigError`, naming the field, with ``source`` (default: the scenario's name and the overrides) as
     where it came from.
     """
+    if not isinstance(scenario, Scenario):
+        raise ConfigError(f"scenario must be a Scenario (see softprio.scenarios.parse_scenario), got {scenario!r}")
+    if not isinstance(overrides, Mapping):
+        raise ConfigError(f"overrides must map dotted keys to values, e.g. {{'priorities.n_rbf': 8}}, got "
+                          f"{overrides!r}")
     if not overrides:
         return scenario
     for key in overrides:
+        if not isinstance(key, str):
+            raise ConfigError(f"override keys are dotted names such as 'priorities.n_rbf', got {key!r}")
         check_key(scenario, key)
     data = scenario.model_dump(exclude_unset=True)
     for key, value in overrides.items():

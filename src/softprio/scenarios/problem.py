@@ -321,7 +321,8 @@ def _user_robot(spec: RobotSpec, base: Path) -> Robot:
             else:
                 points[pname] = str(p)
         packages = {k: base / v for k, v in spec.packages.items()}
-        return Robot.from_urdf(base / spec.urdf, points, root=spec.root, name=spec.name, packages=packages or None)
+        return Robot.from_urdf(base / spec.urdf, points, root=spec.root, name=spec.name, packages=packages or None,
+                               xacro_any_file=spec.xacro_any_file)
     assert spec.dh is not None
     rows = [list(r) for r in spec.dh]
     # The whole table is a point: the one the table names with all its rows, else "ee".

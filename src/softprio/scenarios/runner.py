@@ -108,6 +108,11 @@ def run_scenario(
     ``seed`` replaces the scenario's ``seed``, which seeds everything random in a run: the synthetic teacher, GMR,
     k-means, the optimiser and the lower bound's random starts (None: the scenario's own).
     """
+    if not isinstance(scenario, Scenario):
+        from softprio.errors import ConfigError
+
+        raise ConfigError(f"scenario must be a Scenario (softprio.scenarios.load_scenario or parse_scenario), got "
+                          f"{scenario!r}")
     if seed is not None:
         from softprio.scenarios.overrides import with_seed
 

@@ -11,6 +11,7 @@ A scenario is a TOML file (or the same structure as a Python mapping) with these
     points = { ee = "tool0", elbow = "link_4", tip = { link = "tool0", offset = [0, 0, 0.1] } }
     root = "base_link"                # optional: the link the chains start from
     packages = { my_pkg = "../my_pkg" }  # optional: folders of ROS packages, for $(find ...) in xacro
+    xacro_any_file = false            # optional: let the xacro read files outside its package and `packages`
     start = [...]                     # optional start configuration (default: the middle of the joint ranges)
     # or a DH table: dh = [[d, a, alpha, offset], ...], convention = "standard" | "modified",
     # points = { elbow = 4 } (the number of leading rows; "ee" is the whole table), joint_names, joint_limits,
@@ -77,7 +78,11 @@ class _Strict(BaseModel):
 
 
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
-Vector3 = Annotated[list[FiniteFloat], Field(min_length=3, max_length=3)]
+#: A coordinate [m]: a robot's world is smaller than a kilometre (larger values overflow the costs to inf).
+Coordinate = Annotated[float, Field(ge=-1e3, le=1e3, allow_inf_nan=False)]
+Vector3 = Annotated[list[Coordinate], Field(min_length=3, max_length=3)]
+#: The largest rollout budget a scenario or the command line may ask for (about a day of learning).
+MAX_EVALS = 10_000_000
 Name = Annotated[str, Field(min_length=1)]
 Seed = Annotated[int, Field(ge=0, le=MAX_SEED)]
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -118,8 +123,9 @@ class RobotSpec(_Strict):
     points: Annotated[dict[str, _PointValue], Field(min_length=1)]
     root: Name | None = None
     packages: dict[str, str] = Field(default_factory=dict)
+    xacro_any_file: bool = False
     convention: Literal["standard", "modified"] = "standard"
-    joint_names: list[str] | None = None
+    joint_names: list[Name] | None = None
     joint_limits: list[Annotated[list[float], Field(min_length=2, max_length=2)]] | None = None  # ±inf: no limit
     velocity_limits: list[PositiveFloat] | None = None
     start: list[FiniteFloat] | None = None
@@ -136,7 +142,7 @@ class RobotSpec(_Strict):
             if ints:
                 raise ValueError(f"points {ints}: a URDF point names a link (or {{ link, offset }}), not a row count")
         else:
-            wrong = sorted(self.model_fields_set & {"root", "packages"})
+            wrong = sorted(self.model_fields_set & {"root", "packages", "xacro_any_file"})
             if wrong:
                 raise ValueError(f"{wrong} are for a URDF robot")
             bad = [k for k, v in self.points.items() if not isinstance(v, int)]
@@ -157,7 +163,7 @@ class RobotSpec(_Strict):
 class ControllerSpec(_Strict):
     type: Literal["otc", "strict", "soft"] = "otc"
     form: Literal["exact", "thesis"] = "exact"
-    damping: PositiveFloat = 0.01
+    damping: Annotated[float, Field(gt=0, le=10, allow_inf_nan=False)] = 0.01  # beyond 10 nothing moves
     # joint speed bound [rad/s, m/s]; each joint also keeps its robot's velocity limit if lower; inf for none
     max_joint_speed: Annotated[float, Field(gt=0)] | Annotated[list[Annotated[float, Field(gt=0)]],
                                                                Field(min_length=1)] = 2.0
@@ -180,9 +186,9 @@ class ControllerSpec(_Strict):
 class PrioritySpec(_Strict):
     n_rbf: Annotated[int, Field(ge=1, le=50)] = 5
     width: Annotated[float, Field(ge=1e-6, allow_inf_nan=False)] | None = None
-    scale: PositiveFloat = 1.0
-    shift: Annotated[float, Field(allow_inf_nan=False)] = 0.0
-    bound: PositiveFloat = 10.0
+    scale: Annotated[float, Field(gt=0, le=1e3, allow_inf_nan=False)] = 1.0
+    shift: Annotated[float, Field(ge=-1e3, le=1e3, allow_inf_nan=False)] = 0.0
+    bound: Annotated[float, Field(gt=0, le=1e3, allow_inf_nan=False)] = 10.0
 
 
 class TeachingSpec(_Strict):
@@ -397,19 +403,23 @@ class ConstraintSpec(_Strict):
 
 
 class CostSpec(_Strict):
-    tasks: Annotated[list[str], Field(min_length=1)]
-    weights: list[PositiveFloat] | None = None  # a task not to cost is left out of 'tasks'; 0 is refused
+    tasks: Annotated[list[Name], Field(min_length=1)]
+    # a task not to cost is left out of 'tasks'; 0 is refused
+    weights: list[Annotated[float, Field(gt=0, le=1e6, allow_inf_nan=False)]] | None = None
     aggregate: Literal["sum", "balanced"] = "sum"
 
     @model_validator(mode="after")
     def _check_weights(self) -> CostSpec:
+        twice = sorted({t for t in self.tasks if self.tasks.count(t) > 1})
+        if twice:
+            raise ValueError(f"'tasks' names {twice} more than once")
         if self.weights is not None and len(self.weights) != len(self.tasks):
             raise ValueError(f"'weights' has {len(self.weights)} entries for {len(self.tasks)} tasks")
         return self
 
 
 class OptimizerSpec(_Strict):
-    max_evals: Annotated[int, Field(ge=1)] = 1500
+    max_evals: Annotated[int, Field(ge=1, le=MAX_EVALS)] = 1500
     sigma0: PositiveFloat = 3.0
     x0: list[FiniteFloat] | None = None
 
@@ -567,13 +577,36 @@ def parse_scenario(data: dict[str, Any], source: str = "<mapping>", base_dir: st
         raise ConfigError(_format_validation_error(exc, source)) from None
 
 
+#: The largest TOML file softprio reads [bytes] (a scenario or sweep is a few kB).
+MAX_TOML_BYTES = 4 * 2**20
+
+
+def read_toml(path: Path, what: str) -> dict[str, Any]:
+    """The TOML file ``path`` as a mapping; one :class:`ConfigError` line for a file that is not valid TOML, not
+    UTF-8, too large, nested too deep or holding an integer too long to convert."""
+    where = f"{what} {str(path)!r}"
+    try:
+        size = path.stat().st_size
+    except OSError as exc:
+        raise ConfigError(f"{where} cannot be read: {exc.strerror or exc}") from None
+    if size > MAX_TOML_BYTES:
+        raise ConfigError(f"{where} has {size:,} bytes; the limit is {MAX_TOML_BYTES:,}")
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{where} is not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"{where} is nested too deeply to be a scenario or sweep") from None
+    except ValueError as exc:  # e.g. an integer of thousands of digits (Python's int conversion limit)
+        raise ConfigError(f"{where} holds a value that cannot be read: {exc}") from None
+    except OSError as exc:
+        raise ConfigError(f"{where} cannot be read: {exc.strerror or exc}") from None
+
+
 def load_scenario_file(path: str | Path) -> Scenario:
     """Read and validate a scenario TOML file."""
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"scenario file {str(p)!r} does not exist")
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"scenario file {str(p)!r} is not valid TOML: {exc}") from None
+    data = read_toml(p, "scenario file")
     return parse_scenario(data, source=repr(str(p)), base_dir=p.parent)

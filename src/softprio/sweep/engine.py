@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import re
 import signal
 import threading
 import time
@@ -133,9 +134,12 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, retrie
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
+        if not re.fullmatch(r"(tcp|tls|inproc|ucx|ws|wss)://\S+", scheduler):
+            raise SweepError(f"--scheduler {scheduler!r}: expected a Dask scheduler address such as "
+                             "'tcp://host:8786'")
         try:
             client = Client(scheduler, timeout="10s")
-        except (OSError, TimeoutError) as exc:
+        except (OSError, TimeoutError, ValueError) as exc:
             raise SweepError(f"--scheduler {scheduler!r}: no Dask scheduler answers there ({exc})") from None
         with client:
             yield client

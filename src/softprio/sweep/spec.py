@@ -11,6 +11,7 @@ A sweep is a TOML file::
     figures = false                                    # per-run figures and report.html (default: off)
     bound = true                                       # the lower bound, about 1.5 s a tracking run (default: on)
     retries = 2                                        # tries again of a run whose worker died (default: 2)
+    max_runs = 10000                                   # the most runs a sweep may plan (checked before any work)
 
 Every scenario × every grid setting × every seed is one run. Its seed replaces the scenario's ``seed``, which seeds
 everything random in a run (the teacher, k-means, GMR, the optimiser, the bound's starts). Everything is checked
@@ -28,7 +29,7 @@ import difflib
 import hashlib
 import itertools
 import json
-import tomllib
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any
@@ -37,8 +38,8 @@ from pydantic import Field, ValidationError, field_validator
 
 from softprio.errors import ConfigError
 from softprio.scenarios.library import builtin_scenario, scenario_names
-from softprio.scenarios.overrides import apply_overrides, check_key, describe_overrides, with_seed
-from softprio.scenarios.schema import Scenario, _Strict, load_scenario_file
+from softprio.scenarios.overrides import apply_overrides, check_key, describe_overrides, valid_keys, with_seed
+from softprio.scenarios.schema import Scenario, _Strict, load_scenario_file, read_toml
 from softprio.seeding import MAX_SEED
 
 Seed = Annotated[int, Field(ge=0, le=MAX_SEED)]
@@ -50,6 +51,7 @@ class RunOptions(_Strict):
     figures: bool = False
     bound: bool = True
     retries: Annotated[int, Field(ge=0, le=100)] = 2
+    max_runs: Annotated[int, Field(ge=1, le=10**7)] = 10_000
 
 
 class SweepSpec(_Strict):
@@ -64,10 +66,33 @@ class SweepSpec(_Strict):
     @classmethod
     def _seed_range(cls, value: list[int] | str) -> list[int] | str:
         if isinstance(value, str):
-            seed_range(value)
+            _seed_bounds(value)
         elif len(set(value)) != len(value):
             raise ValueError(f"seeds must be distinct, got {value}")
         return value
+
+    @field_validator("grid")
+    @classmethod
+    def _distinct_values(cls, value: dict[str, list[Any]]) -> dict[str, list[Any]]:
+        for key, values in value.items():
+            texts = [json.dumps(v, sort_keys=True, default=str) for v in values]
+            twice = next((v for v, t in zip(values, texts, strict=True) if texts.count(t) > 1), None)
+            if twice is not None:
+                raise ValueError(f"grid {key!r} gives the value {twice!r} more than once; each value is one setting")
+        return value
+
+    @property
+    def n_seeds(self) -> int:
+        """How many seeds, without expanding a range."""
+        if isinstance(self.seeds, str):
+            lo, hi = _seed_bounds(self.seeds)
+            return hi - lo
+        return len(self.seeds)
+
+    @property
+    def n_settings(self) -> int:
+        """How many grid settings (the product of the grid's lengths; 1 without a grid)."""
+        return math.prod(len(v) for v in self.grid.values())
 
     @property
     def seed_list(self) -> list[int]:
@@ -75,8 +100,7 @@ class SweepSpec(_Strict):
         return seed_range(self.seeds) if isinstance(self.seeds, str) else list(self.seeds)
 
 
-def seed_range(text: str) -> list[int]:
-    """``"0:20"`` as [0, 1, ..., 19]; anything else is an error naming the expected form."""
+def _seed_bounds(text: str) -> tuple[int, int]:
     start, sep, stop = text.partition(":")
     try:
         lo, hi = int(start), int(stop)
@@ -85,6 +109,12 @@ def seed_range(text: str) -> list[int]:
     if not sep or not 0 <= lo < hi <= MAX_SEED + 1:
         raise ValueError(f"seeds: expected a list of integers or a range 'START:STOP' with 0 <= START < STOP <= "
                          f"{MAX_SEED + 1}, got {text!r}")
+    return lo, hi
+
+
+def seed_range(text: str) -> list[int]:
+    """``"0:20"`` as [0, 1, ..., 19]; anything else is an error naming the expected form."""
+    lo, hi = _seed_bounds(text)
     return list(range(lo, hi))
 
 
@@ -156,10 +186,7 @@ def load_sweep_file(path: str | Path) -> tuple[SweepSpec, Path]:
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"sweep file {str(p)!r} does not exist")
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"sweep file {str(p)!r} is not valid TOML: {exc}") from None
+    data = read_toml(p, "sweep file")
     return parse_sweep(data, source=repr(str(p))), p.parent
 
 
@@ -181,6 +208,11 @@ def plan_runs(spec: SweepSpec, base_dir: str | Path = ".",
     ``seeds`` (scenario name → seeds) replaces the spec's seeds for the scenarios it names.
     """
     base = Path(base_dir)
+    n_runs = len(spec.scenarios) * spec.n_settings * spec.n_seeds
+    if seeds is None and n_runs > spec.run.max_runs:
+        raise ConfigError(f"the sweep plans {n_runs:,} runs ({len(spec.scenarios)} scenarios x {spec.n_settings:,} "
+                          f"grid settings x {spec.n_seeds:,} seeds), more than run.max_runs = {spec.run.max_runs:,}; "
+                          "make it smaller, or raise [run] max_runs if you mean it")
     loaded = [_load(entry, base) for entry in spec.scenarios]
     names = [sc.name for sc, _ in loaded]
     twice = sorted({n for n in names if names.count(n) > 1})
@@ -191,8 +223,13 @@ def plan_runs(spec: SweepSpec, base_dir: str | Path = ".",
     if "seed" in keys:
         raise ConfigError("grid key 'seed': give the seeds as 'seeds' (a list or 'START:STOP'), not in [grid]")
     for sc, _ in loaded:
+        valid = valid_keys(sc)
         for key in keys:
             check_key(sc, key, where="grid key")
+            inner = next((k for k in valid if k.startswith(key + ".")), None)
+            if inner is not None:
+                raise ConfigError(f"grid key {key!r} names a table of scenario {sc.name!r}; give the keys inside it, "
+                                  f"e.g. {inner!r}")
     settings = [dict(zip(keys, values, strict=True)) for values in itertools.product(*spec.grid.values())]
     runs: list[PlannedRun] = []
     for sc, source in loaded:
