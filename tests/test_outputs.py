@@ -350,12 +350,22 @@ def _group_gone(pgid: int, timeout: float = 10) -> bool:
     return False
 
 
+#: Instants of the interrupt [s], counted from the moment the interpreter itself has started (a signal during
+#: Python's own start-up, before any code of softprio can run, is the interpreter's: 20-40 ms on a quiet machine).
 TIMINGS = (0.05, 0.15, 0.3, 0.5, 0.8, 1.2, 1.8, 2.5, 3.5, 5.0)
 
 
+def _interpreter_start() -> float:
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-c", "pass"], check=True)
+    return time.perf_counter() - t0
+
+
 def _interrupt_at_timings(tmp_path: Path, make_args, check=None) -> None:  # type: ignore[no-untyped-def]
+    start = _interpreter_start()
     for sig, status in ((signal.SIGINT, 130), (signal.SIGTERM, 143)):
-        for k, delay in enumerate(TIMINGS):
+        for k, timing in enumerate(TIMINGS):
+            delay = start + timing
             where = tmp_path / f"{sig.name}-{k}"
             where.mkdir()
             proc = _cli_popen(make_args(where))
@@ -439,3 +449,40 @@ def test_a_config_error_from_a_rerun_is_one_line_and_exit_2(tmp_path: Path) -> N
     assert proc.returncode == 2 and "has no manifest.json" in stderr and "it holds 'report.html'" in stderr
     assert (out / "report.html").read_text() == "my own report"
     assert isinstance(OutputError("x"), ConfigError)
+
+
+def test_execute_under_sigint_and_sigterm(tmp_path: Path) -> None:
+    toml = tmp_path / "s.toml"
+    toml.write_text(SMALL_RUN.replace("max_evals = 400", "max_evals = 30"))
+    run = tmp_path / "run"
+    proc = _cli_popen(["run", str(toml), "--out", str(run), "--quiet", "--no-figures"])
+    proc.communicate(timeout=300)
+    assert proc.returncode == 0
+    before = contents(run)
+
+    def check(where: Path, interrupted: bool) -> None:
+        if (where / "out").exists():
+            verify(where / "out", ("execution",))
+        verify(run)  # the run folder is never left broken, whatever the instant
+        assert contents(run) == before  # (no report.html in it to gain a section)
+
+    _interrupt_at_timings(tmp_path, lambda w: ["execute", str(run), "--out", str(w / "out"), "--quiet",
+                                               "--push", "left_hand:2@0.1+0.1"], check)
+
+
+def test_sweep_under_sigint_and_sigterm(tmp_path: Path) -> None:
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text('scenarios = ["nao-ttc-left"]\nseeds = "0:6"\n[grid]\n"optimizer.max_evals" = [40]\n')
+
+    def check(where: Path, interrupted: bool) -> None:
+        out = where / "out"
+        summary = out / "sweep.json"
+        if summary.exists():  # partial exactly when runs are missing (an interrupt may come after the last one)
+            data = json.loads(summary.read_text())
+            assert data["partial"] is (data["missing"] > 0) and (interrupted or not data["partial"])
+        for folder in (out / "runs").glob("*") if (out / "runs").is_dir() else []:
+            if folder.is_dir() and not folder.name.startswith("."):
+                verify(folder, ("run", "failed-run"))
+
+    _interrupt_at_timings(tmp_path, lambda w: ["sweep", str(sweep), "--out", str(w / "out"), "--workers", "2",
+                                               "--quiet"], check)

@@ -17,12 +17,31 @@ from typing import Any
 
 from softprio.errors import Terminated
 
+if "__mp_main__" in sys.modules:
+    # A process that multiprocessing spawned for a softprio command (a sweep's Dask nanny or worker imports the
+    # command's main module first, as __mp_main__): it ignores Ctrl-C from its first line on, and leaves the
+    # interrupt to the command, which stops it. Its own children inherit the ignored signal from birth. (A terminal
+    # sends SIGINT to the whole process group; otherwise each would print a KeyboardInterrupt traceback.)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
 #: Exit statuses after an interrupt (the shell's 128 + signal number).
 EXIT_SIGINT = 130
 EXIT_SIGTERM = 143
 
 
+_terminal_stderr: list[int] = []  # a file descriptor of the terminal's standard error, when fd 2 went elsewhere
 _received: list[int] = []  # the signals that came, first first (a library may turn Terminated into another error)
+
+
+def keep_terminal_stderr(fd: int) -> None:
+    """``fd`` is the terminal's standard error, while file descriptor 2 now goes to a log (a sweep's cluster,
+    interrupted): the command's last line goes to ``fd``."""
+    _terminal_stderr.append(fd)
+
+
+def note_signal(signum: int) -> None:
+    """Record that ``signum`` came (for handlers of the commands' own, e.g. a sweep's): the exit status follows it."""
+    _received.append(signum)
 
 
 def _raise_terminated(signum: int, frame: FrameType | None) -> None:
@@ -77,21 +96,55 @@ def quiet_exit(exc: BaseException) -> None:
     for sig in (signal.SIGINT, signal.SIGTERM):  # a second signal during the shutdown: no traceback
         signal.signal(sig, signal.SIG_IGN)
     term = isinstance(exc, Terminated) or (bool(_received) and _received[0] == signal.SIGTERM)
+    line = "terminated\n" if term else "interrupted\n"
     try:
-        sys.stderr.write("terminated\n" if term else "interrupted\n")
+        if _terminal_stderr:
+            os.write(_terminal_stderr[-1], line.encode())
+        else:
+            sys.stderr.write(line)
     except (OSError, ValueError):
         pass
     # Not sys.exit: an interrupt that landed in an extension's embedded Python code makes the interpreter kill
     # itself with SIGINT at exit whatever the status. The cleanup an exit would do, done here: atexit, then flush.
     import atexit
+    import logging
 
+    # A library's clean-up after an interrupt (closing a cluster half started) is not the user's news: no log lines,
+    # no "exception ignored".
+    logging.disable(logging.CRITICAL)
+    sys.unraisablehook = lambda _u: None
     atexit._run_exitfuncs()
+    _stop_children()
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()
         except (OSError, ValueError, AttributeError):
             pass
     os._exit(EXIT_SIGTERM if term else EXIT_SIGINT)
+
+
+def _stop_children(grace: float = 3.0) -> None:
+    """Stop every process this one started that is still alive (a cluster interrupted while it started cannot be
+    closed by its library): SIGTERM, then SIGKILL after ``grace`` seconds. Nothing of softprio outlives the command."""
+    try:
+        import psutil
+    except ImportError:  # pragma: no cover - a dependency of distributed, which softprio requires
+        return
+    try:
+        children = psutil.Process().children(recursive=True)
+    except psutil.Error:
+        return
+    for child in children:
+        try:
+            child.terminate()
+        except psutil.Error:
+            pass
+    _, alive = psutil.wait_procs(children, timeout=grace)
+    for child in alive:
+        try:
+            child.kill()
+        except psutil.Error:
+            pass
 
 
 def main() -> None:

@@ -18,10 +18,12 @@
 from __future__ import annotations
 
 import contextlib
+import gc
 import logging
 import os
 import re
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -76,6 +78,9 @@ class _Interrupts:
             signal.signal(sig, handler)
 
     def _handle(self, signum: int, frame: FrameType | None) -> None:
+        from softprio.launch import note_signal
+
+        note_signal(signum)
         if self._depth:
             self._pending = signum
             return
@@ -108,29 +113,34 @@ class _Interrupts:
 
 @contextlib.contextmanager
 def _dask_log(path: Path) -> Iterator[None]:
-    """Dask's log records (the scheduler's, the nannies') into ``path`` instead of the terminal."""
-    logger = logging.getLogger("distributed")
-    saved = list(logger.handlers), logger.propagate
+    """Dask's log records (the scheduler's, the nannies', and those of the event loop it runs on) into ``path``
+    instead of the terminal."""
+    loggers = [logging.getLogger(name) for name in ("distributed", "asyncio", "tornado")]
+    saved = [(list(lg.handlers), lg.propagate) for lg in loggers]
     handler = logging.FileHandler(path, encoding="utf-8")
     handler.setFormatter(logging.Formatter("%(asctime)s %(name)s %(levelname)s %(message)s"))
-    for h in saved[0]:
-        logger.removeHandler(h)
-    logger.addHandler(handler)
-    logger.propagate = False
+    for lg, (handlers, _) in zip(loggers, saved, strict=True):
+        for h in handlers:
+            lg.removeHandler(h)
+        lg.addHandler(handler)
+        lg.propagate = False
     try:
         yield
     finally:
-        logger.removeHandler(handler)
         handler.close()
-        for h in saved[0]:
-            logger.addHandler(h)
-        logger.propagate = saved[1]
+        for lg, (handlers, propagate) in zip(loggers, saved, strict=True):
+            lg.removeHandler(handler)
+            for h in handlers:
+                lg.addHandler(h)
+            lg.propagate = propagate
 
 
 @contextlib.contextmanager
-def dask_client(workers: int | None = None, scheduler: str | None = None, retries: int = 2) -> Iterator[Any]:
+def dask_client(workers: int | None = None, scheduler: str | None = None, retries: int = 2,
+                log: Path | None = None) -> Iterator[Any]:
     """A ``distributed.Client``: of an embedded ``LocalCluster`` (``workers`` processes, one thread each; a run
-    whose worker dies is tried again at most ``retries`` times), or of the cluster at ``scheduler``."""
+    whose worker dies is tried again at most ``retries`` times; their standard error goes to ``log`` if given), or
+    of the cluster at ``scheduler``."""
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
@@ -145,11 +155,53 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, retrie
             yield client
         return
     n = workers or os.cpu_count() or 1
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                      silence_logs=logging.CRITICAL, scheduler_kwargs={"allowed_failures": retries},
-                      preload=["softprio.sweep.worker"]) as cluster, \
-            Client(cluster) as client:
+    # the cluster processes' own log lines: only their errors
+    os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "error")
+    with _stderr_into(log), contextlib.ExitStack() as stack:
+        cluster = stack.enter_context(LocalCluster(
+            n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+            silence_logs=logging.CRITICAL, scheduler_kwargs={"allowed_failures": retries},
+            preload=["softprio.sweep.worker"]))
+        client = stack.enter_context(Client(cluster))
         yield client
+
+
+@contextlib.contextmanager
+def _stderr_into(log: Path | None) -> Iterator[None]:
+    """This process's standard error (file descriptor 2) into ``log`` while the cluster lives, so that every process
+    of it writes its standard error there for its whole life.
+
+    They share the terminal's process group with the command, so a Ctrl-C reaches them too, and one that comes
+    during a worker's own start-up (the interpreter's start, before any code of ours can ignore it) ends it with a
+    traceback: in the sweep's log, not on the user's terminal. After an interrupt the cluster's event loop may still
+    start processes while the command ends, so standard error stays on the log; the command's last line goes to
+    the terminal through :func:`softprio.launch.keep_terminal_stderr`.
+    """
+    if log is None:
+        yield
+        return
+    from softprio.launch import keep_terminal_stderr
+
+    sys.stderr.flush()
+    saved = os.dup(2)
+    fd = os.open(log, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    os.dup2(fd, 2)
+    os.close(fd)
+    try:
+        yield
+    except KeyboardInterrupt:
+        keep_terminal_stderr(saved)
+        raise
+    except BaseException:
+        _restore_stderr(saved)
+        raise
+    _restore_stderr(saved)
+
+
+def _restore_stderr(saved: int) -> None:
+    sys.stderr.flush()
+    os.dup2(saved, 2)
+    os.close(saved)
 
 
 def _output_of(future: Any, run: PlannedRun) -> RunOutput:
@@ -195,11 +247,12 @@ def run_sweep(
     with _Interrupts() as interrupts, _dask_log(out / "sweep.log"), contextlib.ExitStack() as stack:
         try:
             if client is None:
-                client = stack.enter_context(dask_client(workers, scheduler, options.retries))
+                client = stack.enter_context(dask_client(workers, scheduler, options.retries, out / "sweep.log"))
             _compute(client, todo, store, options, progress, interrupts, on_start, on_run)
         except BaseException:
             with interrupts.ignored():  # cancel the runs in flight and close the cluster, uninterrupted
                 stack.close()
+                gc.collect()  # what a cluster interrupted in its start left behind reports into the log, now
             raise
         finally:
             progress.wall_seconds = time.perf_counter() - t0
