@@ -272,7 +272,7 @@ def test_killed_with_sigkill_then_resumed_every_run_once_and_bit_identical(tmp_p
     proc = cli("sweep", str(spec), "--out", str(out), "--workers", "2")
     assert proc.returncode == 0, proc.stderr
     assert f"{len(survived)} of 8 runs were finished before; computing the other {8 - len(survived)}" in proc.stdout
-    assert not list(out.glob("runs/*/.softprio-*")) and not list(out.glob("runs/*/error.txt"))
+    assert not list(out.glob("runs/.*.softprio-stage-*")) and not list(out.glob("runs/*/error.txt"))
     resumed, expected = records(out), records(reference)
     assert len(resumed) == 8 and resumed.keys() == expected.keys()
     for run_id, rec in expected.items():  # bit-identical: 2 workers, killed and resumed, against 1 worker
@@ -336,12 +336,13 @@ def test_interrupts_stop_the_sweep_cleanly(tmp_path: Path, how: str) -> None:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
     assert time.monotonic() - t0 < 20
-    assert proc.returncode == 130, stderr
-    assert "interrupted" in stderr and "Traceback" not in stdout + stderr and "KeyboardInterrupt" not in stderr
+    status, line = (143, "terminated") if how == "SIGTERM" else (130, "interrupted")
+    assert proc.returncode == status, stderr
+    assert line in stderr and "Traceback" not in stdout + stderr and "KeyboardInterrupt" not in stderr
     summary = strict_json(out / "sweep.json")
     assert summary["partial"] and summary["missing"] > 0 and summary["done"] == len(records(out)) >= 1
     assert "Partial (interrupted)" in (out / "sweep.md").read_text()
-    assert not list(out.glob("runs/*/.softprio-*")) and not list(out.glob("runs/*/error.txt"))
+    assert not list(out.glob("runs/.*.softprio-stage-*")) and not list(out.glob("runs/*/error.txt"))
     assert wait_for(lambda: not _children_alive(proc.pid), 10), "worker processes outlived the sweep"
 
 
