@@ -24,9 +24,7 @@ already past a limit.
 
 from __future__ import annotations
 
-import json
 import numbers
-import warnings
 from pathlib import Path
 from typing import Any
 
@@ -34,15 +32,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from softprio.checks import as_float
-from softprio.errors import ConfigError, InputError
+from softprio.errors import InputError
 from softprio.rollout.plan import RolloutPlan
 from softprio.rollout.step import PackedStep, alpha_of, online_step, pack_plan, points_of
 
 Array = NDArray[np.float64]
 
-#: Largest joint difference [rad, m] between a run's trajectory.npz and the same scenario rolled out again with the
-#: stored parameters for the run to be loaded: a larger one means the scenario or its files changed since the run.
-REPLAY_TOLERANCE = 1e-6
 
 
 class LearnedController:
@@ -90,13 +85,16 @@ class LearnedController:
 
     @classmethod
     def load(cls, run_dir: str | Path, speed: float = 1.0) -> LearnedController:
-        """The controller of a ``softprio run`` output folder (its ``result.json``: scenario and parameters).
+        """The controller stored in a ``softprio run`` output folder, from the folder alone: its ``controller.npz``
+        holds the robot as used, the tasks with their references, the priorities and every learned parameter
+        (:mod:`softprio.runfolder`); the scenario's URDF, recordings and files need not exist, nothing is fitted.
 
-        The scenario is built again (teaching included) and rolled out with the stored parameters; it must
-        reproduce the run's ``trajectory.npz`` (to :data:`REPLAY_TOLERANCE`), else a :class:`ConfigError` says the
-        scenario or its files changed since the run. The constructor makes one step at the start, so that the first
-        call of the user's loop does not pay for loading the compiled code (about 20 ms).
+        The folder must be whole (:func:`softprio.outputs.verify`), and the stored controller rolled out again must
+        reproduce its ``trajectory.npz``; else a :class:`ConfigError` in one line. The constructor makes one step
+        at the start, so that the first call of the user's loop does not pay for loading the compiled code.
         """
+        from softprio.runfolder import load_run
+
         problem, params, _ = load_run(run_dir)
         return cls.from_problem(problem, params, speed)
 
@@ -196,66 +194,3 @@ class LearnedController:
     def last_alpha(self) -> Array:
         """The priorities (n_tasks,) the last :meth:`step` used."""
         return alpha_of(self._packed)
-
-
-def load_run(run_dir: str | Path) -> tuple[Any, Array | None, dict[str, Any]]:
-    """The :class:`~softprio.scenarios.problem.Problem`, learned parameters (None for a strict hierarchy) and
-    ``result.json`` record of a ``softprio run`` output folder, checked against its ``trajectory.npz``."""
-    from softprio.npzio import read_npz
-    from softprio.outputs import verify
-    from softprio.scenarios.library import BUILTIN_SCENARIOS, builtin_scenario
-    from softprio.scenarios.problem import build_problem
-    from softprio.scenarios.runner import spec_scenario
-
-    if not isinstance(run_dir, str | Path):
-        raise ConfigError(f"a run folder must be a path, got {run_dir!r}")
-    folder = Path(run_dir)
-    where = f"run folder {str(folder)!r}"
-    verify(folder, ("run",))  # whole and unchanged: nothing missing, mixed or foreign
-    result = folder / "result.json"
-    if not result.is_file():
-        raise ConfigError(f"{where} is not a softprio run's output: it has no result.json (run 'softprio run' first)")
-    try:
-        record = json.loads(result.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise ConfigError(f"{where}: result.json is not readable JSON: {exc}") from None
-    if not isinstance(record, dict) or record.get("written_by") != "softprio" or "params" not in record:
-        raise ConfigError(f"{where}: result.json was not written by 'softprio run' (no written_by/params)")
-    if "spec" in record:
-        scenario = spec_scenario(record["spec"], f"{where}: result.json")
-    elif record.get("scenario") in BUILTIN_SCENARIOS:
-        scenario = builtin_scenario(str(record["scenario"]))
-    else:
-        raise ConfigError(f"{where}: result.json does not hold its scenario ('spec'); run it again with this version")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the run itself reported them
-        problem = build_problem(scenario)
-    raw = record["params"]
-    if not isinstance(raw, list) or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in raw):
-        raise ConfigError(f"{where}: result.json 'params' must be a list of numbers")
-    params = np.asarray(raw, dtype=float)
-    plan = problem.plan
-    if plan.controller.uses_priorities:
-        if params.shape != (plan.n_params,):
-            raise ConfigError(
-                f"{where}: the stored parameters have shape {params.shape}, but scenario {scenario.name!r} needs "
-                f"({plan.n_params},) = {len(plan.tasks)} tasks × n_rbf {plan.profile.n_rbf}")
-        if not np.all(np.isfinite(params)):
-            raise ConfigError(f"{where}: the stored parameters are not all finite")
-    elif params.size:
-        raise ConfigError(f"{where}: the stored parameters have shape {params.shape}, but scenario "
-                          f"{scenario.name!r} is a strict hierarchy (no parameters)")
-    p = params if plan.controller.uses_priorities else None
-    traj = folder / "trajectory.npz"
-    if not traj.is_file():
-        raise ConfigError(f"{where}: trajectory.npz is missing (every run writes one; it checks the scenario)")
-    data = read_npz(traj, f"{where}: trajectory.npz", ConfigError)
-    stored = data.get("q")
-    replay = plan.run(p).q
-    if stored is None or stored.shape != replay.shape or not np.issubdtype(stored.dtype, np.floating):
-        raise ConfigError(f"{where}: trajectory.npz has no joint trajectory 'q' of shape {replay.shape}")
-    gap = float(np.max(np.abs(np.asarray(stored, dtype=float) - replay)))
-    if not gap <= REPLAY_TOLERANCE:
-        raise ConfigError(f"{where}: scenario {scenario.name!r} rolled out with the stored parameters differs "
-                          f"from trajectory.npz by {gap:.3g} rad: the scenario or its files changed since the run")
-    return problem, p, record

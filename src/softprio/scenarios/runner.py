@@ -10,6 +10,9 @@ For one scenario, ``DIR`` receives
   non-finite numbers are ``null``);
 - ``trajectory.npz``: times, joint trajectory q, task point trajectories, references, priorities α and the learned
   parameters, to replay on a robot;
+- ``controller.npz``: the learned controller, self-contained (the robot as used, the tasks with their references,
+  every learned parameter; :mod:`softprio.runfolder`), for :meth:`softprio.deploy.LearnedController.load` and
+  ``softprio execute`` on a computer without the scenario's files;
 - ``run.log``: the phases with their durations, and every warning raised on the way (numerical warnings from
   numpy or scikit-learn go here, not to the terminal);
 - figures (PNG) and ``report.html`` (see :mod:`softprio.report`).
@@ -178,6 +181,8 @@ def _run(
     plotly_js: str | None = None,
     oracle: bool = False,
 ) -> dict[str, Any]:
+    from softprio.runfolder import write_controller
+
     say("teaching and setup")
     problem = build_problem(scenario)
     say("learning")
@@ -229,6 +234,7 @@ def _run(
     if r.rotations is not None:  # orientation, pose or posture tasks
         frames = {"rotations": r.rotations, "rotation_references": problem.plan.rotation_references,
                   "angle_errors": r.angle_errors}
+    write_controller(out, problem, result.params if problem.plan.controller.uses_priorities else None)
     np.savez_compressed(
         out / "trajectory.npz", times=r.times, q=r.q, qdot=r.qdot, points=r.points, references=r.references,
         alpha=r.alpha, params=result.params, task_names=np.array(names),

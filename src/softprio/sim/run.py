@@ -61,8 +61,8 @@ def execute_run(run_dir: str | Path, out_dir: str | Path, push: str | None = Non
     that becomes unstable (MuJoCo resets it after non-finite accelerations) is an error, not a result.
     """
     from softprio.deploy import LearnedController
-    from softprio.deploy.controller import load_run
     from softprio.outputs import json_text, prepare_output, staged, state_of
+    from softprio.runfolder import load_run
     from softprio.sim.execute import closed_loop_command, open_loop_command, parse_push, score, simulate
     from softprio.sim.model import PHYSICS_DT, SERVO_TIME_CONSTANT, build_sim_model
 
