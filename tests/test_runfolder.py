@@ -142,3 +142,12 @@ def test_edited_foreign_and_older_controllers_are_refused(taught_run: Path, tmp_
     proc = subprocess.run([sys.executable, "-m", "softprio.launch", "execute", str(folder), "--out",
                            str(tmp_path / "x")], capture_output=True, text=True, timeout=300, env=env)
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and not (tmp_path / "x").exists()
+
+
+def test_the_load_benchmark_rows() -> None:
+    from softprio.bench.load import format_load_table, run_load_benchmark
+
+    rows = run_load_benchmark(["nao-ttc-left"], max_evals=5, repeats=2)
+    assert [r["scenario"] for r in rows] == ["nao-ttc-left"] and rows[0]["repeats"] == 2
+    assert 0 < rows[0]["load_seconds"] and 0 < rows[0]["learn_seconds"]
+    assert "nao-ttc-left" in format_load_table(rows)

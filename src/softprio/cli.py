@@ -474,6 +474,19 @@ def bench_rollout(
     _report_rows("rollout", rows, format_rollout_table(rows), json_path)
 
 
+@bench_app.command("load")
+def bench_load(
+    json_path: Path | None = typer.Option(None, "--json", help="also write the rows as JSON"),
+    repeats: int = typer.Option(5, "--repeats", min=1, help="timed loads per scenario (the median is kept)"),
+) -> None:
+    """LearnedController.load on each built-in scenario's run folder (read from the folder alone)."""
+    from softprio.bench.load import format_load_table, run_load_benchmark
+
+    _check_json_path(json_path)
+    rows = run_load_benchmark(repeats=repeats, progress=_say)
+    _report_rows("load", rows, format_load_table(rows), json_path)
+
+
 @bench_app.command("optim")
 def bench_optim(
     json_path: Path | None = typer.Option(None, "--json", help="also write the rows as JSON"),
