@@ -90,7 +90,8 @@ def test_urdfs_with_an_encoding_declaration_and_other_tools_tags_load(tmp_path: 
     extra = ('<gazebo reference="b"><material>Gazebo/Grey</material></gazebo><transmission name="t">'
              '<type>transmission_interface/SimpleTransmission</type></transmission><ros2_control name="x" '
              'type="system"><hardware><plugin>mock</plugin></hardware></ros2_control><my_tool foo="1"/>')
-    text = f'<?xml version="1.0" encoding="{encoding}"?>\n' + ARM.format(extra=extra).replace('name="r"', 'name="bras-é"')
+    body = ARM.format(extra=extra).replace('name="r"', 'name="bras-é"')
+    text = f'<?xml version="1.0" encoding="{encoding}"?>\n' + body
     path = tmp_path / "arm.urdf"
     path.write_bytes(text.encode("utf-16" if encoding == "UTF-16" else encoding))
     robot = Robot.from_urdf(path, {"ee": "b"})
@@ -196,10 +197,10 @@ def test_sweeps_too_large_to_mean_are_refused_before_planning(tmp_path: Path) ->
 def test_sweep_grids_with_repeats_or_tables_are_refused() -> None:
     from softprio.sweep.spec import parse_sweep, plan_runs
 
-    with pytest.raises(ConfigError, match="grid 'priorities.n_rbf' gives the value 3 more than once"):
+    with pytest.raises(ConfigError, match=r"grid 'priorities\.n_rbf' gives the value 3 more than once"):
         parse_sweep({"scenarios": ["nao-balanced"], "grid": {"priorities.n_rbf": [3, 3]}})
     spec = parse_sweep({"scenarios": ["nao-balanced"], "grid": {"optimizer": [{"max_evals": 5}]}})
-    with pytest.raises(ConfigError, match="grid key 'optimizer' names a table .* e.g. 'optimizer.max_evals'"):
+    with pytest.raises(ConfigError, match=r"grid key 'optimizer' names a table .* e\.g\. 'optimizer\.max_evals'"):
         plan_runs(spec)
 
 

@@ -126,7 +126,7 @@ def test_edited_foreign_and_older_controllers_are_refused(taught_run: Path, tmp_
     with pytest.raises(ConfigError, match=r"files changed since softprio wrote them: 'controller\.npz'"):
         LearnedController.load(folder)
     write_manifest(folder, "run")  # recorded again: the rollout no longer matches the stored trajectory
-    with pytest.raises(ConfigError, match="differs from trajectory.npz"):
+    with pytest.raises(ConfigError, match=r"differs from trajectory\.npz"):
         LearnedController.load(folder)
     meta = json.loads(str(data["meta"]))
     data["meta"] = np.array(json.dumps({**meta, "version": 0}))
@@ -136,7 +136,7 @@ def test_edited_foreign_and_older_controllers_are_refused(taught_run: Path, tmp_
         LearnedController.load(folder)
     (folder / CONTROLLER_FILE).unlink()
     write_manifest(folder, "run")
-    with pytest.raises(ConfigError, match="has no controller.npz: it was written by a softprio before portable"):
+    with pytest.raises(ConfigError, match=r"has no controller\.npz: it was written by a softprio before portable"):
         LearnedController.load(folder)
     env = {**os.environ, "MPLBACKEND": "Agg"}
     proc = subprocess.run([sys.executable, "-m", "softprio.launch", "execute", str(folder), "--out",
