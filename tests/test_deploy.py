@@ -174,10 +174,10 @@ def test_bad_run_folders_are_refused(nao_run: Path, tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"has no manifest\.json"):
         LearnedController.load(tmp_path)
     bad = _copy_run(nao_run, tmp_path / "shape")
-    rec = json.loads((bad / "result.json").read_text())
-    rec["params"] = rec["params"][:-2]
-    (bad / "result.json").write_text(json.dumps(rec))
-    with pytest.raises(ConfigError, match=r"files changed since softprio wrote them: 'result\.json'"):
+    arrays = dict(np.load(bad / "controller.npz"))
+    arrays["params"] = arrays["params"][:-2]
+    np.savez(bad / "controller.npz", **arrays)
+    with pytest.raises(ConfigError, match=r"files changed since softprio wrote them: 'controller\.npz'"):
         LearnedController.load(bad)
     _remanifest(bad)
     with pytest.raises(ConfigError, match=r"stored parameters have shape \(8,\).*needs \(10,\)"):
@@ -187,7 +187,7 @@ def test_bad_run_folders_are_refused(nao_run: Path, tmp_path: Path) -> None:
     data["q"] = data["q"] + 1e-3
     np.savez(changed / "trajectory.npz", **data)
     _remanifest(changed)
-    with pytest.raises(ConfigError, match="changed since the run"):
+    with pytest.raises(ConfigError, match=r"differs from trajectory\.npz by"):
         LearnedController.load(changed)
     (changed / "result.json").write_text("{not json")
     _remanifest(changed)

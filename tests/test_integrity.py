@@ -133,7 +133,7 @@ def test_json_is_strict(tmp_path: Path) -> None:
         raise AssertionError(f"non-strict JSON constant {name}")
 
     json.loads((tmp_path / "out" / "result.json").read_text(), parse_constant=reject)
-    assert record["files"] == ["run.log", "trajectory.npz", "result.json"]
+    assert record["files"] == ["controller.npz", "run.log", "trajectory.npz", "result.json"]
 
 
 def test_exit_statuses(tmp_path: Path) -> None:

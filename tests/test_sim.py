@@ -224,15 +224,16 @@ def test_cli_execute_and_its_bad_input(executions, tmp_path: Path) -> None:
     assert "pushed, closed loop: errors" in proc.stdout and "MuJoCo" in proc.stdout
     bad_shape = tmp_path / "shape"
     shutil.copytree(run, bad_shape)
-    rec = json.loads((bad_shape / "result.json").read_text())
-    rec["params"] = rec["params"][:3]
-    (bad_shape / "result.json").write_text(json.dumps(rec))
+    arrays = dict(np.load(bad_shape / "controller.npz"))
+    arrays["params"] = arrays["params"][:3]
+    np.savez(bad_shape / "controller.npz", **arrays)
     edited = tmp_path / "edited"
     shutil.copytree(bad_shape, edited)
     write_manifest(bad_shape, "run")
     cases = [
         (("execute", str(tmp_path), "--out", str(tmp_path / "x")), "has no manifest.json"),
-        (("execute", str(edited), "--out", str(tmp_path / "x")), "files changed since softprio wrote them"),
+        (("execute", str(edited), "--out", str(tmp_path / "x")),
+         "files changed since softprio wrote them: 'controller.npz'"),
         (("execute", str(run), "--out", str(run / "sub")), "is inside the run folder"),
         (("execute", str(bad_shape), "--out", str(tmp_path / "x")), "stored parameters have shape (3,)"),
         (("execute", str(run), "--out", str(tmp_path / "x"), "--push", "eef:40@0.6+0.3"),
