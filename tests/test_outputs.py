@@ -326,6 +326,7 @@ def test_a_kill_at_any_instant_of_the_commit_leaves_the_old_or_the_new_run(tmp_p
             seen["new"] += 1
         prepare_output(out)  # the next command on the folder
         assert not [p for p in leftovers(tmp_path) if p.startswith(f".out{k}.")], leftovers(tmp_path)
+    print(f"fault injection {signal.Signals(sig).name}: {seen}")
     assert seen["old"] >= 1 and seen["new"] >= 1, seen
 
 
