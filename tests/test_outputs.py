@@ -487,3 +487,92 @@ def test_sweep_under_sigint_and_sigterm(tmp_path: Path) -> None:
 
     _interrupt_at_timings(tmp_path, lambda w: ["sweep", str(sweep), "--out", str(w / "out"), "--workers", "2",
                                                "--quiet"], check)
+
+
+# -- found by a hostile trial ------------------------------------------------------------------------------------
+
+
+def test_an_output_inside_a_folder_softprio_owns_is_refused(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    write_folder(run, FILES_OLD)
+    for inner in (run / "sub", run / "a" / "b"):
+        with pytest.raises(OutputError, match=r"is inside the softprio 'run' folder"):
+            prepare_output(inner)
+        with pytest.raises(OutputError, match=r"is inside the softprio 'run' folder"):
+            prepare_container(inner, "sweep", lambda n, w: True)
+    verify(run)  # nothing was created in it
+
+
+def test_the_new_folder_keeps_the_old_ones_mode_and_never_replaces_the_working_folder(tmp_path: Path) -> None:
+    out = tmp_path / "shared"
+    out.mkdir()
+    os.chmod(out, 0o2775)
+    write_folder(out, FILES_OLD)
+    assert stat_mode(out) == 0o2775
+    fresh = tmp_path / "fresh"
+    write_folder(fresh, FILES_OLD)
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat_mode(fresh) == 0o777 & ~umask
+    cwd = os.getcwd()
+    try:
+        os.chdir(out)
+        with pytest.raises(OutputError, match="it is \\(or holds\\) the current folder"):
+            prepare_output(".")
+        with pytest.raises(OutputError, match="it is \\(or holds\\) the current folder"):
+            prepare_output(tmp_path)
+    finally:
+        os.chdir(cwd)
+
+
+def stat_mode(path: Path) -> int:
+    return path.stat().st_mode & 0o7777
+
+
+def test_symlink_loops_and_unreadable_files_are_one_line(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import softprio.outputs as outputs
+
+    loop = tmp_path / "loop"
+    loop.symlink_to(loop)
+    with pytest.raises(OutputError, match="cannot use"):
+        prepare_output(loop)
+    with pytest.raises(OutputError, match="a symlink that leads to no folder"):
+        prepare_container(loop, "sweep", lambda n, w: True)
+    run = tmp_path / "run"
+    write_folder(run, FILES_OLD)
+
+    def denied(path: Path) -> tuple[int, str]:
+        raise PermissionError(13, "Permission denied", str(path))
+
+    monkeypatch.setattr(outputs, "file_digest", denied)
+    with pytest.raises(OutputError, match="files that cannot be read"):
+        verify(run)
+
+
+def test_a_container_ignores_a_half_written_marker_of_another_command(tmp_path: Path) -> None:
+    box = tmp_path / "box"
+    box.mkdir()
+    (box / ".softprio-container.json.x1y2.tmp").write_text("{")  # another command writing its marker right now
+    prepare_container(box, "sweep", lambda n, w: False)
+
+
+def test_an_interrupted_reproduction_keeps_summarising_the_folders_it_did_not_redo(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from softprio.scenarios import runner
+
+    names = ["nao-ttc-left", "nao-ttc-right"]
+    runner.reproduce(tmp_path, names=names, jobs=1, max_evals=10, figures=False)
+    real = runner._run_named
+
+    def interrupted_second(name: str, *args: object, **kw: object) -> dict:
+        if name == names[1]:
+            raise KeyboardInterrupt
+        return real(name, *args, **kw)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(runner, "_run_named", interrupted_second)
+    with pytest.raises(KeyboardInterrupt):
+        runner.reproduce(tmp_path, names=names, jobs=1, max_evals=10, figures=False)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["partial"] is True and summary["missing"] == [] and summary["earlier"] == [names[1]]
+    assert [r["scenario"] for r in summary["scenarios"]] == names
+    assert "from an earlier call: nao-ttc-right" in (tmp_path / "summary.md").read_text()

@@ -175,7 +175,9 @@ def _problems(folder: Path) -> tuple[dict[str, Any] | None, str | None]:
                       f"{_names(entries)}")
     try:
         manifest = json.loads((folder / MANIFEST).read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError):
+    except OSError as exc:
+        return None, f"has a manifest.json that cannot be read ({exc.strerror or exc})"
+    except (UnicodeDecodeError, ValueError):
         return None, "has a manifest.json that is not readable JSON"
     if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
         return None, "has a manifest.json that is not softprio's"
@@ -188,10 +190,14 @@ def _problems(folder: Path) -> tuple[dict[str, Any] | None, str | None]:
         return None, "has a manifest.json whose file list is not softprio's"
     foreign = [n for n, what in entries.items() if n != MANIFEST and (n not in files or what != "file")]
     missing = [n for n in files if n not in entries]
-    changed = []
+    changed, unreadable = [], []
     for name, want in files.items():
         if entries.get(name) == "file":
-            size, sha = file_digest(folder / name)
+            try:
+                size, sha = file_digest(folder / name)
+            except OSError:
+                unreadable.append(name)
+                continue
             if size != want.get("size") or sha != want.get("sha256"):
                 changed.append(name)
     parts = []
@@ -201,6 +207,8 @@ def _problems(folder: Path) -> tuple[dict[str, Any] | None, str | None]:
         parts.append(f"missing files: {_names(missing)}")
     if changed:
         parts.append(f"files changed since softprio wrote them: {_names(changed)}")
+    if unreadable:
+        parts.append(f"files that cannot be read: {_names(unreadable)}")
     if parts:
         return None, "is not as softprio wrote it: " + "; ".join(parts)
     return manifest, None
@@ -211,9 +219,12 @@ def verify(folder: str | Path, kinds: tuple[str, ...] = ("run",), what: str = "r
     :class:`OutputError` (one line) if it is missing, incomplete, mixed, changed, foreign or of another version."""
     path = Path(folder)
     where = f"{what} {str(path)!r}"
-    if not path.is_dir():
-        raise OutputError(f"{where} does not exist or is not a folder")
-    manifest, why = _problems(path)
+    try:
+        if not path.is_dir():
+            raise OutputError(f"{where} does not exist or is not a folder")
+        manifest, why = _problems(path)
+    except OSError as exc:
+        raise OutputError(f"{where} cannot be read: {exc.strerror or exc}") from None
     if manifest is None:
         raise OutputError(f"{where} {why}")
     if manifest.get("kind") not in kinds:
@@ -266,13 +277,17 @@ def prepare_output(path: str | Path, kind: str = "run") -> Target:
     if not isinstance(path, str | os.PathLike):
         raise OutputError(f"an output folder must be a path, got {path!r}")
     out = Path(path)
-    if out.is_symlink() and out.resolve().is_dir():  # the user's own link to a folder: the folder is the target
-        out = out.resolve()
+    try:
+        if out.is_symlink() and out.resolve().is_dir():  # the user's own link to a folder: the folder is the target
+            out = out.resolve()
+    except (OSError, RuntimeError) as exc:  # a symlink loop
+        raise OutputError(f"cannot use {str(path)!r} as output folder: {exc}") from None
     out = Path(os.path.abspath(out))
     if out.name in ("", ".", "..") or out == out.parent:
         raise OutputError(f"cannot use {str(path)!r} as output folder: give a folder that softprio can write whole")
     if out.name.startswith(".") and (_STAGE in out.name or _OLD in out.name):
         raise OutputError(f"{str(path)!r} is a softprio staging folder, not an output folder")
+    _check_not_inside_owned(out, path)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
     except FileExistsError:
@@ -284,11 +299,30 @@ def prepare_output(path: str | Path, kind: str = "run") -> Target:
     if not os.access(out.parent, os.W_OK | os.X_OK):
         raise OutputError(f"cannot use {str(path)!r} as output folder: its parent {str(out.parent)!r} is not "
                           "writable (softprio writes a new folder beside it and swaps it in)")
+    cwd = Path(os.path.abspath(os.getcwd()))
+    if out == cwd or out in cwd.parents:
+        raise OutputError(f"cannot use {str(path)!r} as output folder: it is (or holds) the current folder, which the "
+                          "new folder replaces whole; give a folder outside it")
     state = _state(out, kind)
     if state is not None and not os.access(out, os.W_OK | os.X_OK):
         raise OutputError(f"output folder {str(path)!r} is not writable")
     remove_leftovers(out)
     return Target(out, kind, state)
+
+
+def _check_not_inside_owned(out: Path, given: str | os.PathLike[str]) -> None:
+    """Refuse an output inside a folder softprio owns as a whole (it would no longer be as softprio wrote it)."""
+    for parent in out.parents:
+        try:
+            if not (parent / MANIFEST).is_file():
+                continue
+            data = json.loads((parent / MANIFEST).read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, ValueError):
+            continue
+        if isinstance(data, dict) and data.get("format") == FORMAT:
+            raise OutputError(f"cannot use {str(given)!r} as output folder: it is inside the softprio "
+                              f"{data.get('kind')!r} folder {str(parent)!r}, which would then no longer be as "
+                              "softprio wrote it; give a folder outside it")
 
 
 def _try_lock(fd: int) -> bool:
@@ -335,6 +369,13 @@ class Stage:
         self.target = target
         parent = target.path.parent
         self.path = Path(tempfile.mkdtemp(dir=parent, prefix=f".{target.path.name}{_STAGE}"))
+        try:  # the new folder keeps the old one's mode (mkdtemp makes 0700), or gets the umask's default
+            mode = stat.S_IMODE(target.path.stat().st_mode)
+        except OSError:
+            umask = os.umask(0)
+            os.umask(umask)
+            mode = 0o777 & ~umask
+        os.chmod(self.path, mode)
         self._fd = os.open(self.path, os.O_RDONLY | os.O_DIRECTORY)
         fcntl.flock(self._fd, fcntl.LOCK_EX)
         self.committed = False
@@ -447,6 +488,44 @@ def rewrite(folder: str | Path, kind: str, replace: dict[str, str | bytes], expe
         return stage.commit(extra)
 
 
+# -- scratch folders ---------------------------------------------------------------------------------------------
+
+SCRATCH_PREFIX = "softprio-scratch-"
+
+
+@contextlib.contextmanager
+def scratch_folder() -> Iterator[Path]:
+    """A temporary folder (in the system's temporary folder), locked while in use and removed at the end; one that
+    a killed process left is removed by :func:`remove_scratch_leftovers`."""
+    path = Path(tempfile.mkdtemp(prefix=SCRATCH_PREFIX))
+    fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
+    fcntl.flock(fd, fcntl.LOCK_EX)
+    try:
+        yield path
+    finally:
+        shutil.rmtree(path, ignore_errors=True)
+        os.close(fd)
+
+
+def remove_scratch_leftovers() -> int:
+    """Remove the scratch folders whose process is gone (their lock is free); returns how many."""
+    removed = 0
+    for cand in Path(tempfile.gettempdir()).glob(f"{SCRATCH_PREFIX}*"):
+        if cand.is_symlink() or not cand.is_dir():
+            continue
+        try:
+            fd = os.open(cand, os.O_RDONLY | os.O_DIRECTORY | getattr(os, "O_NOFOLLOW", 0))
+        except OSError:
+            continue
+        try:
+            if _try_lock(fd):
+                shutil.rmtree(cand, ignore_errors=True)
+                removed += 1
+        finally:
+            os.close(fd)
+    return removed
+
+
 # -- containers --------------------------------------------------------------------------------------------------
 
 
@@ -457,15 +536,17 @@ def prepare_container(path: str | Path, kind: str, allowed: Callable[[str, str],
     if not isinstance(path, str | os.PathLike):
         raise OutputError(f"an output folder must be a path, got {path!r}")
     out = Path(path)
+    _check_not_inside_owned(Path(os.path.abspath(out)), path)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except FileExistsError:
-        raise OutputError(f"cannot use {str(path)!r} as output folder: it is a file, not a folder") from None
+        what = "a symlink that leads to no folder" if out.is_symlink() else "a file, not a folder"
+        raise OutputError(f"cannot use {str(path)!r} as output folder: it is {what}") from None
     except OSError as exc:
         raise OutputError(f"cannot use {str(path)!r} as output folder: {exc.strerror or exc}") from None
     if not os.access(out, os.W_OK | os.X_OK):
         raise OutputError(f"output folder {str(path)!r} is not writable")
-    entries = _entries(out)
+    entries = {n: what for n, what in _entries(out).items() if not _is_leftover(n)}
     marker = entries.pop(_CONTAINER, None)
     mine = marker == "file" and _container_kind(out) == kind
     if entries and not mine:

@@ -435,12 +435,18 @@ def reproduce(
         previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut the summary short
         previous_term = signal.signal(signal.SIGTERM, signal.SIG_IGN)
         try:
+            earlier = []
             for name in todo:  # finished in a worker, but not yet reported when Ctrl-C came
                 if name not in records and (rec := _finished_on_disk(out / name, started)) is not None:
                     records[name] = rec
+            for name in todo:  # whole folders of an earlier call: kept on disk, so summarised too (and named)
+                if name not in records and (rec := _finished_on_disk(out / name, 0.0)) is not None:
+                    records[name] = rec
+                    earlier.append(name)
             ordered = [records[name] for name in todo if name in records]
             missing = [name for name in todo if name not in records]
-            write_summary(out, ordered, wall_seconds=time.perf_counter() - t0, jobs=n_jobs, missing=missing)
+            write_summary(out, ordered, wall_seconds=time.perf_counter() - t0, jobs=n_jobs, missing=missing,
+                          earlier=earlier, interrupted=True)
         finally:
             signal.signal(signal.SIGINT, previous)
             signal.signal(signal.SIGTERM, previous_term)

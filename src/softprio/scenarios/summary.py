@@ -101,17 +101,23 @@ def _oracle_cells(row: dict[str, Any]) -> tuple[str, str]:
 
 
 def write_summary(out_dir: Path, records: list[dict[str, Any]], wall_seconds: float, jobs: int,
-                  missing: Sequence[str] = ()) -> dict[str, Any]:
+                  missing: Sequence[str] = (), earlier: Sequence[str] = (), interrupted: bool = False
+                  ) -> dict[str, Any]:
     """Write ``summary.json`` and ``summary.md`` into ``out_dir`` (each atomically; strict JSON); return the summary.
 
-    ``missing``: scenarios that did not finish (an interrupted reproduction); the summary is then marked
-    ``"partial": true``.
+    After an interrupt (``interrupted``): ``missing`` are scenarios with no whole folder, ``earlier`` those whose
+    folder is an earlier call's (this one did not finish them; their folders are kept, and summarised); the summary
+    is then marked ``"partial": true``.
     """
     rows = summary_rows(records)
-    summary = {"scenarios": rows, "wall_seconds": wall_seconds, "jobs": jobs, "partial": bool(missing),
-               "missing": list(missing)}
+    partial = bool(missing) or interrupted
+    summary = {"scenarios": rows, "wall_seconds": wall_seconds, "jobs": jobs, "partial": partial,
+               "missing": list(missing), "earlier": list(earlier)}
     write_atomic(out_dir / "summary.json", json_text(summary))
-    note = [f"**Partial (interrupted):** not run to the end: {', '.join(missing)}.", ""] if missing else []
+    note = []
+    if partial:
+        note = [f"**Partial (interrupted):** not run to the end: {', '.join(missing) or 'none'}"
+                + (f"; from an earlier call: {', '.join(earlier)}" if earlier else "") + ".", ""]
     lines = [
         "# softprio reproduce: the thesis's chapter 3, and the Panda",
         "",

@@ -139,7 +139,10 @@ def execute_run(run_dir: str | Path, out_dir: str | Path, push: str | None = Non
 
 def _check_apart(out: Path, run: Path) -> None:
     """An execution's folder is neither the run's folder, nor inside it, nor around it."""
-    o, r = Path(os.path.abspath(out.resolve())), Path(os.path.abspath(run.resolve()))
+    try:
+        o, r = Path(os.path.abspath(out.resolve())), Path(os.path.abspath(run.resolve()))
+    except (OSError, RuntimeError) as exc:  # a symlink loop
+        raise ConfigError(f"--out {str(out)!r}: {exc}") from None
     if o == r:
         raise ConfigError(f"--out {str(out)!r} is the run folder itself; give another folder")
     if r in o.parents:

@@ -33,6 +33,7 @@ from types import FrameType
 from typing import Any
 
 from softprio.errors import SoftprioError, Terminated
+from softprio.outputs import remove_scratch_leftovers
 from softprio.sweep.spec import PlannedRun, RunOptions
 from softprio.sweep.store import RunStore
 from softprio.sweep.task import RunOutput, error_message, execute_run
@@ -236,6 +237,7 @@ def run_sweep(
     """
     store = RunStore(out)
     store.remove_staging([r.run_id for r in runs])
+    remove_scratch_leftovers()  # the scratch folders of workers killed by an earlier interrupt
     todo = [r for r in runs if store.status(r.run_id) != "done"]
     progress = SweepProgress(total=len(runs), done_before=len(runs) - len(todo), to_compute=len(todo))
     t0 = time.perf_counter()

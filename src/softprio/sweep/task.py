@@ -10,11 +10,9 @@ from __future__ import annotations
 
 import os
 import socket
-import tempfile
 import traceback
 import warnings
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 from softprio.errors import SoftprioError
@@ -55,6 +53,7 @@ def error_message(exc: BaseException) -> str:
 def execute_run(run: PlannedRun, options: RunOptions) -> RunOutput:
     """Compute ``run``: an exception of the run becomes a failed :class:`RunOutput` (the sweep goes on)."""
     from softprio.errors import StartConfigurationWarning
+    from softprio.outputs import scratch_folder
     from softprio.scenarios.runner import run_scenario
     from softprio.scenarios.schema import parse_scenario
 
@@ -63,11 +62,11 @@ def execute_run(run: PlannedRun, options: RunOptions) -> RunOutput:
     try:
         scenario = parse_scenario(run.data, source=f"{run.scenario!r} ({run.setting}, seed {run.seed})",
                                   base_dir=run.base_dir)
-        with tempfile.TemporaryDirectory(prefix="softprio-run-") as tmp, warnings.catch_warnings():
+        with scratch_folder() as tmp, warnings.catch_warnings():
             # A singular start is in the run's run.log; a worker's terminal is not the user's.
             warnings.simplefilter("ignore", StartConfigurationWarning)
-            record = run_scenario(scenario, tmp, figures=options.figures, bound=options.bound)
-            files = {name: (Path(tmp) / name).read_bytes() for name in record["files"] if name != "result.json"}
+            record = run_scenario(scenario, tmp / "run", figures=options.figures, bound=options.bound)
+            files = {name: (tmp / "run" / name).read_bytes() for name in record["files"] if name != "result.json"}
     except Exception as exc:
         return RunOutput(run.run_id, None, error=error_message(exc), details=traceback.format_exc(), worker=worker)
     record["run"] = run.describe()
