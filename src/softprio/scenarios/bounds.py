@@ -15,12 +15,14 @@
 
 Only the costed tasks enter a bound; the others are free. A cost mixing reaching and tracking tasks gets no bound.
 Both bounds come from local optimisers started from many points: they bound what a controller can reach as far as
-those optimisers find the optimum.
+those optimisers find the optimum. A local optimiser can miss it, so every rollout given as a candidate (the learned
+one, every strict hierarchy, the oracle) caps the bound by construction: a step's (or the final configuration's)
+value is never above the candidates' there, and the bound is never above any candidate's cost.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -67,8 +69,10 @@ def _distances(problem: Problem, q: Array, idx: list[int], targets: Array) -> tu
     return d, grad
 
 
-def reaching_bound(problem: Problem, n_starts: int = 12, q_hint: Array | None = None) -> LowerBound:
-    """Best final configuration within the joint limits (see the module docstring)."""
+def reaching_bound(problem: Problem, n_starts: int = 12, q_hint: Array | None = None,
+                   candidates: Sequence[Array] = ()) -> LowerBound:
+    """Best final configuration within the joint limits (see the module docstring). ``candidates``: final
+    configurations of rollouts (n,); each one that keeps the constraints caps the bound at its own cost."""
     sc = problem.scenario
     names = problem.task_names
     constrained = [c for c in sc.constraints if c.type in ("tolerance", "max_error")]
@@ -147,20 +151,29 @@ def reaching_bound(problem: Problem, n_starts: int = 12, q_hint: Array | None = 
         val = cost_of(q)
         if feasible(q) and val < best_val:
             best_val, best_q = val, q
-    if not np.isfinite(best_val):  # no start ended feasible: no bound
+    def exact_cost(q: Array) -> tuple[float, Array]:
+        over = np.maximum(_exact_distances(problem, q, idx, targets) - tol, 0.0)
+        vals = [w[j] * over[k] for j, k in enumerate(cost_slots)]
+        return float(max(vals) if balanced else sum(vals)), over
+
+    # The bound counts the true (unsmoothed) distances; a rollout's own final configuration caps it (the optimiser
+    # is local: what a controller reached is reachable).
+    found = [(*exact_cost(best_q), best_q)] if np.isfinite(best_val) else []
+    found += [(*exact_cost(np.asarray(q)), np.asarray(q)) for q in candidates if feasible(np.asarray(q))]
+    if not found:  # no start ended feasible: no bound
         return LowerBound(float("inf"), "final-configuration", {names[i]: float("nan") for i in problem.cost_index})
-    # The bound counts the true (unsmoothed) distances at the best configuration.
-    over = np.maximum(_exact_distances(problem, best_q, idx, targets) - tol, 0.0)
-    vals = [w[j] * over[k] for j, k in enumerate(cost_slots)]
-    best_val = float(max(vals) if balanced else sum(vals))
+    best_val, over, _ = min(found, key=lambda f: f[0])
     return LowerBound(best_val, "final-configuration", {names[i]: float(over[slot[i]]) for i in problem.cost_index})
 
 
-def _per_step_sum(problem: Problem, lam: Array, q_seed: Array) -> tuple[float, Array]:
+def _per_step_sum(problem: Problem, lam: Array, q_seed: Array, candidates: Sequence[Array] = ()
+                  ) -> tuple[float, Array]:
     """Σ_k min_q Σ_i lam_i e_i,k(q) over the costed tasks.
 
-    Step k starts from the previous step's minimiser (and k = 1 also from ``q_seed[1]``). Returns the sum and the
-    per-task sums, both of the true (unsmoothed) errors at the minimisers.
+    Step k starts from the previous step's minimiser (and k = 1 also from ``q_seed[1]``). The configurations of
+    ``candidates`` (joint trajectories (N+1, n) of rollouts) at step k compete with the optimiser's: the local
+    optimiser may miss a step's optimum, but never reports more than a rollout reached, so the sum is at most
+    Σ_i lam_i E_i of every candidate. Returns the sum and the per-task sums, both of the true (unsmoothed) errors.
     """
     idx = problem.cost_index.tolist()
     refs = problem.plan.references[idx]  # (c, N+1, 3)
@@ -185,34 +198,40 @@ def _per_step_sum(problem: Problem, lam: Array, q_seed: Array) -> tuple[float, A
         assert best is not None
         q_prev = best.x
         exact = _exact_distances(problem, best.x, idx, refs[:, k])  # the bound counts the true errors
+        for cand in candidates:
+            other = _exact_distances(problem, cand[k], idx, refs[:, k])
+            if float(lam @ other) < float(lam @ exact):
+                exact, q_prev = other, np.asarray(cand[k], dtype=float)
         total += float(lam @ exact)
         per_task += exact
     return total, per_task
 
 
-def tracking_bound(problem: Problem, q_hint: Array, max_duals: int = 5) -> LowerBound:
+def tracking_bound(problem: Problem, q_hint: Array, max_duals: int = 5, candidates: Sequence[Array] = ()
+                   ) -> LowerBound:
     """Per-step optima of the tracking cost (see the module docstring); ``q_hint`` (N+1, n) seeds the first step.
 
     For a balanced cost of two tasks the weighting λ = (a, 1 − a) is searched: every a gives a valid bound D(a),
     D is concave, and its slope at a is w_1 E_1(a) − w_2 E_2(a) (the per-task sums at the minimisers). The slope's
     root is bracketed in [0, 1] and found by the Illinois variant of false position, at most ``max_duals``
-    evaluations of D; the bound is the best D found.
+    evaluations of D; the bound is the best D found. ``candidates``: rollouts' joint trajectories (N+1, n), which
+    cap every D, so that the bound never exceeds what one of them reached (see :func:`_per_step_sum`).
     """
     names = problem.task_names
     w = problem.cost_weights
     c = len(w)
     if problem.scenario.cost.aggregate != "balanced" or c == 1:
-        val, per = _per_step_sum(problem, w, q_hint)
+        val, per = _per_step_sum(problem, w, q_hint, candidates)
         errors = {names[i]: float(p) for i, p in zip(problem.cost_index, per, strict=True)}
         return LowerBound(val, "per-step", errors)
     if c != 2:
         lam = np.full(c, 1.0 / c)
-        best_val, best_per = _per_step_sum(problem, lam * w, q_hint)
+        best_val, best_per = _per_step_sum(problem, lam * w, q_hint, candidates)
     else:
         cache: dict[float, tuple[float, Array]] = {}
 
         def slope(a: float) -> float:
-            cache[a] = _per_step_sum(problem, np.array([a, 1.0 - a]) * w, q_hint)
+            cache[a] = _per_step_sum(problem, np.array([a, 1.0 - a]) * w, q_hint, candidates)
             per = cache[a][1]
             return float(w[0] * per[0] - w[1] * per[1])
 
@@ -247,12 +266,15 @@ def tracking_bound(problem: Problem, q_hint: Array, max_duals: int = 5) -> Lower
     return LowerBound(best_val, "per-step", errors)
 
 
-def lower_bound(problem: Problem, q_hint: Array) -> LowerBound | None:
+def lower_bound(problem: Problem, q_hint: Array, candidates: Sequence[Array] = ()) -> LowerBound | None:
     """The scenario's lower bound, or None when the costed tasks mix reaching and tracking, or a task is an
     orientation, pose or posture task (no bound computed).
 
-    ``q_hint`` is a joint trajectory (N+1, n) of a rollout, used as extra starts.
+    ``q_hint`` is a joint trajectory (N+1, n) of a rollout, used as extra starts; it and ``candidates`` (more
+    rollouts' joint trajectories: the strict hierarchies, the oracle) cap the bound, which is thus never above what
+    one of them reached (the optimisers are local; see the module docstring).
     """
+    trajectories = [np.asarray(q_hint), *[np.asarray(c) for c in candidates]]
     if problem.plan.general:
         return None  # the per-step bounds are for position tasks
     sc = problem.scenario
@@ -261,7 +283,7 @@ def lower_bound(problem: Problem, q_hint: Array) -> LowerBound | None:
                                                    if c.type in ("tolerance", "max_error")}
     reaching = [isinstance(problem.tasks[i], ReachingTask) for i in involved]
     if all(reaching):
-        return reaching_bound(problem, q_hint=q_hint[-1])
+        return reaching_bound(problem, q_hint=q_hint[-1], candidates=[q[-1] for q in trajectories])
     if any(isinstance(problem.tasks[i], ReachingTask) for i in problem.cost_index):
         return None
-    return tracking_bound(problem, q_hint)
+    return tracking_bound(problem, q_hint, candidates=trajectories)

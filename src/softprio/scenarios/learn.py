@@ -9,6 +9,7 @@ rolled out once.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import time
 from collections.abc import Callable
@@ -207,6 +208,8 @@ class Baseline:
     order: tuple[str, ...]
     rollout: RolloutResult
     evaluation: Evaluation
+    #: the joint trajectories (N+1, n) of every strict hierarchy tried (every task order), best or not
+    all_q: tuple[Array, ...] = ()
 
 
 def ttc_baseline(problem: Problem) -> Baseline:
@@ -214,14 +217,16 @@ def ttc_baseline(problem: Problem) -> Baseline:
     sc = problem.scenario
     c = sc.controller
     best: Baseline | None = None
+    tried: list[Array] = []
     for order in itertools.permutations(range(len(problem.tasks))):
         ctl = StrictHierarchy(order=order, form=c.form, damping=c.damping, max_joint_speed=c.speed_bound)
         plan = RolloutPlan(problem.robot, problem.tasks, ctl, problem.q0, sc.dt, sc.n_steps, problem.plan.profile)
         rollout = plan.run()
         ev = problem.evaluate_outputs(rollout.q, rollout.points, rollout.errors, rollout.angle_errors)
+        tried.append(rollout.q)
         cand = Baseline(tuple(problem.task_names[i] for i in order), rollout, ev)
         if best is None or _better(ev.feasible, ev.cost, _violation(ev), best.evaluation.feasible,
                                    best.evaluation.cost, _violation(best.evaluation)):
             best = cand
     assert best is not None
-    return best
+    return dataclasses.replace(best, all_q=tuple(tried))

@@ -218,17 +218,19 @@ def _run(
         "trajectory_file": "trajectory.npz",
         "spec": scenario_spec(scenario),
     }
+    record["oracle"] = None
+    oracle_q: list[Any] = []
+    if oracle:
+        record["oracle_note"] = _oracle(problem, result, baseline, record, say, oracle_q)
     if bound and problem.plan.general:
         say("lower bound: none for orientation, pose or posture tasks (the per-step bounds are for positions)")
         bound = False
     if bound:
         say("lower bound")
-    lb = lower_bound(problem, result.rollout.q) if bound else None
+    # every rollout of the run caps the bound (its optimisers are local): never above what was reached
+    lb = lower_bound(problem, result.rollout.q, [*baseline.all_q, *oracle_q]) if bound else None
     if lb is not None:
         record["lower_bound"] = {"cost": float(lb.cost), "kind": lb.kind, "errors": _floats(lb.errors)}
-    record["oracle"] = None
-    if oracle:
-        record["oracle_note"] = _oracle(problem, result, baseline, record, say)
     r = result.rollout
     frames: dict[str, Any] = {}
     if r.rotations is not None:  # orientation, pose or posture tasks
@@ -257,7 +259,9 @@ def _references(record: dict[str, Any]) -> dict[str, str]:
     rows: dict[str, str] = {}
     lb, oracle, cost = record.get("lower_bound"), record.get("oracle"), float(record["cost"])
     if lb is not None:
-        rows["lower bound"] = f"{lb['cost']:.6g} ({lb['kind']}: no controller does better)"
+        rows["lower bound"] = (f"{lb['cost']:.6g} ({lb['kind']}: no controller does better, as far as a local "
+                               "optimiser finds the optimum; never above this run, the strict hierarchies or the "
+                               "oracle)")
     if oracle is not None:
         ratio = f"; cost/oracle {cost / oracle['cost']:.3g}" if oracle["cost"] > 0 else ""
         rows["oracle"] = (f"{oracle['cost']:.6g} (the best trajectory found by trajectory optimisation, no controller"
@@ -267,8 +271,10 @@ def _references(record: dict[str, Any]) -> dict[str, str]:
     return rows
 
 
-def _oracle(problem: Problem, result: LearnResult, baseline: Baseline, record: dict[str, Any], say: Phase) -> str:
-    """Fill ``record["oracle"]`` (see :mod:`softprio.scenarios.oracle`); returns a line on what was done."""
+def _oracle(problem: Problem, result: LearnResult, baseline: Baseline, record: dict[str, Any], say: Phase,
+            trajectory: list[Any]) -> str:
+    """Fill ``record["oracle"]`` (see :mod:`softprio.scenarios.oracle`) and append its joint trajectory to
+    ``trajectory``; returns a line on what was done."""
     why = oracle_unsupported(problem)
     if why is not None:
         say(f"oracle: none: {why}")
@@ -279,6 +285,7 @@ def _oracle(problem: Problem, result: LearnResult, baseline: Baseline, record: d
         note = "none: no start ended feasible"
     else:
         record["oracle"] = found.record()
+        trajectory.append(found.q)
         note = f"cost {found.cost:.6g} ({found.chosen}), computed in {found.seconds:.1f} s"
     return note
 
