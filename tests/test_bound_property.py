@@ -76,3 +76,15 @@ def test_bound_below_oracle_below_learned_and_below_every_strict_hierarchy(tmp_p
         ev = problem.evaluate_outputs(r.q, r.points, r.errors, r.angle_errors)
         if record["lower_bound"]["kind"] == "per-step" or ev.feasible:  # the reaching bound keeps the constraints
             assert bound <= ev.cost + tol, (order, bound, ev.cost)
+
+
+def test_the_run_line_compares_with_ttc_the_bound_and_the_oracle() -> None:
+    from softprio.cli import comparison_line
+
+    record = {"cost": 0.05, "baseline": {"cost": 0.04, "order": ["elbow", "ee"]},
+              "lower_bound": {"cost": 0.03, "kind": "per-step"}, "oracle": {"cost": 0.025}}
+    line = comparison_line(record)
+    assert line == ("  compared: learned 0.05; TTC 0.04 (elbow > ee; learned/TTC 1.25); bound 0.03 (per-step); "
+                    "oracle 0.025 (learned/oracle 2)")
+    bare = comparison_line({"cost": 0.05, "baseline": {"cost": 0.0, "order": ["a"]}, "oracle": None})
+    assert bare == "  compared: learned 0.05; TTC 0; bound not computed"

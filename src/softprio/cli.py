@@ -235,6 +235,25 @@ def _print_record(record: dict[str, Any]) -> None:
     extra = f" (violated: {', '.join(violated)})" if violated else ""
     console.print(f"{record['scenario']}: errors {errs}; cost {record['cost']:.5g}; {status}{extra}; "
                   f"{record['evaluations']} evaluations in {record['seconds']:.2f} s", highlight=False, markup=False)
+    console.print(comparison_line(record), highlight=False, markup=False)
+
+
+def comparison_line(record: dict[str, Any]) -> str:
+    """The learned cost beside the TTC baseline, the lower bound and the oracle (where computed), with ratios."""
+    cost = float(record["cost"])
+    parts = [f"learned {cost:.5g}"]
+    base = record.get("baseline") or {}
+    if base.get("cost") is not None:
+        ttc = float(base["cost"])
+        parts.append(f"TTC {ttc:.5g} ({' > '.join(base.get('order', []))}; learned/TTC "
+                     f"{cost / ttc:.3g})" if ttc > 0 else f"TTC {ttc:.5g}")
+    lb = record.get("lower_bound")
+    parts.append(f"bound {float(lb['cost']):.5g} ({lb['kind']})" if lb else "bound not computed")
+    oracle = record.get("oracle")
+    if oracle:
+        o = float(oracle["cost"])
+        parts.append(f"oracle {o:.5g}" + (f" (learned/oracle {cost / o:.3g})" if o > 0 else ""))
+    return "  compared: " + "; ".join(parts)
 
 
 @app.command()
