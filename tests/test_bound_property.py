@@ -88,3 +88,28 @@ def test_the_run_line_compares_with_ttc_the_bound_and_the_oracle() -> None:
                     "oracle 0.025 (learned/oracle 2)")
     bare = comparison_line({"cost": 0.05, "baseline": {"cost": 0.0, "order": ["a"]}, "oracle": None})
     assert bare == "  compared: learned 0.05; TTC 0; bound not computed"
+
+
+def test_a_local_optimiser_that_misses_every_optimum_cannot_lift_the_bound_above_a_rollout(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The UR5 case of the issue (a bound of 0.21 above a learned 0.12): an optimiser stuck at its start. Here one
+    that never moves; the rollouts given as candidates cap the bound all the same."""
+    from types import SimpleNamespace
+
+    from softprio.scenarios import bounds, load_scenario
+    from softprio.scenarios.learn import learn, ttc_baseline
+
+    problem = build_problem(load_scenario("kuka-balanced-ee-teach"))
+    learned = learn(problem, max_evals=30)
+    baseline = ttc_baseline(problem)
+
+    def stuck(fun, x0, **kw):  # type: ignore[no-untyped-def]
+        return SimpleNamespace(x=np.asarray(x0, dtype=float), fun=fun(x0)[0])
+
+    monkeypatch.setattr(bounds, "scipy_minimize", stuck)
+    far = np.tile(problem.q0 + 0.8, (problem.plan.n_steps + 1, 1))  # a hint far from every reference
+    uncapped = bounds.lower_bound(problem, far)
+    capped = bounds.lower_bound(problem, far, [learned.rollout.q, *baseline.all_q])
+    assert uncapped is not None and capped is not None
+    assert uncapped.cost > learned.evaluation.cost  # what the issue saw: a "bound" above the result
+    assert capped.cost <= min(learned.evaluation.cost, baseline.evaluation.cost) + 1e-12
