@@ -20,7 +20,7 @@ from softprio.scenarios.library import load_scenario
 from softprio.scenarios.runner import run_scenario
 from softprio.sim import execute_run, parse_push
 from softprio.sim.model import KUKA_LINK_MASSES, NAO_BODY_MASSES, build_sim_model
-from softprio.sim.run import SECTION_START
+from softprio.sim.run import SECTION_START, VIDEO_FPS
 
 DATA = Path(__file__).parent / "data" / "urdf"
 
@@ -303,3 +303,44 @@ def test_cli_execute_with_a_bad_mujoco_gl(executions, tmp_path: Path) -> None:
     assert proc.returncode == 2 and "MuJoCo cannot start" in proc.stderr and "Traceback" not in proc.stderr
     proc = _cli("execute", str(run), "--out", str(tmp_path / "x"), "--push", "ee:1@0.1+0.1", "--push", "ee:1@1+1")
     assert proc.returncode == 2 and "give --push once" in proc.stderr
+
+
+def test_the_video_says_what_it_shows(tmp_path: Path) -> None:
+    """motion.gif: the run and the time on every frame, the references in red, the push in magenta while it acts
+    (rendered with EGL where the machine has it; elsewhere the execution says why there is no video)."""
+    script = tmp_path / "video.py"
+    script.write_text(
+        "import sys, numpy as np\n"
+        "from softprio.robots import kuka_lwr4, start_configuration\n"
+        "from softprio.sim.execute import Push\n"
+        "from softprio.sim.model import build_sim_model\n"
+        "from softprio.sim.run import _write_video\n"
+        "robot = kuka_lwr4(); q0 = start_configuration(robot); sm = build_sim_model(robot, q0)\n"
+        "dt = sm.model.opt.timestep; frames = np.tile(q0, (round(1.0 / dt), 1))\n"
+        "ref = np.linspace(robot.position('ee', q0), robot.position('ee', q0) + [0, 0.2, 0.1], 50)\n"
+        "push = Push('ee', np.array([0.0, 40.0, 0.0]), 0.4, 0.3)\n"
+        "note = _write_video(__import__('pathlib').Path(sys.argv[1]), sm, frames, dt, label='closed loop, pushed',\n"
+        "                    paths={'ee': ref}, push=push)\n"
+        "print(note or 'written')\n")
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    proc = subprocess.run([sys.executable, str(script), str(tmp_path / "m.gif")], capture_output=True, text=True,
+                          timeout=300, env=env)
+    assert proc.returncode == 0, proc.stderr
+    if proc.stdout.strip() != "written":
+        assert proc.stdout.startswith("no video: MuJoCo cannot render offscreen")
+        return
+    from PIL import Image
+
+    gif = Image.open(tmp_path / "m.gif")
+    magenta, red, caption = [], [], []
+    for k in range(gif.n_frames):
+        gif.seek(k)
+        px = np.asarray(gif.convert("RGB"), dtype=int)
+        bottom, top, scene = px[-14:], px[:14], px[14:-14]
+        magenta.append(bool(np.any((bottom[..., 0] > 120) & (bottom[..., 1] < 60) & (bottom[..., 2] > 120))))
+        red.append(bool(np.any((scene[..., 0] > 180) & (scene[..., 1] < 60) & (scene[..., 2] < 60))))
+        caption.append(bool(np.any(top.sum(axis=-1) < 150)))  # dark text on the white band
+    times = np.arange(gif.n_frames) / VIDEO_FPS
+    acting = (times >= 0.4) & (times < 0.7)
+    assert all(caption) and all(red)
+    assert all(magenta[k] for k in np.flatnonzero(acting)) and not any(magenta[k] for k in np.flatnonzero(~acting))

@@ -121,7 +121,10 @@ def execute_run(run_dir: str | Path, out_dir: str | Path, push: str | None = Non
         if video:
             tell("video")
         shown = runs.get("push_closed_loop", runs["closed_loop"])
-        note = _write_video(stage / "motion.gif", sm, shown.frames, sm.model.opt.timestep) if video else None
+        label = "closed loop, pushed" if the_push is not None else "closed loop"
+        paths = {n: plan.references[i] for i, n in enumerate(problem.task_names)}  # position tasks (see above)
+        note = (_write_video(stage / "motion.gif", sm, shown.frames, sm.model.opt.timestep, label=label,
+                             paths=paths, push=the_push) if video else None)
         doc["video"] = "motion.gif" if video and note is None else None
         doc["video_note"] = note
         section = execution_section(doc, {f: (stage / f).read_bytes() for f in figures})
@@ -223,13 +226,19 @@ def _write_figures(stage: Path, problem: Any, kin_q: Array, runs: dict[str, Any]
     return names
 
 
-def _write_video(path: Path, sm: Any, frames: Array, timestep: float) -> str | None:
+def _write_video(path: Path, sm: Any, frames: Array, timestep: float, label: str = "",
+                 paths: dict[str, Array] | None = None, push: Any = None) -> str | None:
     """``motion.gif`` of the joint trajectory ``frames`` (one row per physics step); None when written, else why
-    not (offscreen rendering unavailable)."""
+    not (offscreen rendering unavailable).
+
+    Each frame shows which run it is (``label``) and the time; the tasks' reference ``paths`` (name → (N+1, 3) [m])
+    as red polylines (named in a legend); while ``push`` acts, a magenta arrow at its point along the force (length
+    1 cm per N, at most 25 cm) and the force in the legend.
+    """
     import warnings
 
     import mujoco
-    from PIL import Image
+    from PIL import Image, ImageDraw
 
     try:
         with warnings.catch_warnings():
@@ -249,15 +258,66 @@ def _write_video(path: Path, sm: Any, frames: Array, timestep: float) -> str | N
         cam.azimuth, cam.elevation = 135.0, -20.0
         every = max(1, round(1.0 / (VIDEO_FPS * timestep)))
         images = []
-        for row in frames[::every]:
-            data.qpos[sm.qpos] = row
+        for i in range(0, frames.shape[0], every):
+            t = i * timestep
+            data.qpos[sm.qpos] = frames[i]
             mujoco.mj_forward(sm.model, data)
             renderer.update_scene(data, camera=cam)
-            images.append(Image.fromarray(renderer.render()))
-        images[0].save(path, save_all=True, append_images=images[1:], duration=round(1000 / VIDEO_FPS), loop=0)
+            for ref in (paths or {}).values():
+                step = max(1, ref.shape[0] // 60)
+                for a, b in zip(ref[:-step:step], ref[step::step], strict=True):
+                    _add_connector(renderer.scene, mujoco.mjtGeom.mjGEOM_CAPSULE, 0.005, a, b, (1.0, 0.1, 0.1, 1.0))
+            acting = push is not None and push.active(t)
+            if acting:
+                tip = np.asarray(data.site_xpos[sm.sites[push.point]], dtype=float)
+                force = np.asarray(push.force, dtype=float)
+                length = min(0.25, 0.01 * float(np.linalg.norm(force)))
+                tail = tip - length * force / max(float(np.linalg.norm(force)), 1e-12)
+                _add_connector(renderer.scene, mujoco.mjtGeom.mjGEOM_ARROW, 0.012, tail, tip, (0.9, 0.0, 0.9, 1.0))
+            image = Image.fromarray(renderer.render())
+            draw = ImageDraw.Draw(image)
+            caption = f"{label}   t = {t:.2f} s" if label else f"t = {t:.2f} s"
+            draw.rectangle((0, 0, image.width, 14), fill=(255, 255, 255))
+            draw.text((4, 2), caption, fill=(0, 0, 0))
+            draw.rectangle((0, image.height - 14, image.width, image.height), fill=(255, 255, 255))
+            draw.text((4, image.height - 12), "red: references", fill=(200, 0, 0))
+            if acting:
+                draw.text((120, image.height - 12), f"magenta: push {float(np.linalg.norm(push.force)):.0f} N on "
+                          f"{push.point}", fill=(160, 0, 160))
+            images.append(image)
+        # One palette for every frame, from a few of them side by side (a palette per frame would merge the red
+        # references into the magenta push, or shift colours between frames).
+        picks = sorted({0, len(images) // 3, len(images) // 2, 2 * len(images) // 3, len(images) - 1})
+        mosaic = Image.new("RGB", (images[0].width * len(picks), images[0].height))
+        for j, k in enumerate(picks):
+            mosaic.paste(images[k], (j * images[0].width, 0))
+        scene_colours = mosaic.quantize(colors=256 - len(_OVERLAY_COLOURS), method=Image.Quantize.MEDIANCUT)
+        entries = (scene_colours.getpalette() or [])[: 3 * (256 - len(_OVERLAY_COLOURS))]
+        entries += [c for rgb in _OVERLAY_COLOURS for c in rgb]  # the overlays keep their own colours
+        palette = Image.new("P", (1, 1))
+        palette.putpalette(entries + [0] * (768 - len(entries)))
+        frames_p = [im.quantize(palette=palette, dither=Image.Dither.NONE) for im in images]
+        frames_p[0].save(path, save_all=True, append_images=frames_p[1:], duration=round(1000 / VIDEO_FPS), loop=0)
     finally:
         renderer.close()
     return None
+
+
+#: Palette entries kept for the video's overlays: shades of the references' red and the push's magenta, text.
+_OVERLAY_COLOURS = ((255, 26, 26), (210, 20, 20), (160, 15, 15), (110, 10, 10), (230, 0, 230), (160, 0, 160),
+                    (110, 0, 110), (200, 0, 0), (0, 0, 0), (255, 255, 255))
+
+
+def _add_connector(scene: Any, kind: Any, width: float, a: Array, b: Array, rgba: tuple[float, ...]) -> None:
+    """Append a decorative geom from ``a`` to ``b`` [m] to a MuJoCo scene (nothing when the scene is full)."""
+    import mujoco
+
+    if scene.ngeom >= scene.maxgeom:
+        return
+    geom = scene.geoms[scene.ngeom]
+    mujoco.mjv_initGeom(geom, kind, np.zeros(3), np.zeros(3), np.zeros(9), np.asarray(rgba, dtype=np.float32))
+    mujoco.mjv_connector(geom, kind, width, np.asarray(a, dtype=float), np.asarray(b, dtype=float))
+    scene.ngeom += 1
 
 
 def _cell(v: Any) -> str:
