@@ -333,7 +333,8 @@ def test_phases_are_reported_and_logged_and_warnings_go_to_the_log(tmp_path: Pat
     with warnings.catch_warnings(record=True) as outer:
         warnings.simplefilter("always")
         run_scenario(parse_scenario(SMALL), tmp_path / "out", figures=True, bound=True, phase=phases.append)
-    assert phases == ["teaching and setup", "learning", "TTC baseline", "lower bound", "figures", "report", "writing"]
+    assert phases == ["teaching and setup", runner.COMPILE_PHASE, "learning", "TTC baseline", "lower bound", "figures",
+                      "report", "writing"]
     assert not [w for w in outer if issubclass(w.category, RuntimeWarning)]  # not shown on the terminal
     log = (tmp_path / "out" / "run.log").read_text()
     assert "warning: RuntimeWarning: overflow encountered in something" in log

@@ -372,7 +372,12 @@ def _interrupt_at_timings(tmp_path: Path, make_args, check=None) -> None:  # typ
             proc = _cli_popen(make_args(where))
             time.sleep(delay)
             os.killpg(proc.pid, sig) if sig == signal.SIGINT else proc.send_signal(sig)
-            stdout, stderr = proc.communicate(timeout=120)
+            try:
+                stdout, stderr = proc.communicate(timeout=120)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.communicate()
+                raise AssertionError(f"{sig.name} at {delay:.2f} s: the command did not end within 120 s") from None
             assert proc.returncode in (status, 0, 1), (sig.name, delay, proc.returncode, stderr)
             assert "Traceback" not in stdout + stderr, (sig.name, delay, stderr)
             if proc.returncode == status:

@@ -151,3 +151,26 @@ def test_the_load_benchmark_rows() -> None:
     assert [r["scenario"] for r in rows] == ["nao-ttc-left"] and rows[0]["repeats"] == 2
     assert 0 < rows[0]["load_seconds"] and 0 < rows[0]["learn_seconds"]
     assert "nao-ttc-left" in format_load_table(rows)
+
+
+def test_softprio_compile_builds_the_cache_and_a_run_shows_the_compile_phase(tmp_path: Path) -> None:
+    from softprio.compiled import PARTS, build_cache
+    from softprio.scenarios import load_scenario
+    from softprio.scenarios.runner import COMPILE_PHASE
+
+    seen: list[str] = []
+    rows = build_cache(progress=seen.append)
+    assert [r["part"] for r in rows] == list(PARTS) and all(r["seconds"] >= 0 for r in rows)
+    assert len(seen) == len(PARTS)
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    proc = subprocess.run([sys.executable, "-m", "softprio.launch", "compile"], capture_output=True, text=True,
+                          timeout=900, env=env)
+    assert proc.returncode == 0 and "compiled code ready in" in proc.stdout, proc.stderr
+    phases: list[str] = []
+    run_scenario(load_scenario("nao-ttc-left"), tmp_path / "out", max_evals=5, figures=False, bound=False,
+                 phase=phases.append)
+    assert phases[:3] == ["teaching and setup", COMPILE_PHASE, "learning"]
+    log = (tmp_path / "out" / "run.log").read_text()
+    assert log.startswith("teaching and setup: ") and "compiled code (compiling on the first run" in log
+    record = json.loads((tmp_path / "out" / "result.json").read_text())
+    assert record["wall_seconds"] >= record["seconds"]

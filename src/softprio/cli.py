@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import sys
+import time
 import warnings
 from contextlib import ExitStack
 from pathlib import Path
@@ -234,7 +235,8 @@ def _print_record(record: dict[str, Any]) -> None:
     violated = [c["name"] for c in record["constraints"] if not c["satisfied"]]
     extra = f" (violated: {', '.join(violated)})" if violated else ""
     console.print(f"{record['scenario']}: errors {errs}; cost {record['cost']:.5g}; {status}{extra}; "
-                  f"{record['evaluations']} evaluations in {record['seconds']:.2f} s", highlight=False, markup=False)
+                  f"{record['evaluations']} evaluations in {record['seconds']:.2f} s (the whole run "
+                  f"{record.get('wall_seconds', float('nan')):.1f} s)", highlight=False, markup=False)
     console.print(comparison_line(record), highlight=False, markup=False)
 
 
@@ -394,6 +396,19 @@ def sweep(
                              on_run=display.run)
     _print_sweep_end(outcome, out, "sweep.md")
     raise typer.Exit(code=1 if outcome.failed else 0)
+
+
+@app.command("compile")
+def compile_cache() -> None:
+    """Build softprio's compiled code ahead of time (numba's on-disk cache): the first run after installing then
+    starts at once. For a robot PC image or a CI job."""
+    from softprio.compiled import build_cache
+
+    t0 = time.perf_counter()
+    rows = build_cache(progress=_say)
+    for r in rows:
+        console.print(f"{r['part']}: {r['seconds']:.1f} s", highlight=False, markup=False)
+    console.print(f"compiled code ready in {time.perf_counter() - t0:.1f} s", highlight=False, markup=False)
 
 
 @app.command()

@@ -45,6 +45,7 @@ import secrets
 import shutil
 import stat
 import tempfile
+import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -491,6 +492,7 @@ def rewrite(folder: str | Path, kind: str, replace: dict[str, str | bytes], expe
 # -- scratch folders ---------------------------------------------------------------------------------------------
 
 SCRATCH_PREFIX = "softprio-scratch-"
+_SCRATCH_LOCK = ".softprio-scratch.lock"
 
 
 @contextlib.contextmanager
@@ -498,7 +500,8 @@ def scratch_folder() -> Iterator[Path]:
     """A temporary folder (in the system's temporary folder), locked while in use and removed at the end; one that
     a killed process left is removed by :func:`remove_scratch_leftovers`."""
     path = Path(tempfile.mkdtemp(prefix=SCRATCH_PREFIX))
-    fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
+    # the lock is a file inside, not the folder itself: a commit into the folder locks the folder (its parent)
+    fd = os.open(path / _SCRATCH_LOCK, os.O_RDWR | os.O_CREAT, 0o600)
     fcntl.flock(fd, fcntl.LOCK_EX)
     try:
         yield path
@@ -514,7 +517,16 @@ def remove_scratch_leftovers() -> int:
         if cand.is_symlink() or not cand.is_dir():
             continue
         try:
-            fd = os.open(cand, os.O_RDONLY | os.O_DIRECTORY | getattr(os, "O_NOFOLLOW", 0))
+            fd = os.open(cand / _SCRATCH_LOCK, os.O_RDWR | getattr(os, "O_NOFOLLOW", 0))
+        except FileNotFoundError:  # no lock: killed before it made one, unless it is being made right now
+            try:
+                young = time.time() - cand.stat().st_mtime < 60
+            except OSError:
+                continue
+            if not young:
+                shutil.rmtree(cand, ignore_errors=True)
+                removed += 1
+            continue
         except OSError:
             continue
         try:

@@ -45,6 +45,8 @@ from softprio.scenarios.problem import Problem, build_problem
 from softprio.scenarios.schema import Scenario
 
 Progress = Callable[[int, int, float], None]
+#: The phase that loads the compiled rollout (compiles it, on the first run after installing: see softprio compile).
+COMPILE_PHASE = "compiled code (compiling on the first run after installing: a minute or more; see 'softprio compile')"
 #: Called with the name of each phase as it starts ("teaching and setup", "learning", "TTC baseline", ...).
 Phase = Callable[[str], None]
 
@@ -185,6 +187,8 @@ def _run(
 
     say("teaching and setup")
     problem = build_problem(scenario)
+    say(COMPILE_PHASE)
+    problem.plan.run(None if problem.plan.n_params == 0 else np.zeros(problem.plan.n_params))
     say("learning")
     result = learn(problem, seed=seed, max_evals=max_evals, progress=progress)
     say("TTC baseline")
