@@ -113,3 +113,22 @@ def test_a_local_optimiser_that_misses_every_optimum_cannot_lift_the_bound_above
     assert uncapped is not None and capped is not None
     assert uncapped.cost > learned.evaluation.cost  # what the issue saw: a "bound" above the result
     assert capped.cost <= min(learned.evaluation.cost, baseline.evaluation.cost) + 1e-12
+
+
+def test_a_start_far_from_the_reference_is_one_warning_in_the_log(tmp_path: Path) -> None:
+    import warnings as _w
+
+    from softprio.errors import StartConfigurationWarning
+
+    start = KUKA_EE + np.array([0.0, 0.02, 0.0])  # the reference begins 2 cm beside where the end effector is
+    data = {"name": "far", "robot": "kuka_lwr4", "n_steps": 20,
+            "tasks": [{"name": "ee", "point": "ee", "type": "tracking",
+                       "waypoints": [list(start), list(start + [0, 0, 0.05])]}],
+            "cost": {"tasks": ["ee"]}, "optimizer": {"max_evals": 5}}
+    with _w.catch_warnings(record=True) as caught:
+        _w.simplefilter("always")
+        run_scenario(parse_scenario(data), tmp_path / "out", figures=False, bound=False)
+    mine = [w for w in caught if issubclass(w.category, StartConfigurationWarning)]
+    assert len(mine) == 1 and "task 'ee': its point starts 20.0 mm from its reference's first sample" in str(
+        mine[0].message)
+    assert "its point starts 20.0 mm" in (tmp_path / "out" / "run.log").read_text()

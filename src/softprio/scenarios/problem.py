@@ -427,6 +427,23 @@ def _frame_or_posture_task(spec: TaskSpec, scenario: Scenario, robot: Robot, rec
         raise ConfigError(str(exc)) from None
 
 
+#: How far a tracking task's point may start from its reference's first sample before a warning [m].
+FAR_START = 0.005
+
+
+def _warn_far_start(robot: Robot, q0: Array, tasks: list[Task]) -> None:
+    """Warn (:class:`StartConfigurationWarning`, one line each, in run.log too) for every tracking task whose point
+    starts more than :data:`FAR_START` from its reference's first sample: the controller's feedback then spends the
+    start of the motion closing the gap, which often dominates the cost."""
+    for task in tasks:
+        if isinstance(task, TrackingTask):
+            gap = float(np.linalg.norm(robot.position(task.point, q0) - task.reference[0]))
+            if gap > FAR_START:
+                warnings.warn(f"task {task.name!r}: its point starts {1000 * gap:.1f} mm from its reference's first "
+                              "sample; the feedback spends the start of the motion closing that gap (move q0, or "
+                              "the reference's start)", StartConfigurationWarning, stacklevel=3)
+
+
 def build_problem(scenario: Scenario) -> Problem:
     """Resolve references, teach, extract feature points and compile the rollout of ``scenario``.
 
@@ -477,6 +494,7 @@ def build_problem(scenario: Scenario) -> Problem:
             nominal[spec.name] = taught.nominal
         ref = taught.reference.mean
         tasks.append(TrackingTask(str(spec.point), ref, spec.gain, spec.name))
+    _warn_far_start(robot, q0, tasks)
     p = scenario.priorities
     profile = PriorityProfile(len(tasks), p.n_rbf, p.width, p.scale, p.shift, p.bound)
     plan = RolloutPlan(robot, tasks, _controller(scenario, names), q0, scenario.dt, n, profile)
