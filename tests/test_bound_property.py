@@ -123,7 +123,7 @@ def test_a_start_far_from_the_reference_is_one_warning_in_the_log(tmp_path: Path
     start = KUKA_EE + np.array([0.0, 0.02, 0.0])  # the reference begins 2 cm beside where the end effector is
     data = {"name": "far", "robot": "kuka_lwr4", "n_steps": 20,
             "tasks": [{"name": "ee", "point": "ee", "type": "tracking",
-                       "waypoints": [list(start), list(start + [0, 0, 0.05])]}],
+                       "waypoints": [list(start), list(start + np.array([0.0, 0.0, 0.05]))]}],
             "cost": {"tasks": ["ee"]}, "optimizer": {"max_evals": 5}}
     with _w.catch_warnings(record=True) as caught:
         _w.simplefilter("always")
