@@ -205,7 +205,8 @@ def test_balanced_bound_finds_the_dual_maximum_by_false_position(monkeypatch, pe
     p = build_problem(builtin_scenario("panda-balanced"))
     seen: list[float] = []
 
-    def fake(problem: Problem, lam: np.ndarray, q_seed: np.ndarray) -> tuple[float, np.ndarray]:
+    def fake(problem: Problem, lam: np.ndarray, q_seed: np.ndarray,
+             candidates: object = ()) -> tuple[float, np.ndarray]:
         a = float(lam[0] / problem.cost_weights[0])
         seen.append(a)
         d, slope = 1.0 - (a - peak) ** 2, -2.0 * (a - peak)
@@ -229,7 +230,8 @@ def test_the_report_shows_the_bound_and_the_oracle(tmp_path: Path) -> None:
     sc = apply_overrides(builtin_scenario("kuka-ttc-ee"), {"n_steps": 40, "optimizer.max_evals": 60})
     rec = run_scenario(sc, tmp_path / "r", oracle=True)
     page = (tmp_path / "r" / "report.html").read_text(encoding="utf-8")
-    assert f"<td>lower bound</td><td>{rec['lower_bound']['cost']:.6g} (per-step: no controller does better)" in page
+    assert (f"<td>lower bound</td><td>{rec['lower_bound']['cost']:.6g} (per-step: no controller does better, as "
+            "far as a local optimiser finds the optimum") in page
     assert f"<td>oracle</td><td>{rec['oracle']['cost']:.6g} (the best trajectory found by trajectory" in page
     run_scenario(sc, tmp_path / "p", bound=False)
     assert "<td>oracle</td>" not in (tmp_path / "p" / "report.html").read_text(encoding="utf-8")
