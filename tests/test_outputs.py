@@ -30,6 +30,7 @@ from softprio.outputs import (
     verify,
     write_atomic,
 )
+from test_integrity import SMALL_TOML
 
 FILES_OLD = {"result.json": b'{"v": "old"}\n', "trajectory.npz": b"o" * 5000, "errors.png": b"old-png"}
 FILES_NEW = {"result.json": b'{"v": "new"}\n', "trajectory.npz": b"n" * 7000, "priorities.png": b"new-png",
@@ -388,26 +389,7 @@ def _interrupt_at_timings(tmp_path: Path, make_args, check=None) -> None:  # typ
                 check(where, proc.returncode == status)
 
 
-SMALL_RUN = """
-name = "small"
-robot = "nao_two_arms"
-n_steps = 40
-[[tasks]]
-name = "left"
-point = "left_hand"
-type = "reaching"
-target = [0.2, 0.15, 0.15]
-[[tasks]]
-name = "right"
-point = "right_hand"
-type = "reaching"
-target = [0.2, -0.15, 0.15]
-[cost]
-tasks = ["left", "right"]
-aggregate = "balanced"
-[optimizer]
-max_evals = 400
-"""
+SMALL_RUN = SMALL_TOML.format(name="small", evals=400)  # a two-task NAO reaching scenario, a few seconds
 
 
 def test_run_under_sigint_and_sigterm(tmp_path: Path) -> None:

@@ -343,19 +343,29 @@ def remove_leftovers(out: Path) -> list[str]:
     except OSError:
         return removed
     for cand in candidates:
-        if cand.is_symlink() or not cand.is_dir():
-            continue
-        try:
-            fd = os.open(cand, os.O_RDONLY | os.O_DIRECTORY | getattr(os, "O_NOFOLLOW", 0))
-        except OSError:
-            continue
-        try:
-            if _try_lock(fd):
-                shutil.rmtree(cand, ignore_errors=True)
-                removed.append(cand.name)
-        finally:
-            os.close(fd)
+        if not cand.is_symlink() and cand.is_dir() and _remove_if_unlocked(cand, cand, os.O_RDONLY | os.O_DIRECTORY):
+            removed.append(cand.name)
     return removed
+
+
+def _remove_if_unlocked(folder: Path, lock: Path, flags: int) -> bool:
+    """Remove ``folder`` if its writer's lock on ``lock`` is free (the writer is gone); whether it was removed.
+    ``lock`` is opened with ``flags`` and never followed through a symlink; a missing one raises FileNotFoundError."""
+    try:
+        fd = os.open(lock, flags | getattr(os, "O_NOFOLLOW", 0))
+    except FileNotFoundError:
+        if lock != folder:
+            raise
+        return False
+    except OSError:
+        return False
+    try:
+        if not _try_lock(fd):
+            return False
+        shutil.rmtree(folder, ignore_errors=True)
+        return True
+    finally:
+        os.close(fd)
 
 
 def glob_escape(name: str) -> str:
@@ -379,7 +389,6 @@ class Stage:
         os.chmod(self.path, mode)
         self._fd = os.open(self.path, os.O_RDONLY | os.O_DIRECTORY)
         fcntl.flock(self._fd, fcntl.LOCK_EX)
-        self.committed = False
 
     def close(self) -> None:
         """Remove the staging folder: the new files (not committed), the old folder (committed by an exchange) or
@@ -405,10 +414,8 @@ class Stage:
                                   f"{self.target.kind} was computing; this one was not written")
             if now is None:
                 os.rename(self.path, out)
-                self.committed = True
             else:
                 _swap(self.path, out)  # the old folder is now at self.path; close() removes it
-                self.committed = True
         finally:
             os.close(parent_fd)
         return manifest
@@ -517,7 +524,7 @@ def remove_scratch_leftovers() -> int:
         if cand.is_symlink() or not cand.is_dir():
             continue
         try:
-            fd = os.open(cand / _SCRATCH_LOCK, os.O_RDWR | getattr(os, "O_NOFOLLOW", 0))
+            removed += _remove_if_unlocked(cand, cand / _SCRATCH_LOCK, os.O_RDWR)
         except FileNotFoundError:  # no lock: killed before it made one, unless it is being made right now
             try:
                 young = time.time() - cand.stat().st_mtime < 60
@@ -526,15 +533,6 @@ def remove_scratch_leftovers() -> int:
             if not young:
                 shutil.rmtree(cand, ignore_errors=True)
                 removed += 1
-            continue
-        except OSError:
-            continue
-        try:
-            if _try_lock(fd):
-                shutil.rmtree(cand, ignore_errors=True)
-                removed += 1
-        finally:
-            os.close(fd)
     return removed
 
 
@@ -584,7 +582,3 @@ def _container_kind(out: Path) -> str | None:
 def _is_leftover(name: str) -> bool:
     return name.startswith(".") and (_STAGE in name or _OLD in name or name.endswith(".tmp"))
 
-
-def container_marker() -> str:
-    """The name of the file that marks a softprio container."""
-    return _CONTAINER

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import time
 from pathlib import Path
 from typing import Any
 
@@ -225,10 +224,3 @@ def load_run(run_dir: str | Path) -> tuple[Any, Array | None, dict[str, Any]]:
         raise ConfigError(f"{where}: the stored controller rolled out again differs from trajectory.npz by "
                           f"{gap:.3g} rad")
     return problem, params, record
-
-
-def load_seconds(run_dir: str | Path) -> float:
-    """Wall time of :func:`load_run` on ``run_dir`` [s] (a benchmark row)."""
-    t0 = time.perf_counter()
-    load_run(run_dir)
-    return time.perf_counter() - t0
