@@ -180,7 +180,8 @@ def test_bad_run_folders_are_refused(nao_run: Path, tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"files changed since softprio wrote them: 'controller\.npz'"):
         LearnedController.load(bad)
     _remanifest(bad)
-    with pytest.raises(ConfigError, match=r"stored parameters have shape \(8,\).*needs \(10,\)"):
+    n = arrays["params"].size + 2
+    with pytest.raises(ConfigError, match=rf"stored parameters have shape \({n - 2},\).*needs \({n},\)"):
         LearnedController.load(bad)
     changed = _copy_run(nao_run, tmp_path / "changed")
     data = dict(np.load(changed / "trajectory.npz"))

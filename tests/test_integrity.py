@@ -388,7 +388,7 @@ def test_a_summary_takes_records_read_back_from_strict_json(tmp_path: Path) -> N
     again["errors"] = {"left": None, "right": 0.1}
     summary = write_summary(tmp_path, [again], wall_seconds=1.0, jobs=1, missing=["other"])
     assert summary["partial"] and summary["missing"] == ["other"]
-    assert "| small | – | left –, right 0.1 |" in (tmp_path / "summary.md").read_text()
+    assert "| left –, right 0.1 · – " in (tmp_path / "summary.md").read_text()
 
 
 def test_a_singular_start_warns_once_and_the_run_completes(tmp_path: Path) -> None:

@@ -176,14 +176,16 @@ def test_cli_run_with_oracle_and_reproduce_refuses_it_with_seeds(tmp_path: Path)
 
 @pytest.mark.parametrize(("bound", "oracle", "cell", "ratio"), [
     (0.5, 0.8, "0.5 ≤ 0.8", "1.25 ✓"),
-    (1e-9, 1e-11, "1e-09 ≈ 1e-11", "> 1000 ✗"),
+    (1e-9, 1e-11, "1e-09 ≈ 1e-11", "> 1000 ✓"),  # within the goal's +0.02 m margin
+    (0.005, 0.01, "0.005 ≤ 0.01", "100.00 ✗"),  # 100× and +0.99 m: outside
     (0.9, 0.8, "0.9 > 0.8 (the bound's optimiser missed a per-step optimum)", "1.25 ✓"),
 ])
 def test_summary_cells_of_bound_and_oracle(bound: float, oracle: float, cell: str, ratio: str) -> None:
     from softprio.scenarios.summary import _oracle_cells, summary_rows
 
+    cost = 1.0 if oracle in (0.8, 0.01) else 1e-3
     record = {"scenario": "s", "thesis": {"result": "", "errors": {}}, "errors": {}, "baseline": {"order": [],
-              "errors": {}, "cost": 1.0}, "cost": 1.0 if oracle == 0.8 else 1e-3, "cost_tasks": [], "aggregate": "sum",
+              "errors": {}, "cost": 1.0}, "cost": cost, "cost_tasks": [], "aggregate": "sum",
               "lower_bound": {"cost": bound}, "oracle": {"cost": oracle}, "feasible": True, "constraints": [],
               "evaluations": 1, "seconds": 0.1}
     assert _oracle_cells(summary_rows([record])[0]) == (cell, ratio)

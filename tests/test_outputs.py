@@ -560,6 +560,8 @@ def test_an_interrupted_reproduction_keeps_summarising_the_folders_it_did_not_re
     with pytest.raises(KeyboardInterrupt):
         runner.reproduce(tmp_path, names=names, jobs=1, max_evals=10, figures=False)
     summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary["partial"] is True and summary["missing"] == [] and summary["earlier"] == [names[1]]
+    # the second scenario and both thesis-setting runs (they come after it) are the earlier call's
+    assert summary["partial"] is True and summary["missing"] == []
+    assert summary["earlier"] == [names[1], *(f"thesis-{n}" for n in names)]
     assert [r["scenario"] for r in summary["scenarios"]] == names
     assert "from an earlier call: nao-ttc-right" in (tmp_path / "summary.md").read_text()

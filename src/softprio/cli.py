@@ -207,6 +207,9 @@ def run(
     no_bound: bool = typer.Option(False, "--no-bound", help="skip the lower bound (about 1.5 s a tracking run)"),
     oracle: bool = typer.Option(False, "--oracle", help="also compute the trajectory-optimisation oracle (tracking "
                                 "costs; a few seconds): the best joint trajectory found with no controller"),
+    thesis: bool = typer.Option(False, "--thesis", help="learn as the thesis does: the priorities alone, at the tasks' "
+                                "own gains, no fallback to a strict hierarchy (learning.gains = false, "
+                                "learning.strict_fallback = false)"),
 ) -> None:
     """Learn the priorities of one scenario; write result.json, trajectory.npz, run.log, figures and report.html.
 
@@ -218,9 +221,14 @@ def run(
 
     sc = load_scenario(scenario)
     overrides = dict(parse_assignment(item) for item in sets)
+    if thesis:
+        from softprio.scenarios.overrides import thesis_setting
+
+        sc = thesis_setting(sc)
     sc = apply_overrides(sc, overrides, source=f"{scenario!r} with --set {' --set '.join(sets)}")
     with ExitStack() as stack:
-        budget = 1 if sc.controller.type == "strict" else (max_evals or sc.optimizer.max_evals)
+        fixed = sc.controller.type == "strict" and not sc.learning.gains
+        budget = 1 if fixed else (max_evals or sc.optimizer.max_evals)
         display = _Display(quiet, stack, sc.name, budget)
         record = run_scenario(sc, out, seed=seed, max_evals=max_evals, progress=display.progress,
                               figures=not no_figures, bound=not no_bound, phase=display.phase, oracle=oracle)
@@ -630,12 +638,12 @@ def main() -> None:
             _error_line(f"{exc.format_message()} (see '{command} --help')")
             sys.exit(int(exc.exit_code))
         raise
-    from softprio.launch import work_done
+    from softprio.launch import finish, work_done
 
     work_done()
     if code == 130:  # the parser turned a Ctrl-C into its exit status
         _interrupted()
-    sys.exit(code if isinstance(code, int) else 0)
+    finish(code if isinstance(code, int) else 0)
 
 
 if __name__ == "__main__":

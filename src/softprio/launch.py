@@ -91,6 +91,22 @@ def work_done() -> None:
         signal.signal(signal.SIGINT, _exit_now)
 
 
+def finish(code: int) -> None:
+    """End the process with ``code`` once the command's work is done (:func:`work_done`): atexit, flush, then
+    ``os._exit``. The interpreter's own finalisation is skipped: it puts the default signal handlers back first, so a
+    SIGINT or SIGTERM in that last instant would kill the process by the signal (status −2, −15) instead of ending it
+    with 130 or 143."""
+    import atexit
+
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError, AttributeError):
+            pass
+    os._exit(code)
+
+
 def quiet_exit(exc: BaseException) -> None:
     """End the process after an interrupt: one line on stderr, exit 130 (SIGINT) or 143 (SIGTERM)."""
     for sig in (signal.SIGINT, signal.SIGTERM):  # a second signal during the shutdown: no traceback

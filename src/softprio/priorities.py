@@ -119,6 +119,18 @@ class PriorityProfile:
         """Priorities α_i(t) at ``times`` [s] over a horizon T [s], shape (len(times), n_tasks)."""
         return self.alpha_from_basis(params, self.basis(times, horizon))
 
+    def refined(self, params: ArrayLike, finer: PriorityProfile, times: ArrayLike, horizon: float) -> Array:
+        """Parameters of the profile ``finer`` (same tasks, scale and shift, more basis functions) whose activations
+        u_i(t) = Σ_k π_ik ψ̃_k(t) match those of ``params`` at ``times`` in the least-squares sense, clipped to
+        ``finer``'s box; shape (finer.n_params,). Where the finer basis spans the coarse one (e.g. one basis
+        function: a constant) the priorities are the same to rounding."""
+        if finer.n_tasks != self.n_tasks or finer.scale != self.scale or finer.shift != self.shift:
+            raise InputError("a refined profile keeps the tasks, the sigmoid's scale and its shift")
+        pi = self.check_params(params).reshape(self.n_tasks, self.n_rbf)
+        u = self.basis(times, horizon) @ pi.T  # (N, n_tasks)
+        fine, *_ = np.linalg.lstsq(finer.basis(times, horizon), u, rcond=None)
+        return np.clip(fine.T.reshape(-1), -finer.bound, finer.bound)
+
     def constant(self, weights: ArrayLike) -> Array:
         """Parameters giving (approximately) constant priorities proportional to ``weights``.
 

@@ -1,8 +1,10 @@
 """Benchmark of the learning itself: softprio's learner against pycma's CMA-ES on the built-in scenarios.
 
 Protocol. Each built-in scenario (or the ones named) is compiled once with
-:func:`~softprio.scenarios.problem.build_problem`; both optimisers then search the same priority parameters π
-(n_tasks × n_rbf) of that one :class:`~softprio.scenarios.problem.Problem`:
+:func:`~softprio.scenarios.problem.build_problem` in the thesis's setting
+(:func:`~softprio.scenarios.overrides.thesis_setting`: fixed gains, one resolution, no strict fallback); both
+optimisers then search the same priority parameters π (n_tasks × n_rbf) of that one
+:class:`~softprio.scenarios.problem.Problem`:
 
 - **softprio**: :func:`softprio.scenarios.learn.learn` exactly as ``softprio reproduce`` runs it (the constrained
   (1+1)-CMA-ES with its restarts), seed s, budget ``max_evals``;
@@ -131,13 +133,16 @@ class _Recorder:
         return RunTrace(optimizer, seed, np.array(self.feasible, dtype=bool), np.array(self.cost, dtype=np.float64))
 
 
+@dataclasses.dataclass
 class _RecordedProblem(Problem):
-    """The same problem (its fields shared, not copied), every rollout of :meth:`evaluate` recorded."""
+    """The same problem (its fields shared, not copied), every rollout of :meth:`evaluate` recorded (also by the
+    finer problems that coarse-to-fine learning derives from it)."""
 
-    recorder: _Recorder
+    recorder: _Recorder | None = None
 
-    def evaluate(self, params: Array | None) -> Evaluation:
-        ev = super().evaluate(params)
+    def evaluate(self, params: Array | None, gains: Array | None = None) -> Evaluation:
+        ev = super().evaluate(params, gains)
+        assert self.recorder is not None
         self.recorder.add(ev)
         return ev
 
@@ -317,8 +322,11 @@ def run_learn_benchmark(
     runners: list[tuple[str, Callable[[Problem, int, int], RunTrace]]] = [("softprio", softprio_trace)]
     add_pycma(runners, pycma_trace, include_pycma, progress)
     rows: list[dict[str, Any]] = []
+    from softprio.scenarios.overrides import thesis_setting
+
     for scenario in loaded:
-        problem = build_problem(scenario)
+        # the optimisers are compared on one search space, the thesis's: the priorities alone
+        problem = build_problem(thesis_setting(scenario))
         if problem.plan.n_params == 0:
             if progress is not None:
                 progress(f"{scenario.name}: a strict hierarchy, nothing to learn: skipped")

@@ -287,10 +287,26 @@ class RolloutPlan:
         self.feedforward = np.stack([feedforward_velocity(r, self.dt) for r in self.references])
         self.rotation_targets = np.ascontiguousarray(self.rotation_references[:, -1])
 
-    def _general_arrays(self) -> tuple[Array, Array, Array, Array, Array]:
+    def check_gains(self, gains: ArrayLike | None) -> Array:
+        """Feedback gains per task [1/s], shape (n_tasks,): the tasks' own for None, else ``gains`` checked
+        (finite, ≥ 0, gain·dt < 2 so that the discrete loop e ← e·(1 − gain·dt) converges)."""
+        if gains is None:
+            return self.gains
+        g = np.asarray(gains, dtype=float)
+        if g.shape != self.gains.shape or not np.all(np.isfinite(g)) or np.any(g < 0) or np.any(g * self.dt >= 2.0):
+            raise InputError(f"gains must be {len(self.tasks)} finite numbers in [0, {2.0 / self.dt:g}) 1/s (gain·dt "
+                             f"< 2), got {np.array2string(g, precision=4)}")
+        return np.ascontiguousarray(g)
+
+    def _general_arrays(self, gains: Array | None = None) -> tuple[Array, Array, Array, Array, Array]:
         """The general kernel's packed task arrays: tref (T, N+1, 12), tff (T, N+1, 6), tconst (T, 15), q_ref and
-        q_ff (T, N+1, n) (see :func:`softprio.rollout.general._frame_task`); built once."""
+        q_ff (T, N+1, n) (see :func:`softprio.rollout.general._frame_task`); built once (``gains`` other than the
+        tasks' own replace tconst's first column in a copy)."""
         cached = getattr(self, "_packed_general", None)
+        if cached is not None and gains is not None and gains is not self.gains:
+            tconst = cached[2].copy()
+            tconst[:, 0] = gains
+            return cached[0], cached[1], tconst, cached[3], cached[4]
         if cached is not None:
             return cached
         nt, n1 = len(self.tasks), self.n_steps + 1
@@ -304,7 +320,7 @@ class RolloutPlan:
         q_ff[:, :-1] = self.joint_feedforward
         packed = tuple(np.ascontiguousarray(a) for a in (tref, tff, tconst, self.joint_references, q_ff))
         self._packed_general = packed
-        return packed  # type: ignore[return-value]
+        return self._general_arrays(gains) if gains is not None else packed  # type: ignore[return-value]
 
     @property
     def n_params(self) -> int:
@@ -358,6 +374,7 @@ class RolloutPlan:
         params: ArrayLike | None = None,
         alpha: ArrayLike | None = None,
         implementation: Implementation = "compiled",
+        gains: ArrayLike | None = None,
     ) -> RolloutResult:
         """Simulate the closed loop for N steps.
 
@@ -365,35 +382,40 @@ class RolloutPlan:
             params: flat priority parameters, shape (n_tasks × n_rbf,) (OTC and SoftWeighted).
             alpha: explicit priorities instead, shape (N, n_tasks), rows on the simplex.
             implementation: ``"compiled"`` (numba kernel) or ``"numpy"`` (the reference).
+            gains: feedback gains per task [1/s], shape (n_tasks,), instead of the tasks' own (learned gains).
         """
         if implementation not in ("compiled", "numpy"):
             raise InputError(f"unknown implementation {implementation!r}; expected 'compiled' or 'numpy'")
         w, a = self.weights(params, alpha, implementation)
+        g = self.check_gains(gains)
         rot: Array | None = None
         ang: Array | None = None
         if implementation == "compiled" and self.general:
-            q, qdot, x, rot, err, ang = self._run_general(w)
+            q, qdot, x, rot, err, ang = self._run_general(w, g)
         elif implementation == "compiled":
-            q, qdot, x, err = self._run_compiled(w)
+            q, qdot, x, err = self._run_compiled(w, g)
         else:
             from softprio.rollout.reference import rollout_reference
 
             if self.general:
-                q, qdot, x, err, rot, ang = rollout_reference(self, w, frames=True)
+                q, qdot, x, err, rot, ang = rollout_reference(self, w, frames=True, gains=g)
             else:
-                q, qdot, x, err = rollout_reference(self, w)
+                q, qdot, x, err = rollout_reference(self, w, gains=g)
         return RolloutResult(self.times, q, qdot, x, self.references, err, a, w, self.task_names, rot, ang)
 
-    def outputs(self, weights: Array) -> tuple[Array, Array, Array, Array | None]:
+    def outputs(self, weights: Array, gains: ArrayLike | None = None) -> tuple[Array, Array, Array, Array | None]:
         """The compiled rollout's joint trajectory (N+1, n), task points (n_tasks, N+1, 3), errors (N+1, n_tasks) and
-        angle errors (N+1, n_tasks) (None when every task is a position task), from hierarchy weights (N, n_h)."""
+        angle errors (N+1, n_tasks) (None when every task is a position task), from hierarchy weights (N, n_h) and
+        feedback ``gains`` (n_tasks,) [1/s] (default the tasks' own)."""
+        g = self.check_gains(gains)
         if self.general:
-            q, _, x, _, err, ang = self._run_general(weights)
+            q, _, x, _, err, ang = self._run_general(weights, g)
             return q, x, err, ang
-        q, _, x, err = self._run_compiled(weights)
+        q, _, x, err = self._run_compiled(weights, g)
         return q, x, err, None
 
-    def _run_general(self, weights: Array) -> tuple[Array, Array, Array, Array, Array, Array]:
+    def _run_general(self, weights: Array, gains: Array | None = None) -> tuple[Array, Array, Array, Array, Array,
+                                                                                Array]:
         """The general kernel (:mod:`softprio.rollout.general`): q, q̇, points, frames, errors, angle errors."""
         from softprio.rollout.general import general_kernel
 
@@ -404,7 +426,7 @@ class RolloutPlan:
         out_rot = np.empty((nt, n_steps + 1, 3, 3))
         out_err = np.empty((n_steps + 1, nt))
         out_ang = np.empty((n_steps + 1, nt))
-        tref, tff, tconst, q_ref, q_ff = self._general_arrays()
+        tref, tff, tconst, q_ref, q_ff = self._general_arrays(gains)
         general_kernel(
             self.q0, self.dt, n_steps, self._lower, self._upper,
             self._ch_fixed, self._ch_dh, self._ch_prism, self._ch_mult, self._ch_off, self._ch_off_cos,
@@ -416,7 +438,7 @@ class RolloutPlan:
         )  # fmt: skip
         return out_q, out_qdot, out_x, out_rot, out_err, out_ang
 
-    def _run_compiled(self, weights: Array) -> tuple[Array, Array, Array, Array]:
+    def _run_compiled(self, weights: Array, gains: Array | None = None) -> tuple[Array, Array, Array, Array]:
         from softprio.rollout.kernel import rollout_kernel
 
         if self.general:
@@ -431,7 +453,7 @@ class RolloutPlan:
             self.q0, self.dt, n_steps, self._lower, self._upper,
             self._ch_fixed, self._ch_dh, self._ch_prism, self._ch_mult, self._ch_off, self._ch_off_cos,
             self._ch_off_sin, self._ch_jidx, self._ch_len, self._ch_last_moves, self._task_chain, self._task_prefix,
-            self.references, self.feedforward, self.gains, self.tolerances, self.targets,
+            self.references, self.feedforward, self.gains if gains is None else gains, self.tolerances, self.targets,
             self.structure.orders, self.structure.depths, np.ascontiguousarray(weights), self.form == "exact",
             self.damping, self._speed_ref, self._speed_scale, self.max_passes, out_q, out_qdot, out_x, out_err,
         )  # fmt: skip

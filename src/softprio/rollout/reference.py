@@ -37,6 +37,7 @@ def rollout_reference(
     kinematics: Kinematics | None = None,
     step_controller: StepController | None = None,
     frames: bool = False,
+    gains: Array | None = None,
 ) -> Any:
     """Simulate ``plan`` (a :class:`~softprio.rollout.plan.RolloutPlan`) with hierarchy ``weights`` (N, n_h).
 
@@ -47,6 +48,7 @@ def rollout_reference(
         step_controller: ``(jacobians, velocities, activations, weights_k) -> q̇ (n,)``; default
             :func:`softprio.control.solve.controller_velocity` with the plan's structure and options.
         frames: also return the frames and angle errors (see below).
+        gains: feedback gains per task [1/s], shape (n_tasks,) (default the tasks' own).
 
     Returns ``(q, qdot, x, err)`` with shapes (N+1, n), (N, n), (n_tasks, N+1, 3), (N+1, n_tasks); with ``frames``
     also the frames' rotations (n_tasks, N+1, 3, 3) and angle errors (N+1, n_tasks) [rad].
@@ -59,6 +61,7 @@ def rollout_reference(
     from softprio.tasks import KIND_ORIENTATION, KIND_POSE, KIND_POSITION, KIND_POSTURE
 
     robot, n_steps, dt = plan.robot, plan.n_steps, plan.dt
+    task_gains = plan.gains if gains is None else np.asarray(gains, dtype=float)
     n, n_tasks = robot.n_joints, len(plan.tasks)
     lower, upper = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
     general = bool(np.any(plan.kinds != KIND_POSITION))
@@ -82,7 +85,7 @@ def rollout_reference(
         acts, xs, rots = np.ones(n_tasks), np.zeros((n_tasks, 3)), np.tile(np.eye(3), (n_tasks, 1, 1))
         err, ang = np.zeros(n_tasks), np.zeros(n_tasks)
         for i, t in enumerate(plan.tasks):
-            kind, gain = plan.kinds[i], plan.gains[i]
+            kind, gain = plan.kinds[i], task_gains[i]
             if kind == KIND_POSTURE:
                 sel = plan.joint_selection[i, : plan.rows[i]]
                 e = plan.joint_references[i, k, : sel.shape[0]] - q[sel]
@@ -141,7 +144,7 @@ def rollout_reference(
         if not (general or frames):
             acts = np.array([tolerance_activation(float(np.linalg.norm(x[i] - plan.targets[i])), plan.tolerances[i])
                              for i in range(n_tasks)])
-            vels = plan.feedforward[:, k] + plan.gains[:, None] * (plan.references[:, k] - x)
+            vels = plan.feedforward[:, k] + task_gains[:, None] * (plan.references[:, k] - x)
         locked = np.zeros(n, dtype=bool)
         for _ in range(plan.max_passes):
             if general or frames:

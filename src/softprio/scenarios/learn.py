@@ -42,6 +42,11 @@ class LearnResult:
         seed: the optimiser's seed.
         history: (evaluations, best feasible cost) pairs.
         stop: the optimiser's stop reasons.
+        gains: every task's feedback gain [1/s] as the result runs it (learned, or the tasks' own), (n_tasks,).
+        order: when a strict hierarchy beat the learned priorities (``[learning] strict_fallback``), its task order,
+            highest priority first, and ``params`` is empty; None when the result is the learned priorities.
+        n_rbf: the basis functions per task of the profile ``params`` belong to (coarse-to-fine learning may end
+            finer than ``priorities.n_rbf``; 0: the scenario's).
     """
 
     scenario: str
@@ -55,6 +60,9 @@ class LearnResult:
     seed: int
     history: list[tuple[int, float]]
     stop: dict[str, Any]
+    gains: Array = dataclasses.field(default_factory=lambda: np.zeros(0))
+    order: tuple[str, ...] | None = None
+    n_rbf: int = 0
 
     @property
     def feasible(self) -> bool:
@@ -89,7 +97,7 @@ def learn(
     max_evals: int | None = None,
     progress: Callable[[int, int, float], None] | None = None,
 ) -> LearnResult:
-    """Learn the priorities of ``problem``.
+    """Learn the priorities of ``problem`` (and, with ``[learning] gains``, every task's feedback gain).
 
     Args:
         problem: from :func:`~softprio.scenarios.problem.build_problem`.
@@ -97,8 +105,13 @@ def learn(
         max_evals: rollout budget (default: the scenario's ``optimizer.max_evals``).
         progress: called as ``progress(evaluations, budget, best_cost)`` during the search.
 
-    ``seconds`` of the result is the learning's wall time, the one-off loading or compiling of the kernel excluded.
+    With ``[learning] strict_fallback`` the result is then compared with every strict hierarchy (each task order,
+    at the learned gains and at the tasks' own): one that is better is returned instead (``order``), so the result
+    is never worse than fixed priorities. ``seconds`` of the result is the learning's wall time, the one-off loading
+    or compiling of the kernel excluded.
     """
+    from softprio.scenarios.space import SearchSpace
+
     sc = problem.scenario
     seed = sc.seed if seed is None else int(seed)
     if max_evals is not None:
@@ -109,53 +122,141 @@ def learn(
         max_evals = as_int(max_evals, "max_evals", ConfigError, low=1, high=MAX_EVALS)
     budget = sc.optimizer.max_evals if max_evals is None else max_evals
     plan = problem.plan
+    space = SearchSpace.of(problem)
     # Load (or, on the first run after installing, compile) the rollout kernel before the clock starts, so that
     # ``seconds`` is the learning alone.
     plan.run(None if plan.n_params == 0 else np.zeros(plan.n_params))
     start = time.perf_counter()
-    if plan.n_params == 0:
-        params = np.zeros(0)
+    if space.n == 0:  # a strict hierarchy with fixed gains: nothing to learn
         rollout = plan.run()
         ev = problem.evaluate_outputs(rollout.q, rollout.points, rollout.errors, rollout.angle_errors)
-        return LearnResult(sc.name, params, rollout, ev, problem.constraint_names, problem.task_names, 0,
-                           time.perf_counter() - start, seed, [], {"strict_hierarchy": True})
-
-    def fg(x: Array) -> tuple[float, Array]:
-        ev = problem.evaluate(x)
-        return ev.cost, ev.g
+        return LearnResult(sc.name, np.zeros(0), rollout, ev, problem.constraint_names, problem.task_names, 0,
+                           time.perf_counter() - start, seed, [], {"strict_hierarchy": True},
+                           gains=space.nominal_gains.copy())
 
     x0 = np.zeros(plan.n_params) if sc.optimizer.x0 is None else np.asarray(sc.optimizer.x0, dtype=float)
     if x0.shape != (plan.n_params,):
         from softprio.errors import ConfigError
 
         raise ConfigError(f"optimizer.x0 must have {plan.n_params} values (n_tasks × n_rbf), got {x0.shape[0]}")
-    lo, hi = plan.profile.bounds
-    outside = np.flatnonzero((x0 < lo) | (x0 > hi))
+    bound = plan.profile.bound
+    outside = np.flatnonzero(np.abs(x0) > bound)
     if outside.size:
         from softprio.errors import ConfigError
 
-        raise ConfigError(f"optimizer.x0 must lie in the parameter box [-{plan.profile.bound:g}, "
-                          f"{plan.profile.bound:g}] (priorities.bound); entries {outside.tolist()} are outside")
+        raise ConfigError(f"optimizer.x0 must lie in the parameter box [-{bound:g}, {bound:g}] "
+                          f"(priorities.bound); entries {outside.tolist()} are outside")
+    stages = resolution_stages(sc.priorities.n_rbf, sc.learning.refine) if plan.n_params else [sc.priorities.n_rbf]
+    shares = _stage_budgets(budget, len(stages))
+    history: list[tuple[int, float]] = []
+    stops: list[dict[str, Any]] = []
     best = [np.inf]
-    # Restarts: the first run starts from x0 (default: equal priorities); when a run stops early (step size or
-    # stagnation) with budget left, the next one starts from the next strict-hierarchy corner of the box
-    # (one task's parameters at +bound/2, the others' at -bound/2), then from seeded random points.
-    rng = np.random.default_rng(seed)
+    used = 0
+    best_res: OptimizeResult | None = None
+    restart = 0
+    kept: tuple[Problem, SearchSpace, OptimizeResult] | None = None  # the best over the stages
+    for stage, (n_rbf, share) in enumerate(zip(stages, shares, strict=True)):
+        if stage:  # re-express the best so far on the finer profile, then continue from there
+            finer = problem.with_resolution(n_rbf)
+            assert best_res is not None
+            coarse_params, coarse_gains = space.split(best_res.x)
+            assert coarse_params is not None
+            fine_space = SearchSpace.of(finer)
+            times = plan.times[:-1]
+            start_x = fine_space.join(plan.profile.refined(coarse_params, finer.plan.profile, times, plan.horizon),
+                                      np.log(coarse_gains) if fine_space.learn_gains else None)
+            problem, plan, space = finer, finer.plan, fine_space
+            starts: list[Array] = [start_x]
+            sigma = space.sigma0(sc.optimizer.sigma0 * REFINE_SIGMA)
+            best_res = None
+        else:
+            starts = _first_starts(space, x0, plan)
+            sigma = space.sigma0(sc.optimizer.sigma0)
+        stage_end = used + share
+        stage_best, used, restart = _search(problem, space, starts, sigma, used, stage_end, budget, seed, restart,
+                                            history, stops, best, progress)
+        best_res = stage_best
+        if kept is None or _better(stage_best.feasible, stage_best.f, float(np.sum(stage_best.violations)),
+                                   kept[2].feasible, kept[2].f, float(np.sum(kept[2].violations))):
+            kept = (problem, space, stage_best)
+    assert kept is not None
+    problem, space, best_res = kept
+    plan = problem.plan
+    found, gains = space.split(best_res.x)
+    params = np.zeros(0) if found is None else found
+    rollout = plan.run(found, gains=gains)
+    ev = problem.evaluate_outputs(rollout.q, rollout.points, rollout.errors, rollout.angle_errors)
+    stop: dict[str, Any] = {"restarts": restart, "runs": stops}
+    order: tuple[str, ...] | None = None
+    if sc.learning.strict_fallback and plan.controller.uses_priorities:
+        fallback = best_strict(problem, [gains, space.nominal_gains])
+        stop["learned_cost"] = float(ev.cost)
+        if fallback is not None and _better(fallback.evaluation.feasible, fallback.evaluation.cost,
+                                            _violation(fallback.evaluation), ev.feasible, ev.cost, _violation(ev)):
+            order, gains, rollout, ev, params = fallback.order, fallback.gains, fallback.rollout, fallback.evaluation, \
+                np.zeros(0)
+            stop["strict_fallback"] = {"order": list(order), "gains": [float(g) for g in gains]}
+    seconds = time.perf_counter() - start
+    stop["resolutions"] = stages
+    return LearnResult(sc.name, params, rollout, ev, problem.constraint_names, problem.task_names, used, seconds,
+                       seed, history, stop, gains=np.asarray(gains, dtype=float), order=order,
+                       n_rbf=plan.profile.n_rbf)
+
+
+#: A refinement stage's initial step size, as a fraction of ``optimizer.sigma0``: it starts from a good point.
+REFINE_SIGMA = 1.0 / 3.0
+#: The most basis functions a refinement goes to (the schema's limit on ``priorities.n_rbf``).
+MAX_RBF = 50
+
+
+def resolution_stages(n_rbf: int, refine: int) -> list[int]:
+    """The profiles' numbers of basis functions, coarse to fine: ``n_rbf``, then doubled ``refine`` times (at most
+    :data:`MAX_RBF`; a stage that would not add any is dropped)."""
+    stages = [n_rbf]
+    for _ in range(refine):
+        nxt = min(MAX_RBF, 2 * stages[-1])
+        if nxt == stages[-1]:
+            break
+        stages.append(nxt)
+    return stages
+
+
+def _stage_budgets(budget: int, n_stages: int) -> list[int]:
+    """The rollout budget split evenly over the stages (the first takes the remainder)."""
+    share = budget // n_stages
+    return [budget - share * (n_stages - 1), *([share] * (n_stages - 1))]
+
+
+def _first_starts(space: Any, x0: Array, plan: RolloutPlan) -> list[Array]:
+    """The coarse stage's starts: x0 (default: equal priorities) at the tasks' own gains, then every
+    strict-hierarchy corner of the box (one task's parameters at +bound/2, the others' at -bound/2)."""
+    if not plan.n_params:
+        return [space.join(np.zeros(0))]
     n_tasks, n_rbf = plan.profile.n_tasks, plan.profile.n_rbf
     half = 0.5 * plan.profile.bound
-    corners = [np.repeat(np.where(np.arange(n_tasks) == i, half, -half), n_rbf) for i in range(n_tasks)]
-    used = 0
-    history: list[tuple[int, float]] = []
+    corners = [space.join(np.repeat(np.where(np.arange(n_tasks) == i, half, -half), n_rbf)) for i in range(n_tasks)]
+    return [space.join(x0), *corners]
+
+
+def _search(problem: Problem, space: Any, starts: list[Array], sigma0: Array, used: int, stage_end: int, budget: int,
+            seed: int, restart: int, history: list[tuple[int, float]], stops: list[dict[str, Any]], best: list[float],
+            progress: Callable[[int, int, float], None] | None) -> tuple[OptimizeResult, int, int]:
+    """Runs of the constrained (1+1)-CMA-ES on ``problem`` until ``stage_end`` rollouts are used: from each of
+    ``starts`` in turn while a run stops early (step size or stagnation), then from seeded random points of the
+    box. Returns (the best run, rollouts used so far, restarts so far); ``history``, ``stops`` and ``best`` (the best
+    cost seen, for ``progress``) are updated in place."""
+
+    def fg(x: Array) -> tuple[float, Array]:
+        params, gains = space.split(x)
+        ev = problem.evaluate(params, gains)
+        return ev.cost, ev.g
+
+    lo, hi = space.bounds
+    rng = np.random.default_rng([seed, len(starts), space.n])
     best_res: OptimizeResult | None = None
-    stops: list[dict[str, Any]] = []
-    restart = 0
-    while used < budget:
-        if restart == 0:
-            start_x = x0
-        elif restart - 1 < len(corners):
-            start_x = corners[restart - 1]
-        else:
-            start_x = rng.uniform(lo, hi)
+    k = 0
+    while used < stage_end:
+        start_x = starts[k] if k < len(starts) else rng.uniform(lo, hi)
         offset = used
 
         def callback(p: Progress, offset: int = offset) -> None:
@@ -165,7 +266,7 @@ def learn(
                 progress(offset + p.evaluations, budget, best[0])
 
         res: OptimizeResult = minimize(
-            None, start_x, sc.optimizer.sigma0, bounds=(lo, hi), max_evals=budget - used, seed=seed + restart,
+            None, start_x, sigma0, bounds=(lo, hi), max_evals=stage_end - used, seed=seed + restart,
             callback=callback, fg=fg,
         )  # fmt: skip
         used += int(res.evaluations)
@@ -177,16 +278,47 @@ def learn(
                                        best_res.f, float(np.sum(best_res.violations))):
             best_res = res
         restart += 1
+        k += 1
         if "max_evals" in res.stop or res.evaluations == 0:
             break
     assert best_res is not None
-    params = np.asarray(best_res.x, dtype=float)
-    rollout = plan.run(params)
-    ev = problem.evaluate_outputs(rollout.q, rollout.points, rollout.errors, rollout.angle_errors)
-    seconds = time.perf_counter() - start
-    stop = {"restarts": restart, "runs": stops}
-    return LearnResult(sc.name, params, rollout, ev, problem.constraint_names, problem.task_names, used, seconds,
-                       seed, history, stop)
+    return best_res, used, restart
+
+
+@dataclass(frozen=True)
+class StrictCandidate:
+    """A strict hierarchy tried against the learned priorities."""
+
+    order: tuple[str, ...]
+    gains: Array
+    rollout: RolloutResult
+    evaluation: Evaluation
+
+
+def strict_plans(problem: Problem) -> list[tuple[tuple[int, ...], RolloutPlan]]:
+    """One rollout plan per task order (highest priority first): the strict hierarchies the scenario allows."""
+    c = problem.scenario.controller
+    plans = []
+    for order in itertools.permutations(range(len(problem.tasks))):
+        ctl = StrictHierarchy(order=order, form=c.form, damping=c.damping, max_joint_speed=c.speed_bound)
+        plans.append((order, RolloutPlan(problem.robot, problem.tasks, ctl, problem.q0, problem.scenario.dt,
+                                         problem.scenario.n_steps, problem.plan.profile)))
+    return plans
+
+
+def best_strict(problem: Problem, gain_sets: list[Array]) -> StrictCandidate | None:
+    """The best strict hierarchy (feasible first, then lowest cost) over every task order and every gain vector
+    of ``gain_sets`` (each (n_tasks,) [1/s])."""
+    best: StrictCandidate | None = None
+    for order, plan in strict_plans(problem):
+        for gains in gain_sets:
+            rollout = plan.run(gains=gains)
+            ev = problem.evaluate_outputs(rollout.q, rollout.points, rollout.errors, rollout.angle_errors)
+            if best is None or _better(ev.feasible, ev.cost, _violation(ev), best.evaluation.feasible,
+                                       best.evaluation.cost, _violation(best.evaluation)):
+                best = StrictCandidate(tuple(problem.task_names[i] for i in order), np.array(gains, dtype=float),
+                                       rollout, ev)
+    return best
 
 
 def _better(feasible: bool, cost: float, violation: float, other_feasible: bool, other_cost: float,
@@ -212,15 +344,22 @@ class Baseline:
     all_q: tuple[Array, ...] = ()
 
 
+def deployed_problem(problem: Problem, result: LearnResult) -> Problem:
+    """``problem`` as ``result`` runs it (:meth:`Problem.deployed`): the learned gains, and the strict order of a
+    fallback."""
+    order = None if result.order is None else tuple(problem.task_names.index(n) for n in result.order)
+    if result.n_rbf and result.n_rbf != problem.plan.profile.n_rbf and result.order is None:
+        problem = problem.with_resolution(result.n_rbf)
+    same = result.gains.shape == problem.plan.gains.shape and np.array_equal(result.gains, problem.plan.gains)
+    return problem.deployed(None if same else result.gains, order)
+
+
 def ttc_baseline(problem: Problem) -> Baseline:
-    """Roll out the strict hierarchy for every task order; keep the best (feasible first, then lowest cost)."""
-    sc = problem.scenario
-    c = sc.controller
+    """Roll out the strict hierarchy for every task order at the tasks' own gains; keep the best (feasible first,
+    then lowest cost)."""
     best: Baseline | None = None
     tried: list[Array] = []
-    for order in itertools.permutations(range(len(problem.tasks))):
-        ctl = StrictHierarchy(order=order, form=c.form, damping=c.damping, max_joint_speed=c.speed_bound)
-        plan = RolloutPlan(problem.robot, problem.tasks, ctl, problem.q0, sc.dt, sc.n_steps, problem.plan.profile)
+    for order, plan in strict_plans(problem):
         rollout = plan.run()
         ev = problem.evaluate_outputs(rollout.q, rollout.points, rollout.errors, rollout.angle_errors)
         tried.append(rollout.q)

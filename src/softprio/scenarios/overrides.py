@@ -145,3 +145,14 @@ def describe_overrides(overrides: Mapping[str, Any]) -> str:
     if not overrides:
         return "no overrides"
     return ", ".join(f"{k}={v!r}" for k, v in overrides.items())
+
+
+#: The thesis's own setting of the learner: the priorities alone, at the tasks' fixed gains, returned as found.
+THESIS_SETTING: dict[str, Any] = {"learning.gains": False, "learning.refine": 0, "learning.strict_fallback": False}
+
+
+def thesis_setting(scenario: Scenario) -> Scenario:
+    """``scenario`` as the thesis learns it (:data:`THESIS_SETTING`): only the priorities (the profile of the file,
+    ``n_rbf = 5`` for the built-ins, no refinement), every task at its own gain, and no fallback to a strict
+    hierarchy."""
+    return apply_overrides(scenario, THESIS_SETTING, source=f"{scenario.name!r} in the thesis's setting")

@@ -154,11 +154,50 @@ class Problem:
         # max_error on the task's B-level metric
         return float(met[i] - float(spec.max or 0.0))
 
-    def evaluate(self, params: Array | None) -> Evaluation:
-        """Roll out with priority parameters ``params`` (None for a strict hierarchy) and score it."""
+    def evaluate(self, params: Array | None, gains: Array | None = None) -> Evaluation:
+        """Roll out with priority parameters ``params`` (None for a strict hierarchy) and feedback ``gains``
+        (n_tasks,) [1/s] (default the tasks' own), and score it."""
         w, _ = self.plan.weights(params)
-        q, x, e, ang = self.plan.outputs(w)
+        q, x, e, ang = self.plan.outputs(w, gains)
         return self.evaluate_outputs(q, x, e, ang)
+
+    def with_resolution(self, n_rbf: int) -> Problem:
+        """This problem with ``n_rbf`` basis functions per task in its priority profile (the other profile settings
+        kept; an explicit RBF width is scaled with the spacing of the centres)."""
+        import dataclasses
+
+        p = self.scenario.priorities
+        if n_rbf == p.n_rbf:
+            return self
+        width = None if p.width is None else p.width * max(1, p.n_rbf - 1) / max(1, n_rbf - 1)
+        spec = p.model_copy(update={"n_rbf": int(n_rbf), "width": width})
+        scenario = self.scenario.model_copy(update={"priorities": spec})
+        profile = PriorityProfile(len(self.tasks), spec.n_rbf, spec.width, spec.scale, spec.shift, spec.bound)
+        plan = RolloutPlan(self.robot, self.tasks, self.plan.controller, self.q0, scenario.dt, scenario.n_steps,
+                           profile)
+        return dataclasses.replace(self, scenario=scenario, plan=plan)
+
+    def deployed(self, gains: Array | None = None, order: tuple[int, ...] | None = None) -> Problem:
+        """This problem as the learned controller runs it: every task with its learned gain (``gains``, (n_tasks,)
+        [1/s]; None keeps the tasks' own) and, with ``order`` (task indices, highest priority first), the strict
+        hierarchy of that order in place of the learned priorities. The scoring is unchanged."""
+        import dataclasses
+
+        from softprio.scenarios.schema import ControllerSpec
+
+        if gains is None and order is None:
+            return self
+        tasks = list(self.tasks) if gains is None else [
+            dataclasses.replace(t, gain=float(g)) for t, g in zip(self.tasks, gains, strict=True)]
+        scenario = self.scenario
+        if order is not None:
+            c = scenario.controller
+            strict = ControllerSpec(type="strict", form=c.form, damping=c.damping, max_joint_speed=c.max_joint_speed,
+                                    order=[self.task_names[i] for i in order])
+            scenario = scenario.model_copy(update={"controller": strict})
+        plan = RolloutPlan(self.robot, tasks, _controller(scenario, self.task_names), self.q0, scenario.dt,
+                           scenario.n_steps, self.plan.profile)
+        return dataclasses.replace(self, scenario=scenario, tasks=tasks, plan=plan)
 
 
 def _controller(scenario: Scenario, names: list[str]) -> Controller:
@@ -296,8 +335,9 @@ def build_robot(scenario: Scenario) -> tuple[Robot, Array]:
             robot = _user_robot(spec, Path(scenario.base_dir))
         except ModelError as exc:
             raise ConfigError(f"robot (DH table): {exc}") from None
-    field = "q0" if scenario.q0 is not None else "robot.start"
-    given = scenario.q0 if scenario.q0 is not None else (None if isinstance(spec, str) else spec.start)
+    listed = isinstance(scenario.q0, list)  # q0 = "reference" starts from robot.start or the default, then moves
+    field = "q0" if listed else "robot.start"
+    given = scenario.q0 if listed else (None if isinstance(spec, str) else spec.start)
     if given is None:
         return robot, start_configuration(robot)
     try:
@@ -358,7 +398,8 @@ def scenario_robot(scenario: Scenario, warn: bool = True) -> tuple[Robot, Array,
     """
     robot, q0 = build_robot(scenario)
     recordings = load_scenario_recordings(scenario, robot)
-    start_given = scenario.q0 is not None or (not isinstance(scenario.robot, str) and scenario.robot.start is not None)
+    start_given = isinstance(scenario.q0, list) or (not isinstance(scenario.robot, str)
+                                                    and scenario.robot.start is not None)
     if recordings is not None and not start_given:
         first = np.mean([q[0] for q in recordings.q], axis=0)
         q0 = np.clip(first, robot.joint_limits[:, 0], robot.joint_limits[:, 1])
@@ -440,8 +481,48 @@ def _warn_far_start(robot: Robot, q0: Array, tasks: list[Task]) -> None:
             gap = float(np.linalg.norm(robot.position(task.point, q0) - task.reference[0]))
             if gap > FAR_START:
                 warnings.warn(f"task {task.name!r}: its point starts {1000 * gap:.1f} mm from its reference's first "
-                              "sample; the feedback spends the start of the motion closing that gap (move q0, or "
-                              "the reference's start)", StartConfigurationWarning, stacklevel=3)
+                              "sample; the feedback spends the start of the motion closing that gap (q0 = "
+                              "\"reference\" starts on the references; or move the reference's start)",
+                              StartConfigurationWarning, stacklevel=3)
+
+
+def reference_start(robot: Robot, seed_q: Array, tasks: list[TrackingTask]) -> Array:
+    """The start configuration of ``q0 = "reference"`` [rad, m], shape (n,): the configuration within the joint
+    limits that puts every tracking task's point on its reference's first sample, by damped least squares from
+    ``seed_q`` (the scenario's start otherwise), closest to ``seed_q`` where the robot is redundant:
+
+        min_q  Σ_i ‖p_i(q) − r_i(0)‖² + λ² ‖q − q_seed‖²,   lower ≤ q ≤ upper,   λ = 1e-3.
+
+    A :class:`StartConfigurationWarning` says when a point stays more than :data:`FAR_START` away (the starts are
+    out of reach together)."""
+    from scipy.optimize import least_squares
+
+    if not tasks:
+        raise ConfigError('q0 = "reference" needs a tracking task: it starts the robot on the references')
+    lam = 1e-3
+    lo, hi = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
+    margin = 1e-6 * np.where(np.isfinite(hi - lo), hi - lo, 1.0)
+    lo_in, hi_in = lo + margin, hi - margin
+    seed_q = np.clip(np.asarray(seed_q, dtype=float), lo_in, hi_in)
+    targets = [t.reference[0] for t in tasks]
+
+    def residual(q: Array) -> Array:
+        parts = [robot.position(t.point, q) - r for t, r in zip(tasks, targets, strict=True)]
+        return np.concatenate([*parts, lam * (q - seed_q)])
+
+    def jacobian(q: Array) -> Array:
+        return np.vstack([*(robot.jacobian(t.point, q) for t in tasks), lam * np.eye(q.shape[0])])
+
+    fit = least_squares(residual, seed_q, jac=jacobian, bounds=(lo_in, hi_in), xtol=1e-12, ftol=1e-12, gtol=1e-12,
+                        max_nfev=500)
+    q = np.clip(fit.x, lo_in, hi_in)
+    for t, r in zip(tasks, targets, strict=True):
+        gap = float(np.linalg.norm(robot.position(t.point, q) - r))
+        if gap > FAR_START:
+            warnings.warn(f'q0 = "reference": the point of task {t.name!r} stays {1000 * gap:.1f} mm from its '
+                          "reference's first sample within the joint limits (the references' starts are not reachable "
+                          "together)", StartConfigurationWarning, stacklevel=3)
+    return q
 
 
 def build_problem(scenario: Scenario) -> Problem:
@@ -452,23 +533,15 @@ def build_problem(scenario: Scenario) -> Problem:
     robot, q0, recordings = scenario_robot(scenario)
     recorded = set(scenario.recorded_tasks)
     names = [t.name for t in scenario.tasks]
-    tasks: list[Task] = []
     nominal: dict[str, Array] = {}
     teaching: dict[str, Teaching] = {}
     n = scenario.n_steps
+    deferred: list[int] = []  # frame, posture and reaching tasks: built once the start is known
+    slots: list[Task | None] = []
     for spec in scenario.tasks:
-        if spec.type in ("orientation", "pose", "posture"):
-            frame_task = _frame_or_posture_task(spec, scenario, robot, recordings, n)
-            tasks.append(frame_task)
-            if isinstance(frame_task, PoseTask):
-                nominal[spec.name] = frame_task.reference_samples(robot.position(str(spec.point), q0), n)
-            continue
-        if spec.type == "reaching":
-            assert spec.target is not None
-            task = ReachingTask(str(spec.point), np.asarray(spec.target), spec.gain, spec.tolerance, spec.name,
-                                spec.arrival)
-            tasks.append(task)
-            nominal[spec.name] = task.reference_samples(robot.position(str(spec.point), q0), n)
+        if spec.type in ("orientation", "pose", "posture", "reaching"):
+            deferred.append(len(slots))
+            slots.append(None)
             continue
         given: Array | None = None
         if spec.waypoints is not None:
@@ -487,13 +560,29 @@ def build_problem(scenario: Scenario) -> Problem:
         else:
             assert given is not None
             nominal[spec.name] = given
-            tasks.append(TrackingTask(str(spec.point), given, spec.gain, spec.name))
+            slots.append(TrackingTask(str(spec.point), given, spec.gain, spec.name))
             continue
         teaching[spec.name] = taught
         if taught.nominal is not None:
             nominal[spec.name] = taught.nominal
         ref = taught.reference.mean
-        tasks.append(TrackingTask(str(spec.point), ref, spec.gain, spec.name))
+        slots.append(TrackingTask(str(spec.point), ref, spec.gain, spec.name))
+    if scenario.q0 == "reference":
+        q0 = reference_start(robot, q0, [t for t in slots if isinstance(t, TrackingTask)])
+    for i in deferred:
+        spec = scenario.tasks[i]
+        if spec.type == "reaching":
+            assert spec.target is not None
+            reach = ReachingTask(str(spec.point), np.asarray(spec.target), spec.gain, spec.tolerance, spec.name,
+                                 spec.arrival)
+            nominal[spec.name] = reach.reference_samples(robot.position(str(spec.point), q0), n)
+            slots[i] = reach
+            continue
+        frame_task = _frame_or_posture_task(spec, scenario, robot, recordings, n)
+        if isinstance(frame_task, PoseTask):
+            nominal[spec.name] = frame_task.reference_samples(robot.position(str(spec.point), q0), n)
+        slots[i] = frame_task
+    tasks: list[Task] = [t for t in slots if t is not None]
     _warn_far_start(robot, q0, tasks)
     p = scenario.priorities
     profile = PriorityProfile(len(tasks), p.n_rbf, p.width, p.scale, p.shift, p.bound)

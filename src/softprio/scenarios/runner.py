@@ -38,7 +38,7 @@ from threadpoolctl import threadpool_limits
 
 from softprio.outputs import json_text, prepare_container, prepare_output, remove_leftovers, staged, verify
 from softprio.scenarios.bounds import lower_bound
-from softprio.scenarios.learn import Baseline, LearnResult, learn, ttc_baseline
+from softprio.scenarios.learn import Baseline, LearnResult, deployed_problem, learn, ttc_baseline
 from softprio.scenarios.library import load_scenario, scenario_names
 from softprio.scenarios.oracle import oracle_unsupported, trajectory_oracle
 from softprio.scenarios.problem import Problem, build_problem
@@ -211,6 +211,10 @@ def _run(
         "seconds": float(result.seconds),
         "seed": int(result.seed),
         "params": [float(p) for p in result.params],
+        "n_rbf": int(result.n_rbf or problem.plan.profile.n_rbf),
+        "gains": {n: float(g) for n, g in zip(names, result.gains, strict=True)},
+        "learned_gains": bool(scenario.learning.gains),
+        "controller": _controller_line(result),
         "stop": result.stop,
         "baseline": {
             "order": list(baseline.order),
@@ -240,7 +244,8 @@ def _run(
     if r.rotations is not None:  # orientation, pose or posture tasks
         frames = {"rotations": r.rotations, "rotation_references": problem.plan.rotation_references,
                   "angle_errors": r.angle_errors}
-    write_controller(out, problem, result.params if problem.plan.controller.uses_priorities else None)
+    deployed = deployed_problem(problem, result)
+    write_controller(out, deployed, result.params if deployed.plan.controller.uses_priorities else None)
     np.savez_compressed(
         out / "trajectory.npz", times=r.times, q=r.q, qdot=r.qdot, points=r.points, references=r.references,
         alpha=r.alpha, params=result.params, task_names=np.array(names),
@@ -252,10 +257,21 @@ def _run(
         say("figures")
         record["figures"] = [p.name for p in write_figures(out, problem, result, baseline)]
         say("report")
-        write_html_report(out / "report.html", problem, result, baseline, summary=_references(record) or None,
-                          plotly_js=plotly_js)
+        rows = {"controller": record["controller"],
+                "gains [1/s]": ", ".join(f"{n} {g:.4g}" for n, g in record["gains"].items())
+                + (" (learned)" if record["learned_gains"] else " (the tasks' own)"), **_references(record)}
+        write_html_report(out / "report.html", problem, result, baseline, summary=rows, plotly_js=plotly_js)
         record["report"] = "report.html"
     return record
+
+
+def _controller_line(result: LearnResult) -> str:
+    """What the run's controller is, in words: learned priorities, or the strict hierarchy that beat them."""
+    if result.order is not None:
+        learned = result.stop.get("learned_cost")
+        was = f" (the learned priorities reached {learned:.6g})" if learned is not None else ""
+        return f"strict hierarchy {' > '.join(result.order)}: it beat the learned priorities{was}"
+    return "learned priorities" if result.params.size else "strict hierarchy"
 
 
 def _references(record: dict[str, Any]) -> dict[str, str]:
@@ -294,12 +310,31 @@ def _oracle(problem: Problem, result: LearnResult, baseline: Baseline, record: d
     return note
 
 
-def _run_named(name: str, out_dir: str, seed: int | None, max_evals: int | None, figures: bool,
+#: The prefix of a reproduction's folders that hold a scenario learned in the thesis's setting.
+THESIS_PREFIX = "thesis-"
+
+
+def folder_scenario(folder: str) -> tuple[str, bool]:
+    """(scenario name, thesis setting) of a reproduction's scenario folder name."""
+    if folder.startswith(THESIS_PREFIX) and folder.removeprefix(THESIS_PREFIX) in scenario_names():
+        return folder.removeprefix(THESIS_PREFIX), True
+    return folder, False
+
+
+def _run_named(folder: str, out_dir: str, seed: int | None, max_evals: int | None, figures: bool,
                oracle: bool = False) -> dict[str, Any]:
+    """One scenario of a reproduction into ``out_dir/folder``. A ``thesis-`` folder holds the scenario learned in
+    the thesis's setting (:func:`~softprio.scenarios.overrides.thesis_setting`), for the summary's comparison:
+    without figures, bound or oracle (those are the scenario's, shown with the default setting's row)."""
     from softprio.report.html import PLOTLY_JS
+    from softprio.scenarios.overrides import thesis_setting
 
     os.environ.setdefault("MPLBACKEND", "Agg")
-    return run_scenario(load_scenario(name), Path(out_dir) / name, seed=seed, max_evals=max_evals, figures=figures,
+    name, thesis = folder_scenario(folder)
+    if thesis:
+        return run_scenario(thesis_setting(load_scenario(name)), Path(out_dir) / folder, seed=seed,
+                            max_evals=max_evals, figures=False, bound=False)
+    return run_scenario(load_scenario(name), Path(out_dir) / folder, seed=seed, max_evals=max_evals, figures=figures,
                         plotly_js=f"../{PLOTLY_JS}", oracle=oracle)
 
 
@@ -367,11 +402,15 @@ def reproduction_entry(name: str, what: str) -> bool:
 
     if what == "file":
         return name in ("summary.json", "summary.md", PLOTLY_JS)
-    return what == "folder" and name in scenario_names()
+    return what == "folder" and folder_scenario(name)[0] in scenario_names()
 
 
-def _expected_cost(name: str) -> int:
-    """Rough relative run time, to start the slow scenarios first (balanced tracking bounds take longest)."""
+def _expected_cost(folder: str) -> int:
+    """Rough relative run time, to start the slow scenarios first (balanced tracking bounds take longest; a
+    thesis-setting run has no bound or figures)."""
+    name, thesis = folder_scenario(folder)
+    if thesis:
+        return 0
     sc = load_scenario(name)
     tracking = any(t.type == "tracking" for t in sc.tasks)
     return 4 if tracking and sc.cost.aggregate == "balanced" and len(sc.cost.tasks) > 1 else 1
@@ -386,13 +425,15 @@ def reproduce(
     figures: bool = True,
     on_done: Callable[[dict[str, Any]], None] | None = None,
     oracle: bool = False,
+    thesis: bool = True,
 ) -> dict[str, Any]:
-    """Run the built-in scenarios into ``out_dir/<scenario>/`` and write the summary. With figures, the reports share
+    """Run the built-in scenarios into ``out_dir/<scenario>/`` (and, with ``thesis``, once more in the thesis's
+    setting into ``out_dir/thesis-<scenario>/``) and write the summary. With figures, the reports share
     one plotly.js, ``out_dir/plotly.min.js`` (they open offline beside it).
 
     Args:
         jobs: worker processes (default: the number of CPUs, at most the number of scenarios).
-        on_done: called with each scenario's record as it finishes.
+        on_done: called with each scenario's record as it finishes (the default setting's runs only).
         oracle: also compute the trajectory oracle of every tracking scenario (:mod:`softprio.scenarios.oracle`).
 
     Returns the content of ``summary.json``. On Ctrl-C (KeyboardInterrupt) the workers are stopped at once, the
@@ -402,9 +443,11 @@ def reproduce(
     from softprio.report.html import write_plotly_js
     from softprio.scenarios.summary import write_summary
 
-    todo = list(names) if names is not None else scenario_names()
-    for name in todo:  # fail fast, before any work, on a bad name
+    chosen = list(names) if names is not None else scenario_names()
+    for name in chosen:  # fail fast, before any work, on a bad name
         load_scenario(name)
+    # every scenario twice: the default setting, and the thesis's (thesis-NAME/) for the summary's comparison
+    todo = [*chosen, *(THESIS_PREFIX + name for name in chosen if thesis)]
     out = prepare_container(out_dir, "reproduction", reproduction_entry)
     for name in todo:  # and on a scenario folder a run may not replace
         prepare_output(out / name, "run")
@@ -417,7 +460,7 @@ def reproduce(
 
     def finished(name: str, rec: dict[str, Any]) -> None:
         records[name] = rec
-        if on_done is not None:
+        if on_done is not None and not folder_scenario(name)[1]:
             on_done(rec)
 
     try:
@@ -454,13 +497,19 @@ def reproduce(
                 if name not in records and (rec := _finished_on_disk(out / name, 0.0)) is not None:
                     records[name] = rec
                     earlier.append(name)
-            ordered = [records[name] for name in todo if name in records]
+            ordered = [records[name] for name in chosen if name in records]
             missing = [name for name in todo if name not in records]
             write_summary(out, ordered, wall_seconds=time.perf_counter() - t0, jobs=n_jobs, missing=missing,
-                          earlier=earlier, interrupted=True)
+                          earlier=earlier, interrupted=True, thesis=_thesis_records(records))
         finally:
             signal.signal(signal.SIGINT, previous)
             signal.signal(signal.SIGTERM, previous_term)
         raise
-    ordered = [records[name] for name in todo]
-    return write_summary(out, ordered, wall_seconds=time.perf_counter() - t0, jobs=n_jobs)
+    ordered = [records[name] for name in chosen]
+    return write_summary(out, ordered, wall_seconds=time.perf_counter() - t0, jobs=n_jobs,
+                         thesis=_thesis_records(records))
+
+
+def _thesis_records(records: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """The thesis-setting runs among a reproduction's records, by scenario name."""
+    return {folder_scenario(k)[0]: r for k, r in records.items() if folder_scenario(k)[1]}

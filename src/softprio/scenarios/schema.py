@@ -4,7 +4,8 @@ A scenario is a TOML file (or the same structure as a Python mapping) with these
 
     name = "kuka-ttc-elbow"           # identifier used in outputs
     robot = "kuka_lwr4"               # built-in robot: "kuka_lwr4", "nao_two_arms" or "panda"; or a table:
-    q0 = [0.0, 0.698, ...]            # start configuration [rad] (default: the robot's start configuration)
+    q0 = [0.0, 0.698, ...]            # start configuration [rad] (default: the robot's start configuration), or
+                                      # "reference": found by inverse kinematics on the tracking references' starts
 
     [robot]                           # your own robot, instead of a built-in name
     urdf = "robots/my_arm.urdf"       # relative to the scenario file; .urdf or .xacro
@@ -38,6 +39,9 @@ A scenario is a TOML file (or the same structure as a Python mapping) with these
                      "joint_limits"
     [cost]        B-level, minimised: tasks = [...], weights = [...], aggregate = "sum" | "balanced"
     [optimizer]   max_evals, sigma0, x0
+    [learning]    gains = true (learn each task's feedback gain too), gain_range = [low, high] [1/s],
+                  refine = 2 (coarse to fine: n_rbf doubled this many times), strict_fallback = true (never return
+                  worse than the best strict hierarchy)
     [thesis]      the thesis's reported errors, for the summary: errors = {task = value}
 
 Unknown keys are rejected with the closest valid name; every message names the offending field.
@@ -424,6 +428,29 @@ class OptimizerSpec(_Strict):
     x0: list[FiniteFloat] | None = None
 
 
+class LearningSpec(_Strict):
+    """What the learner searches besides the priorities, and what it may return (:mod:`softprio.scenarios.space`).
+
+    ``gains``: learn every task's feedback gain [1/s] with the priorities, on a log scale inside ``gain_range``
+    (default [1, 0.5 / dt]). ``strict_fallback``: return the best strict hierarchy (every task order, at the learned
+    and at the tasks' own gains) when it beats the learned priorities, so a result is never worse than fixed
+    priorities. ``refine``: coarse to fine, learn with ``priorities.n_rbf`` basis functions per task, then re-express
+    the result on twice as many and continue, ``refine`` times (the budget split evenly over the stages). The thesis's
+    setting is all three off (``softprio run --thesis``).
+    """
+
+    gains: bool = True
+    refine: Annotated[int, Field(ge=0, le=4)] = 2
+    gain_range: Annotated[list[PositiveFloat], Field(min_length=2, max_length=2)] | None = None
+    strict_fallback: bool = True
+
+    @model_validator(mode="after")
+    def _check_range(self) -> LearningSpec:
+        if self.gain_range is not None and not self.gain_range[0] < self.gain_range[1]:
+            raise ValueError(f"gain_range must be [low, high] with low < high [1/s], got {self.gain_range}")
+        return self
+
+
 class ThesisSpec(_Strict):
     result: str = ""
     errors: dict[str, FiniteFloat] = Field(default_factory=dict)
@@ -436,7 +463,7 @@ class Scenario(_Strict):
         Annotated[str, Tag("robot-name")] | Annotated[RobotSpec, Tag("robot-table")],
         Discriminator(lambda v: "robot-table" if isinstance(v, dict | RobotSpec) else "robot-name"),
     ]
-    q0: list[FiniteFloat] | None = None
+    q0: list[FiniteFloat] | Literal["reference"] | None = None
     dt: Annotated[float, Field(gt=0, le=10.0, allow_inf_nan=False)] = 0.01
     n_steps: Annotated[int, Field(ge=1, le=100_000)] = 200
     seed: Seed = 0
@@ -447,6 +474,7 @@ class Scenario(_Strict):
     teaching: RecordingsSpec | None = None
     cost: CostSpec
     optimizer: OptimizerSpec = Field(default_factory=OptimizerSpec)
+    learning: LearningSpec = Field(default_factory=LearningSpec)
     thesis: ThesisSpec = Field(default_factory=ThesisSpec)
     base_dir: str = Field(default=".", exclude=True)
 
@@ -459,6 +487,11 @@ class Scenario(_Strict):
                     f"discrete tracking loop (error × (1 − gain·dt) per step) diverges; use a gain below "
                     f"{2.0 / self.dt:g} 1/s"
                 )
+        gr = self.learning.gain_range
+        if gr is not None and gr[1] * self.dt >= 2.0:
+            raise ValueError(f"learning.gain_range: the top gain {gr[1]:g} 1/s × dt {self.dt:g} s = "
+                             f"{gr[1] * self.dt:g} "
+                             f">= 2, where the discrete tracking loop diverges; keep it below {2.0 / self.dt:g} 1/s")
         return self
 
     @model_validator(mode="after")
@@ -468,7 +501,7 @@ class Scenario(_Strict):
             hint = f"; did you mean {close[0]!r}?" if close else ""
             raise ValueError(f"robot: unknown built-in robot {self.robot!r}; expected one of "
                              f"{list(BUILTIN_ROBOT_NAMES)}, or a table with 'urdf' or 'dh'{hint}")
-        if isinstance(self.robot, RobotSpec) and self.robot.start is not None and self.q0 is not None:
+        if isinstance(self.robot, RobotSpec) and self.robot.start is not None and isinstance(self.q0, list):
             raise ValueError("give the start configuration once: 'q0' or 'robot.start', not both")
         return self
 

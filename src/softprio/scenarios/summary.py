@@ -13,6 +13,10 @@ def _fmt_errors(errors: dict[str, float]) -> str:
     return ", ".join(f"{k} {v:.4g}" if v is not None else f"{k} –" for k, v in errors.items()) if errors else "–"
 
 
+def _fmt_cost(value: float | None) -> str:
+    return f"{value:.4g}" if value is not None else "–"
+
+
 def _fmt_value(value: float | None) -> str:
     return f"{value:+.2g}" if value is not None else "–"
 
@@ -28,19 +32,27 @@ def _gap(record: dict[str, Any]) -> tuple[float | None, bool | None]:
     return ratio, ok
 
 
+#: The oracle goal's absolute margin [m, summed over the steps]: a cost this close to the oracle's meets the goal.
+ORACLE_MARGIN = 0.02
+
+
 def _oracle_gap(record: dict[str, Any]) -> tuple[float | None, bool | None]:
-    """(cost / oracle, within the goal of 1.25× the oracle), or (None, None) without an oracle."""
+    """(cost / oracle, within the goal of 1.25× the oracle or +:data:`ORACLE_MARGIN`), or (None, None) without an
+    oracle."""
     oracle = record.get("oracle")
     if not oracle or oracle.get("cost") is None or record.get("cost") is None:
         return None, None
     cost, best = float(record["cost"]), float(oracle["cost"])
     ratio = cost / best if best > 0 else None
-    return ratio, cost <= 1.25 * best
+    return ratio, cost <= 1.25 * best or cost - best <= ORACLE_MARGIN
 
 
-def summary_rows(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
+def summary_rows(records: list[dict[str, Any]], thesis: dict[str, dict[str, Any]] | None = None
+                 ) -> list[dict[str, Any]]:
+    """One row per record; ``thesis``: the same scenarios learned in the thesis's setting, by name."""
     rows = []
     for r in records:
+        t = (thesis or {}).get(r["scenario"])
         ratio, ok = _gap(r)
         oracle_ratio, oracle_ok = _oracle_gap(r)
         rows.append({
@@ -65,6 +77,10 @@ def summary_rows(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
             "evaluations": r["evaluations"],
             "seconds": r["seconds"],
             "wall_seconds": r.get("wall_seconds"),
+            "gains": r.get("gains"),
+            "controller": r.get("controller"),
+            "thesis_setting": None if t is None else {"cost": t["cost"], "errors": t["errors"],
+                                                      "feasible": t["feasible"], "evaluations": t["evaluations"]},
         })
     return rows
 
@@ -101,15 +117,16 @@ def _oracle_cells(row: dict[str, Any]) -> tuple[str, str]:
 
 
 def write_summary(out_dir: Path, records: list[dict[str, Any]], wall_seconds: float, jobs: int,
-                  missing: Sequence[str] = (), earlier: Sequence[str] = (), interrupted: bool = False
-                  ) -> dict[str, Any]:
+                  missing: Sequence[str] = (), earlier: Sequence[str] = (), interrupted: bool = False,
+                  thesis: dict[str, dict[str, Any]] | None = None) -> dict[str, Any]:
     """Write ``summary.json`` and ``summary.md`` into ``out_dir`` (each atomically; strict JSON); return the summary.
 
     After an interrupt (``interrupted``): ``missing`` are scenarios with no whole folder, ``earlier`` those whose
     folder is an earlier call's (this one did not finish them; their folders are kept, and summarised); the summary
-    is then marked ``"partial": true``.
+    is then marked ``"partial": true``. ``thesis``: the records of the same scenarios learned in the thesis's setting
+    (by name), shown beside the default setting's.
     """
-    rows = summary_rows(records)
+    rows = summary_rows(records, thesis)
     partial = bool(missing) or interrupted
     summary = {"scenarios": rows, "wall_seconds": wall_seconds, "jobs": jobs, "partial": partial,
                "missing": list(missing), "earlier": list(earlier)}
@@ -124,15 +141,18 @@ def write_summary(out_dir: Path, records: list[dict[str, Any]], wall_seconds: fl
         *note,
         f"{len(rows)} scenarios in {wall_seconds:.1f} s wall ({jobs} worker processes).",
         "Errors: tracking tasks — sum over steps of the position error [m]; reaching tasks — final distance [m].",
-        "TTC: the best fixed-order strict hierarchy (no learning). Bound: a cost no controller can beat (final",
-        "configuration optimum for reaching; per-step optima for tracking, a loose bound). Oracle: the best",
-        "joint trajectory found by trajectory optimisation with no controller (tracking costs, `--oracle`); it is",
-        "feasible, so the best achievable cost lies in [bound, oracle]. Goals: cost/bound ≤ 1.5 (or within 1 mm),",
-        "cost/oracle ≤ 1.25.",
+        "TTC: the best fixed-order strict hierarchy at the tasks' own gains (no learning). Thesis setting: the",
+        "thesis's learner (the priorities alone, fixed gains, `n_rbf` of the file). softprio: the default setting",
+        "(priorities and every task's gain learned; never worse than the best strict hierarchy). Bound: a cost no",
+        "controller can beat (final configuration optimum for reaching; per-step optima for tracking, a loose",
+        "bound). Oracle: the best joint trajectory found by trajectory optimisation with no controller (tracking",
+        "costs, `--oracle`); it is feasible, so the best achievable cost lies in [bound, oracle]. Goals:",
+        "cost/bound ≤ 1.5 (or within 1 mm), cost/oracle ≤ 1.25 (or within +0.02 m summed error).",
         "",
-        "| scenario | thesis | ours: errors | thesis: errors | TTC: errors | cost | bound | cost/bound | "
-        "bound ≤ oracle | cost/oracle | A-level | evals | s |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| scenario | thesis | thesis: errors | TTC: errors · cost | thesis setting: errors · cost | "
+        "softprio: errors · cost | learned gains [1/s] | bound | cost/bound | bound ≤ oracle | cost/oracle | "
+        "A-level | evals | s |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in rows:
         lb = r["lower_bound"]
@@ -144,10 +164,16 @@ def write_summary(out_dir: Path, records: list[dict[str, Any]], wall_seconds: fl
         oracle, o_ratio = _oracle_cells(r)
         cons = "; ".join(f"{c['name']} {'✓' if c['satisfied'] else '✗'} ({_fmt_value(c['value'])})"
                          for c in r["constraints"])
+        ts = r["thesis_setting"]
+        thesis_cell = "–" if ts is None else (f"{_fmt_errors(ts['errors'])} · {_fmt_cost(ts['cost'])}"
+                                              + ("" if ts["feasible"] else " (infeasible)"))
+        gains = ", ".join(f"{k} {v:.3g}" for k, v in (r["gains"] or {}).items()) or "–"
+        strict = " (strict)" if str(r.get("controller") or "").startswith("strict hierarchy ") else ""
         lines.append(
-            f"| {r['scenario']} | {r['thesis_result'] or '–'} | {_fmt_errors(r['errors'])} | "
-            f"{_fmt_errors(r['thesis_errors'])} | {_fmt_errors(r['baseline_errors'])} | {cost} | {bound} | "
-            f"{ratio} | {oracle} | {o_ratio} | {cons or 'none'} | {r['evaluations']} | {r['seconds']:.1f} |"
+            f"| {r['scenario']} | {r['thesis_result'] or '–'} | {_fmt_errors(r['thesis_errors'])} | "
+            f"{_fmt_errors(r['baseline_errors'])} · {_fmt_cost(r['baseline_cost'])} | {thesis_cell} | "
+            f"{_fmt_errors(r['errors'])} · {cost}{strict} | {gains} | {bound} | {ratio} | {oracle} | {o_ratio} | "
+            f"{cons or 'none'} | {r['evaluations']} | {r['seconds']:.1f} |"
         )
     write_atomic(out_dir / "summary.md", "\n".join(lines) + "\n")
     return summary
