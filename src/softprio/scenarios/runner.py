@@ -255,12 +255,12 @@ def _run(
         from softprio.report import write_figures, write_html_report
 
         say("figures")
-        record["figures"] = [p.name for p in write_figures(out, problem, result, baseline)]
+        record["figures"] = [p.name for p in write_figures(out, deployed, result, baseline)]
         say("report")
-        rows = {"controller": record["controller"],
+        rows = {"returned controller": record["controller"],
                 "gains [1/s]": ", ".join(f"{n} {g:.4g}" for n, g in record["gains"].items())
                 + (" (learned)" if record["learned_gains"] else " (the tasks' own)"), **_references(record)}
-        write_html_report(out / "report.html", problem, result, baseline, summary=rows, plotly_js=plotly_js)
+        write_html_report(out / "report.html", deployed, result, baseline, summary=rows, plotly_js=plotly_js)
         record["report"] = "report.html"
     return record
 
