@@ -53,9 +53,9 @@ def robots(
                 robot = factory()
                 _print_robot(robot, start_configuration(robot))
         return
-    robot, q0 = _robot_of(path, _pairs(point, "--point", "NAME=LINK"), _pairs(package, "--package", "NAME=FOLDER"),
-                          xacro_any_file)
-    _print_robot(robot, q0)
+    robot, q0, bound = _robot_of(path, _pairs(point, "--point", "NAME=LINK"),
+                                 _pairs(package, "--package", "NAME=FOLDER"), xacro_any_file)
+    _print_robot(robot, q0, bound)
 
 
 def _pairs(items: list[str], option: str, form: str) -> dict[str, str]:
@@ -71,9 +71,10 @@ def _pairs(items: list[str], option: str, form: str) -> dict[str, str]:
 
 
 def _robot_of(path: str, points: dict[str, str], packages: dict[str, str], any_file: bool = False
-              ) -> tuple[Any, Any]:
-    """The robot and start configuration of a scenario file (as ``softprio run`` starts it, warnings included), or
-    of a URDF/xacro file with the given points or its leaf links."""
+              ) -> tuple[Any, Any, Any]:
+    """The robot, start configuration and speed bound (the controller's ``max_joint_speed``, None for a robot
+    file) of a scenario file (as ``softprio run`` starts it, warnings included), or of a URDF/xacro file with the
+    given points or its leaf links."""
     from softprio.errors import ConfigError
     from softprio.robots import BUILTIN_ROBOTS, Robot, start_configuration
     from softprio.robots.urdf import leaf_links
@@ -84,11 +85,11 @@ def _robot_of(path: str, points: dict[str, str], packages: dict[str, str], any_f
     if p.suffix.lower() == ".toml":
         sc = load_scenario_file(p)
         robot, q0, _ = scenario_robot(sc, warn=True)
-        return robot, q0
+        return robot, q0, sc.controller.speed_bound
     if p.suffix.lower() in (".urdf", ".xacro"):
         if points:
             robot = Robot.from_urdf(p, points, packages=packages, xacro_any_file=any_file)
-            return robot, start_configuration(robot)
+            return robot, start_configuration(robot), None
         usable = []
         for link in leaf_links(p, packages, any_file):
             try:
@@ -99,24 +100,30 @@ def _robot_of(path: str, points: dict[str, str], packages: dict[str, str], any_f
         if not usable:
             raise ConfigError(f"{path!r}: no leaf link of this URDF has a usable chain; name points with --point")
         robot = Robot.from_urdf(p, {link: link for link in usable}, packages=packages, xacro_any_file=any_file)
-        return robot, start_configuration(robot)
+        return robot, start_configuration(robot), None
     raise ConfigError(f"{path!r}: expected a built-in robot {sorted(BUILTIN_ROBOTS)}, a scenario (.toml) or a URDF "
                       "(.urdf, .xacro) file")
 
 
-def _print_robot(robot: Any, q0: Any) -> None:
+def _print_robot(robot: Any, q0: Any, bound: Any = None) -> None:
+    """The joints' table; ``bound``: a scenario's ``max_joint_speed`` (one number or one per joint), which caps the
+    max-speed column as the controller caps the joints."""
     from rich import box
 
+    speeds = np.asarray(robot.velocity_limits, dtype=float)
+    caption = "units: rad, rad/s (prismatic: m, m/s); ±inf: no limit"
+    if bound is not None:
+        speeds = np.minimum(speeds, np.broadcast_to(np.asarray(bound, dtype=float), speeds.shape))
+        caption += "; max speed: the robot's limit or the scenario's max_joint_speed, the lower"
     title = Text(f"{robot.name}: {robot.n_joints} joints, points {', '.join(robot.point_names)}")
-    table = Table(title=title, box=box.SIMPLE_HEAD, padding=(0, 1),
-                  caption="units: rad, rad/s (prismatic: m, m/s); ±inf: no limit")
+    table = Table(title=title, box=box.SIMPLE_HEAD, padding=(0, 1), caption=caption)
     table.add_column("joint", no_wrap=True)
     table.add_column("type", no_wrap=True)
     for col in ("lower", "upper", "max speed", "start q0"):
         table.add_column(col, justify="right", no_wrap=True)
     for j, jname in enumerate(robot.joint_names):
         lo, hi = robot.joint_limits[j]
-        vel = robot.velocity_limits[j]
+        vel = speeds[j]
         speed = f"{vel:.4g}" if np.isfinite(vel) else "–"
         table.add_row(Text(jname), robot.joint_types[j], f"{lo:+.4f}", f"{hi:+.4f}", speed, f"{q0[j]:+.4f}")
     console.print(table)
@@ -196,8 +203,8 @@ def run(
     scenario: str = typer.Argument(..., help="a built-in scenario name (see 'softprio list') or a scenario TOML file"),
     out: Path = typer.Option(..., "--out", help="output directory"),
     seed: int | None = typer.Option(None, "--seed", min=0, max=2**32 - 1,
-                                    help="seed of everything random: teacher, k-means, GMR, optimiser, the bound's "
-                                         "starts (default: the scenario's seed)"),
+                                    help="the learner's seed: optimiser and the bound's starts (default: the "
+                                         "scenario's seed); the teaching keeps its own (--set teaching_seed=N)"),
     max_evals: int | None = typer.Option(None, "--max-evals", min=1, max=10_000_000,
                                     help="rollout budget of the learning"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar, only the result line"),
@@ -271,7 +278,8 @@ def reproduce(
     out: Path = typer.Option(..., "--out", help="output directory: one folder per scenario, summary.json/.md"),
     jobs: int | None = typer.Option(None, "--jobs", min=1, help="worker processes (default: CPUs)"),
     seed: int | None = typer.Option(None, "--seed", min=0, max=2**32 - 1,
-                                    help="seed of everything random, for every scenario (default: each one's)"),
+                                    help="the learner's seed, for every scenario (default: each one's); the "
+                                         "teaching keeps each scenario's own"),
     max_evals: int | None = typer.Option(None, "--max-evals", min=1, max=10_000_000,
                                     help="rollout budget per scenario"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),

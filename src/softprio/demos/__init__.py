@@ -44,6 +44,7 @@ from softprio.demos.phase import (
 )
 from softprio.demos.plotting import plot_demonstrations
 from softprio.demos.recordings import (
+    JointNameMap,
     JointRecordings,
     expand_sources,
     load_recordings,
@@ -69,6 +70,7 @@ __all__ = [
     "DemonstrationSet",
     "FeaturePoint",
     "GaussianMixtureRegression",
+    "JointNameMap",
     "JointRecordings",
     "Reference",
     "WarpingPath",

@@ -29,7 +29,7 @@ from __future__ import annotations
 import glob
 import itertools
 import re
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -200,15 +200,48 @@ class _Raw:
     skipped: int = 0
 
 
-def _column_map(names: Sequence[str], robot: Robot, where: str) -> list[int]:
-    index = {n: i for i, n in enumerate(names)}
+@dataclass(frozen=True)
+class JointNameMap:
+    """How recorded joint names become the robot's: a name listed in ``joints`` (recorded name → robot joint name)
+    is replaced; otherwise a name that starts with ``prefix`` loses it (``left_shoulder_pan_joint`` →
+    ``shoulder_pan_joint`` with ``prefix = "left_"``); any other name stays as it is."""
+
+    joints: Mapping[str, str] = field(default_factory=dict)
+    prefix: str = ""
+
+    def __call__(self, name: str) -> str:
+        if name in self.joints:
+            return self.joints[name]
+        if self.prefix and name.startswith(self.prefix):
+            return name[len(self.prefix):]
+        return name
+
+    def check(self, robot: Robot) -> None:
+        """Every target of ``joints`` must be a joint of ``robot``."""
+        unknown = sorted(v for v in self.joints.values() if v not in robot.joint_names)
+        if unknown:
+            raise DemonstrationError(f"joint map: {unknown} are not joints of robot {robot.name!r}; its joints are "
+                                     f"{list(robot.joint_names)}")
+
+
+_SAME_NAMES = JointNameMap()
+
+
+def _column_map(names: Sequence[str], robot: Robot, where: str, rename: JointNameMap = _SAME_NAMES) -> list[int]:
+    renamed = [rename(n) for n in names]
+    twice = sorted({n for n in renamed if renamed.count(n) > 1 and n in robot.joint_names})
+    if twice:
+        raise DemonstrationError(f"{where}: robot joints {twice} are recorded twice after the joint map "
+                                 f"({list(names)})")
+    index = {n: i for i, n in enumerate(renamed)}
     missing = [j for j in robot.joint_names if j not in index]
     if missing:
-        raise DemonstrationError(f"{where}: robot joints {missing} are not recorded; it has {list(names)}")
+        hint = "" if rename != _SAME_NAMES else "; map recorded names to the robot's with [teaching] joints or prefix"
+        raise DemonstrationError(f"{where}: robot joints {missing} are not recorded; it has {list(names)}{hint}")
     return [index[j] for j in robot.joint_names]
 
 
-def _read_csv(path: Path, robot: Robot) -> list[_Raw]:
+def _read_csv(path: Path, robot: Robot, rename: JointNameMap = _SAME_NAMES) -> list[_Raw]:
     """A CSV recording; messages name file lines (the header is line 1)."""
     where = f"recording {str(path)!r}"
     try:
@@ -223,7 +256,7 @@ def _read_csv(path: Path, robot: Robot) -> list[_Raw]:
         raise DemonstrationError(f"{where}: columns {repeated} appear more than once in the header")
     if "t" not in header:
         raise DemonstrationError(f"{where}: the header needs a 't' column (time, s); it has {header}")
-    cols = [header.index("t"), *_column_map(header, robot, where)]
+    cols = [header.index("t"), *_column_map(header, robot, where, rename)]
     numbers = np.array([k + 1 for k, line in enumerate(lines) if k > 0 and line.strip()], dtype=np.int64)
     body = [lines[k - 1] for k in numbers]
     for k, line in zip(numbers, body, strict=True):
@@ -247,13 +280,13 @@ def _read_csv(path: Path, robot: Robot) -> list[_Raw]:
     return [_Raw(where, str(path), table[:, 0].copy(), np.ascontiguousarray(table[:, 1:]), "line", numbers)]
 
 
-def _read_npz(path: Path, robot: Robot) -> list[_Raw]:
+def _read_npz(path: Path, robot: Robot, rename: JointNameMap = _SAME_NAMES) -> list[_Raw]:
     where = f"recording {str(path)!r}"
     data = read_npz(path, where, DemonstrationError)
     if "joint_names" not in data:
         raise DemonstrationError(f"{where}: needs a 'joint_names' array; it has {sorted(data)}")
     names = [str(n) for n in np.asarray(data["joint_names"]).ravel()]
-    cols = _column_map(names, robot, where)
+    cols = _column_map(names, robot, where, rename)
     if "t" in data:
         keys = [("t", "q")]
     else:
@@ -279,7 +312,7 @@ def _read_npz(path: Path, robot: Robot) -> list[_Raw]:
     return out
 
 
-def _read_bag(path: Path, robot: Robot, topic: str) -> list[_Raw]:
+def _read_bag(path: Path, robot: Robot, topic: str, rename: JointNameMap = _SAME_NAMES) -> list[_Raw]:
     kind = "ROS 2 bag" if path.is_dir() else "bag"
     where = f"{kind} {str(path)!r}"
     try:
@@ -317,8 +350,8 @@ def _read_bag(path: Path, robot: Robot, topic: str) -> list[_Raw]:
                 names = tuple(msg.name)
                 if names not in maps:
                     # a message with none of the robot's joints is another publisher's (a gripper's): skipped
-                    maps[names] = _column_map(names, robot, f"{where}, message {index}") if robot_joints & set(
-                        names) else None
+                    maps[names] = _column_map(names, robot, f"{where}, message {index}", rename) if (
+                        robot_joints & {rename(n) for n in names}) else None
                     seen.update(names)
                 cols = maps[names]
                 if cols is None:
@@ -350,13 +383,13 @@ def _read_bag(path: Path, robot: Robot, topic: str) -> list[_Raw]:
                  skipped)]
 
 
-def _read(path: Path, robot: Robot, topic: str) -> list[_Raw]:
+def _read(path: Path, robot: Robot, topic: str, rename: JointNameMap = _SAME_NAMES) -> list[_Raw]:
     if path.is_dir() or path.suffix.lower() == ".bag":
-        return _read_bag(path, robot, topic)
+        return _read_bag(path, robot, topic, rename)
     if path.suffix.lower() == ".csv":
-        return _read_csv(path, robot)
+        return _read_csv(path, robot, rename)
     if path.suffix.lower() == ".npz":
-        return _read_npz(path, robot)
+        return _read_npz(path, robot, rename)
     raise DemonstrationError(f"recording {str(path)!r}: unknown format; expected .csv, .npz, .bag or a ROS 2 bag "
                              "folder")
 
@@ -424,6 +457,7 @@ def load_recordings(
     split_gap: float | None = None,
     limit_tolerance: float = DEFAULT_LIMIT_TOLERANCE,
     clamp: bool = False,
+    joint_map: JointNameMap | None = None,
 ) -> JointRecordings:
     """Read joint-state recordings of ``robot`` (see the module docstring for formats and checks).
 
@@ -434,6 +468,7 @@ def load_recordings(
         split_gap: cut a recording where consecutive samples are more than this apart [s] (default: never).
         limit_tolerance: how far beyond the joint limits a value may be before it is an error [rad, m].
         clamp: clamp values beyond the limits instead of raising.
+        joint_map: how recorded joint names become the robot's (:class:`JointNameMap`; default: the same names).
 
     Returns:
         :class:`JointRecordings`, one per file (or per stretch with ``split_gap``), times starting at 0.
@@ -451,9 +486,13 @@ def load_recordings(
         raise DemonstrationError(f"split_gap must be a number > 0 [s], got {split_gap}")
     if not limit_tolerance >= 0:
         raise DemonstrationError(f"limit_tolerance must be a number >= 0, got {limit_tolerance}")
+    rename = _SAME_NAMES if joint_map is None else joint_map
+    if not isinstance(rename, JointNameMap):
+        raise DemonstrationError(f"joint_map must be a JointNameMap, got {joint_map!r}")
+    rename.check(robot)
     pieces = []
     for path in expand_sources(sources):
-        for raw in _read(path, robot, topic):
+        for raw in _read(path, robot, topic, rename):
             pieces.extend(_check_and_order(raw, robot, limit_tolerance, clamp, split_gap))
     return JointRecordings(
         robot=robot,

@@ -359,12 +359,13 @@ def _tables(problem: Problem, result: LearnResult, baseline: Baseline | None, su
     thesis = sc.thesis.errors
     from softprio.tasks import OrientationTask, PoseTask, PostureTask
 
-    header = ["task", "type", "point", "error (learned)"]
+    header = ["task", "type", "point", "error (learned)", "per step: mean · max (learned)"]
     if baseline is not None:
         header.append("error (TTC)")
     if thesis:
         header.append(f"error (thesis{', ' + sc.thesis.result if sc.thesis.result else ''})")
     rows: list[list[Any]] = []
+    per_step = result.per_step_errors()
     for i, task in enumerate(problem.tasks):
         if isinstance(task, ReachingTask):
             kind = "reaching (final distance, m)"
@@ -380,7 +381,10 @@ def _tables(problem: Problem, result: LearnResult, baseline: Baseline | None, su
             kind = "tracking (Σ per step, m)"
         if task.name in problem.teaching:
             kind += ", taught"
-        row: list[Any] = [task.name, kind, task.point or "—", float(result.evaluation.errors[i])]
+        step = per_step[task.name]
+        unit = "rad" if isinstance(task, OrientationTask | PostureTask) else "m"
+        row: list[Any] = [task.name, kind, task.point or "—", float(result.evaluation.errors[i]),
+                          f"{step['mean']:.4g} · {step['max']:.4g} {unit}"]
         if baseline is not None:
             row.append(float(baseline.evaluation.errors[i]))
         if thesis:

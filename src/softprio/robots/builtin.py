@@ -182,16 +182,21 @@ def start_configuration(robot: Robot) -> np.ndarray:
     """The default start configuration of a robot [rad, m].
 
     KUKA: :data:`KUKA_START_DEG`; NAO: :func:`nao_start_configuration` (its zero pose moved into the limits);
-    Panda: :data:`PANDA_READY`; any other robot: the middle of its joint ranges (:func:`mid_range_configuration`),
-    which keeps away from the zero pose, singular for many arms, and from the limits.
+    Panda: :data:`PANDA_READY` on its arm joints ``panda_joint1`` … ``panda_joint7`` (whatever other joints, such
+    as the fingers, the loaded model has: those at mid-range); any other robot: the middle of its joint ranges
+    (:func:`mid_range_configuration`), which keeps away from the zero pose, singular for many arms, and from the limits.
     """
     if robot.name == "kuka_lwr4":
         return np.deg2rad(KUKA_START_DEG)
     if robot.name == "nao_two_arms":
         return np.clip(np.zeros(robot.n_joints), robot.joint_limits[:, 0], robot.joint_limits[:, 1])
-    if robot.name == "panda" and robot.n_joints == len(PANDA_READY):
-        return np.array(PANDA_READY)
-    return mid_range_configuration(robot)
+    q = mid_range_configuration(robot)
+    if robot.name == "panda":
+        for k, value in enumerate(PANDA_READY):
+            name = f"panda_joint{k + 1}"
+            if name in robot.joint_names:
+                q[robot.joint_names.index(name)] = value
+    return q
 
 
 BUILTIN_ROBOTS = {"kuka_lwr4": kuka_lwr4, "nao_two_arms": nao_two_arms, "panda": panda}

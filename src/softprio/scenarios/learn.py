@@ -79,6 +79,12 @@ class LearnResult:
         """Task errors by name: [m] for point positions, [rad] for orientation and posture tasks."""
         return {n: float(e) for n, e in zip(self.task_names, self.evaluation.errors, strict=True)}
 
+    def per_step_errors(self) -> dict[str, dict[str, float]]:
+        """Per task, the mean and the largest per-step error over steps 1…N, ``{"mean", "max"}`` [m for points; rad
+        for orientations and postures]: the sums of :meth:`errors` divided out, and their worst instant."""
+        e = np.asarray(self.rollout.errors)[1:]
+        return {n: {"mean": float(e[:, i].mean()), "max": float(e[:, i].max())} for i, n in enumerate(self.task_names)}
+
     def angle_errors(self, tasks: list[Any]) -> dict[str, float]:
         """Summed angle errors Σθ [rad] of the orientation and pose ``tasks`` (the problem's), by name (empty
         without such tasks)."""

@@ -133,11 +133,16 @@ def apply_overrides(scenario: Scenario, overrides: Mapping[str, Any], source: st
 
 
 def with_seed(scenario: Scenario, seed: int | None) -> Scenario:
-    """``scenario`` with its ``seed`` (which seeds the teacher, k-means, GMR, the optimiser and the bound's starts)
-    replaced by ``seed``; unchanged for None."""
+    """``scenario`` with the learner's seed (the optimiser's and the bound's starts) replaced by ``seed``; unchanged
+    for None. The teaching (teacher, GMR, k-means) keeps its seed (``teaching_seed``, else the scenario's own
+    ``seed``), so the taught references, the feature points and the TTC baseline stay those of the file: what
+    ``--seed`` and a sweep's seeds vary is the learning alone."""
     if seed is None:
         return scenario
-    return apply_overrides(scenario, {"seed": check_seed(seed, "seed", ConfigError)})
+    changes: dict[str, Any] = {"seed": check_seed(seed, "seed", ConfigError)}
+    if scenario.teaching_seed is None:
+        changes["teaching_seed"] = scenario.seed
+    return apply_overrides(scenario, changes)
 
 
 def describe_overrides(overrides: Mapping[str, Any]) -> str:

@@ -31,7 +31,7 @@ from softprio.demos import (
 )
 from softprio.demos import load as load_demos
 from softprio.demos.recordings import JointRecordings, load_recordings
-from softprio.errors import ConfigError, InputError, ModelError, StartConfigurationWarning
+from softprio.errors import ConfigError, DemonstrationError, InputError, ModelError, StartConfigurationWarning
 from softprio.npzio import read_npz
 from softprio.priorities import PriorityProfile
 from softprio.robots import BUILTIN_ROBOTS, Robot, start_configuration
@@ -276,7 +276,7 @@ def waypoint_path(waypoints: list[list[float]], n_steps: int) -> Array:
 def _teach(spec: TaskSpec, given: Array | None, scenario: Scenario) -> Teaching:
     t = spec.teaching
     assert t is not None
-    seed = scenario.seed + t.seed_offset
+    seed = scenario.seed_of_teaching + t.seed_offset
     if t.source == "synthetic":
         assert given is not None  # the schema requires a path for the synthetic teacher
         demos = synthesize_demonstrations(
@@ -306,8 +306,15 @@ def load_scenario_recordings(scenario: Scenario, robot: Robot) -> JointRecording
         return None
     items = [spec.recordings] if isinstance(spec.recordings, str) else list(spec.recordings)
     base = Path(scenario.base_dir)
+    from softprio.demos.recordings import JointNameMap
+
+    rename = JointNameMap(dict(spec.joints), spec.joint_prefix)
+    try:
+        rename.check(robot)
+    except DemonstrationError as exc:
+        raise ConfigError(f"teaching.joints: {exc}") from None
     return load_recordings([str(base / item) for item in items], robot, topic=spec.topic, split_gap=spec.split_gap,
-                           limit_tolerance=spec.limit_tolerance, clamp=spec.clamp)
+                           limit_tolerance=spec.limit_tolerance, clamp=spec.clamp, joint_map=rename)
 
 
 def _teach_from_recordings(spec: TaskSpec, nominal: Array | None, recordings: JointRecordings,
@@ -315,7 +322,8 @@ def _teach_from_recordings(spec: TaskSpec, nominal: Array | None, recordings: Jo
     table = scenario.teaching
     assert table is not None
     demos = recordings.point_demonstrations(str(spec.point))
-    ref = fit_reference(demos, scenario.n_steps + 1, seed=scenario.seed, max_components=table.max_components,
+    ref = fit_reference(demos, scenario.n_steps + 1, seed=scenario.seed_of_teaching,
+                        max_components=table.max_components,
                         align=table.align == "dtw")
     return Teaching(nominal=nominal, demos=demos, reference=ref)
 
@@ -593,7 +601,8 @@ def build_problem(scenario: Scenario) -> Problem:
     cnames: list[str] = []
     for j, c in enumerate(scenario.constraints):
         if c.type == "feature_point":
-            fp = extract_feature_point(teaching[str(c.task)].demos, n_clusters=c.n_clusters, seed=scenario.seed,
+            fp = extract_feature_point(teaching[str(c.task)].demos, n_clusters=c.n_clusters,
+                                       seed=scenario.seed_of_teaching,
                                        radius=c.radius)
             features[j] = fp
             centers[j] = (np.asarray(fp.center, dtype=float), float(fp.radius))

@@ -3,7 +3,8 @@
 For one scenario, ``DIR`` receives
 
 - ``result.json``: scenario, errors per task (``units`` gives "m" or "rad" per task; ``angle_errors`` the summed
-  angle errors of orientation and pose tasks [rad]), cost, feasible, constraints (name, value, satisfied), evaluations,
+  angle errors of orientation and pose tasks [rad]; ``errors_per_step`` the mean and largest error of one step,
+  for a reaching task to its minimum-jerk path), cost, feasible, constraints (name, value, satisfied), evaluations,
   seconds, seed; plus the B-level metrics, the TTC baseline, the lower bound, the thesis's numbers, the learned
   parameters, ``spec`` (the scenario itself, so that the run can be loaded again, e.g. by
   :meth:`softprio.deploy.LearnedController.load`) and ``files``, the names of every file of the run (strict JSON:
@@ -110,8 +111,9 @@ def run_scenario(
     folder and moved into place when complete (:mod:`softprio.outputs`). ``plotly_js``: see
     :func:`softprio.report.html.write_html_report`. Returns the content of ``result.json``.
 
-    ``seed`` replaces the scenario's ``seed``, which seeds everything random in a run: the synthetic teacher, GMR,
-    k-means, the optimiser and the lower bound's random starts (None: the scenario's own).
+    ``seed`` replaces the learner's seed (the optimiser's and the lower bound's random starts; None: the scenario's
+    own); the teaching (synthetic teacher, GMR, k-means) keeps its own
+    (:func:`~softprio.scenarios.overrides.with_seed`).
     """
     if not isinstance(scenario, Scenario):
         from softprio.errors import ConfigError
@@ -199,6 +201,7 @@ def _run(
         "description": scenario.description,
         "robot": problem.robot.name,
         "errors": result.errors(),
+        "errors_per_step": result.per_step_errors(),
         "angle_errors": result.angle_errors(problem.tasks),
         "units": {t.name: task_unit(t) for t in problem.tasks},
         "metrics": {n: float(m) for n, m in zip(names, result.evaluation.metrics, strict=True)},

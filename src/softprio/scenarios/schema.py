@@ -19,7 +19,10 @@ A scenario is a TOML file (or the same structure as a Python mapping) with these
     # velocity_limits
     dt = 0.01                         # control period [s]
     n_steps = 200                     # control steps
-    seed = 0                          # seed of every random choice (teacher, k-means, GMR, optimiser)
+    seed = 0                          # seed of the learner (optimiser, the bound's starts) and, unless
+                                      # teaching_seed is given, of the teaching (teacher, GMR, k-means)
+    teaching_seed = 0                 # optional: the teaching's own seed. --seed and a sweep's seeds change the
+                                      # learner's seed only: the taught references stay those of the file
 
     [controller]  type = "otc" | "strict" | "soft", form = "exact" | "thesis", damping, max_joint_speed, order
     [priorities]  n_rbf, width, scale, shift, bound            (see softprio.priorities)
@@ -241,6 +244,10 @@ class RecordingsSpec(_Strict):
     clamp: bool = False  # clamp joint values beyond the limits instead of rejecting the recording
     limit_tolerance: NonNegFloat = 0.01  # [rad, m]
     max_components: Annotated[int, Field(ge=1, le=50)] = 15
+    # recorded joint name → the robot's, e.g. { left_shoulder_pan_joint = "shoulder_pan_joint" }; and a prefix that
+    # recorded names lose (joint_prefix = "left_"); a name in 'joints' is mapped, the prefix applies to the others
+    joints: dict[Name, Name] = Field(default_factory=dict)
+    joint_prefix: str = ""
 
 
 Quaternion = Annotated[list[FiniteFloat], Field(min_length=4, max_length=4)]
@@ -467,6 +474,7 @@ class Scenario(_Strict):
     dt: Annotated[float, Field(gt=0, le=10.0, allow_inf_nan=False)] = 0.01
     n_steps: Annotated[int, Field(ge=1, le=100_000)] = 200
     seed: Seed = 0
+    teaching_seed: Seed | None = None
     controller: ControllerSpec = Field(default_factory=ControllerSpec)
     priorities: PrioritySpec = Field(default_factory=PrioritySpec)
     tasks: Annotated[list[TaskSpec], Field(min_length=1)]
@@ -504,6 +512,11 @@ class Scenario(_Strict):
         if isinstance(self.robot, RobotSpec) and self.robot.start is not None and isinstance(self.q0, list):
             raise ValueError("give the start configuration once: 'q0' or 'robot.start', not both")
         return self
+
+    @property
+    def seed_of_teaching(self) -> int:
+        """The seed of the teaching (synthetic teacher, GMR, k-means): ``teaching_seed``, else ``seed``."""
+        return self.seed if self.teaching_seed is None else self.teaching_seed
 
     @property
     def recorded_tasks(self) -> list[str]:

@@ -13,6 +13,19 @@ def _fmt_errors(errors: dict[str, float]) -> str:
     return ", ".join(f"{k} {v:.4g}" if v is not None else f"{k} –" for k, v in errors.items()) if errors else "–"
 
 
+def _fmt_per_step(row: dict[str, Any]) -> str:
+    """Per task, the mean and the largest per-step error: in mm for points, mrad for orientations and postures."""
+    steps, units = row.get("errors_per_step") or {}, row.get("units") or {}
+    cells = []
+    for name, s in steps.items():
+        if s.get("mean") is None or s.get("max") is None:
+            cells.append(f"{name} –")
+            continue
+        unit = "mrad" if units.get(name) == "rad" else "mm"
+        cells.append(f"{name} {1e3 * s['mean']:.3g} · {1e3 * s['max']:.3g} {unit}")
+    return ", ".join(cells) or "–"
+
+
 def _fmt_cost(value: float | None) -> str:
     return f"{value:.4g}" if value is not None else "–"
 
@@ -59,6 +72,8 @@ def summary_rows(records: list[dict[str, Any]], thesis: dict[str, dict[str, Any]
             "scenario": r["scenario"],
             "thesis_result": r["thesis"]["result"],
             "errors": r["errors"],
+            "errors_per_step": r.get("errors_per_step"),
+            "units": r.get("units"),
             "thesis_errors": r["thesis"]["errors"],
             "baseline_order": r["baseline"]["order"],
             "baseline_errors": r["baseline"]["errors"],
@@ -140,7 +155,8 @@ def write_summary(out_dir: Path, records: list[dict[str, Any]], wall_seconds: fl
         "",
         *note,
         f"{len(rows)} scenarios in {wall_seconds:.1f} s wall ({jobs} worker processes).",
-        "Errors: tracking tasks — sum over steps of the position error [m]; reaching tasks — final distance [m].",
+        "Errors: tracking tasks — sum over steps of the position error [m]; reaching tasks — final distance [m];",
+        "per step: the mean and the largest error of one step (mm; mrad for orientations and postures).",
         "TTC: the best fixed-order strict hierarchy at the tasks' own gains (no learning). Thesis setting: the",
         "thesis's learner (the priorities alone, fixed gains, `n_rbf` of the file). softprio: the default setting",
         "(priorities and every task's gain learned; never worse than the best strict hierarchy). Bound: a cost no",
@@ -150,9 +166,10 @@ def write_summary(out_dir: Path, records: list[dict[str, Any]], wall_seconds: fl
         "cost/bound ≤ 1.5 (or within 1 mm), cost/oracle ≤ 1.25 (or within +0.02 m summed error).",
         "",
         "| scenario | thesis | thesis: errors | TTC: errors · cost | thesis setting: errors · cost | "
-        "softprio: errors · cost | learned gains [1/s] | bound | cost/bound | bound ≤ oracle | cost/oracle | "
+        "softprio: errors · cost | softprio per step: mean · max | learned gains [1/s] | bound | cost/bound | "
+        "bound ≤ oracle | cost/oracle | "
         "A-level | evals | s |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in rows:
         lb = r["lower_bound"]
@@ -172,7 +189,8 @@ def write_summary(out_dir: Path, records: list[dict[str, Any]], wall_seconds: fl
         lines.append(
             f"| {r['scenario']} | {r['thesis_result'] or '–'} | {_fmt_errors(r['thesis_errors'])} | "
             f"{_fmt_errors(r['baseline_errors'])} · {_fmt_cost(r['baseline_cost'])} | {thesis_cell} | "
-            f"{_fmt_errors(r['errors'])} · {cost}{strict} | {gains} | {bound} | {ratio} | {oracle} | {o_ratio} | "
+            f"{_fmt_errors(r['errors'])} · {cost}{strict} | {_fmt_per_step(r)} | {gains} | {bound} | {ratio} | "
+            f"{oracle} | {o_ratio} | "
             f"{cons or 'none'} | {r['evaluations']} | {r['seconds']:.1f} |"
         )
     write_atomic(out_dir / "summary.md", "\n".join(lines) + "\n")

@@ -13,8 +13,9 @@ A sweep is a TOML file::
     retries = 2                                        # tries again of a run whose worker died (default: 2)
     max_runs = 10000                                   # the most runs a sweep may plan (checked before any work)
 
-Every scenario × every grid setting × every seed is one run. Its seed replaces the scenario's ``seed``, which seeds
-everything random in a run (the teacher, k-means, GMR, the optimiser, the bound's starts). Everything is checked
+Every scenario × every grid setting × every seed is one run. Its seed replaces the learner's seed (the optimiser's,
+the bound's starts); the teaching (teacher, k-means, GMR) keeps the scenario's own (a grid over ``teaching_seed``
+varies it). Everything is checked
 before anything runs: unknown keys of this file (with the closest valid one), grid keys that a scenario has not got
 (with the closest valid key), and every run's scenario, validated with its overrides as the scenario file would be.
 
