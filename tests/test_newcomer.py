@@ -170,3 +170,67 @@ tasks = ["ee"]
     assert res.exit_code == 0, res.output
     speeds = re.findall(r"^\s*panda_joint\d\s+\S+\s+\S+\s+\S+\s+(\S+)\s+\S+\s*$", res.output, re.M)
     assert speeds == ["0.5"] * 7 and "the scenario's max_joint_speed" in res.output
+
+
+def test_a_sweep_teaches_once_per_teaching_configuration(tmp_path: Path) -> None:
+    import csv
+    import os
+    import subprocess
+    import sys
+
+    from softprio.scenarios.problem import teach, teaching_key
+
+    sc = load_scenario("kuka-constrained-ee")
+    assert teaching_key(sc) == teaching_key(with_seed(sc, 7)) == teaching_key(
+        apply_overrides(sc, {"priorities.n_rbf": 3, "tasks.ee.gain": 20.0}))
+    assert teaching_key(sc) != teaching_key(apply_overrides(sc, {"tasks.ee.teaching.deviation": 0.01}))
+    assert teaching_key(load_scenario("nao-balanced")) is None
+    shared = teach(sc)
+    a, b = build_problem(sc, shared), build_problem(sc)
+    assert np.array_equal(a.tasks[0].reference, b.tasks[0].reference) and a._centers[0][1] == b._centers[0][1]
+    with pytest.raises(ConfigError, match="done for another teaching configuration"):
+        build_problem(apply_overrides(sc, {"tasks.ee.teaching.deviation": 0.01}), shared)
+    spec = tmp_path / "sweep.toml"
+    spec.write_text('scenarios = ["kuka-constrained-ee"]\nseeds = "0:4"\n[grid]\n'
+                    '"tasks.ee.teaching.deviation" = [0.008, 0.01]\n"optimizer.max_evals" = [20]\n'
+                    '[run]\nbound = false\nfigures = false\n', encoding="utf-8")
+    env = {**os.environ, "COLUMNS": "200", "MPLBACKEND": "Agg"}
+    proc = subprocess.run([sys.executable, "-m", "softprio.cli", "sweep", str(spec), "--out", str(tmp_path / "out"),
+                           "--workers", "2", "--quiet"], capture_output=True, text=True, timeout=600, env=env)
+    assert proc.returncode in (0, 1), proc.stderr
+    summary = json.loads((tmp_path / "out" / "sweep.json").read_text())
+    assert summary["total"] == 8 and summary["done"] == 8 and summary["teachings"] == 2
+    records = [json.loads(p.read_text()) for p in (tmp_path / "out").glob("runs/*/result.json")]
+    assert len(records) == 8 and all(r["teaching"] == "shared" for r in records)
+    by_setting: dict[float, set[float]] = {}
+    for r in records:
+        by_setting.setdefault(r["spec"]["tasks"][0]["teaching"]["deviation"], set()).add(r["baseline"]["cost"])
+    assert all(len(v) == 1 for v in by_setting.values())  # one teaching, one TTC baseline per setting
+    md = (tmp_path / "out" / "sweep.md").read_text()
+    assert "2 distinct teachings" in md and "| TTC | learned/TTC |" in md
+    with (tmp_path / "out" / "sweep.csv").open(newline="") as fh:
+        row = next(csv.DictReader(fh))
+    assert float(row["learned_over_ttc"]) == pytest.approx(float(row["cost"]) / float(row["ttc"]))
+
+
+def test_a_point_that_moves_on_a_surface_only_is_named_with_its_idle_joints(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from softprio.cli import app
+    from softprio.robots import kuka_lwr4
+    from softprio.robots.rank import idle_joints, point_note
+    from softprio.scenarios.runner import run_scenario
+
+    kuka = kuka_lwr4()
+    assert idle_joints(kuka, "elbow") == ["a3"] and point_note(kuka, "ee") is None
+    note = point_note(kuka, "elbow")
+    assert note is not None and "moves in 2 directions only" in note and "['a3']" in note
+    res = CliRunner().invoke(app, ["robots", "kuka_lwr4"], env={"COLUMNS": "300"})
+    assert "point 'elbow' moves in 2 directions only" in res.output
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        run_scenario(apply_overrides(load_scenario("kuka-ttc-ee"), {"optimizer.max_evals": 10}), tmp_path / "r",
+                     figures=False, bound=False)
+    log = (tmp_path / "r" / "run.log").read_text()
+    assert "warning: PointNote: point 'elbow' moves in 2 directions only" in log
+    assert not [w for w in caught if "moves in 2 directions" in str(w.message)]  # run.log only, not the terminal

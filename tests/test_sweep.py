@@ -133,9 +133,10 @@ def test_assignments_read_toml_values_and_bare_words() -> None:
         parse_assignment("n_rbf")
 
 
-def test_one_seed_seeds_the_teacher_gmr_and_kmeans() -> None:
+def test_the_seed_is_the_learners_and_teaching_seed_the_teachings() -> None:
     sc = builtin_scenario("kuka-constrained-ee")  # synthetic teacher, GMR reference, k-means feature point
-    a, b, c = (build_problem(with_seed(sc, s)) for s in (2, 2, 3))
+    a, b = (build_problem(with_seed(sc, s)) for s in (2, 3))
+    c = build_problem(apply_overrides(sc, {"teaching_seed": 3}))
     assert with_seed(sc, 3).seed == 3 and with_seed(sc, None) is sc
     demos = [p.teaching["ee"].demos.positions[0] for p in (a, b, c)]
     refs = [p.teaching["ee"].reference.mean for p in (a, b, c)]

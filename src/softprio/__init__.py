@@ -6,6 +6,7 @@ from softprio.errors import (
     InputError,
     ModelError,
     OptimizationError,
+    PointNote,
     SoftprioError,
     StartConfigurationWarning,
 )
@@ -18,6 +19,7 @@ __all__ = [
     "InputError",
     "ModelError",
     "OptimizationError",
+    "PointNote",
     "SoftprioError",
     "StartConfigurationWarning",
     "__version__",

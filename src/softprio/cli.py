@@ -83,8 +83,14 @@ def _robot_of(path: str, points: dict[str, str], packages: dict[str, str], any_f
 
     p = Path(path)
     if p.suffix.lower() == ".toml":
+        import warnings
+
+        from softprio.errors import PointNote
+
         sc = load_scenario_file(p)
-        robot, q0, _ = scenario_robot(sc, warn=True)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", PointNote)  # the table's own note says it
+            robot, q0, _ = scenario_robot(sc, warn=True)
         return robot, q0, sc.controller.speed_bound
     if p.suffix.lower() in (".urdf", ".xacro"):
         if points:
@@ -127,10 +133,15 @@ def _print_robot(robot: Any, q0: Any, bound: Any = None) -> None:
         speed = f"{vel:.4g}" if np.isfinite(vel) else "–"
         table.add_row(Text(jname), robot.joint_types[j], f"{lo:+.4f}", f"{hi:+.4f}", speed, f"{q0[j]:+.4f}")
     console.print(table)
+    from softprio.robots.rank import point_note
+
     for point in robot.point_names:
         pos = robot.position(point, q0)
         console.print(f"  {point:<11} at q0: [{pos[0]:+.4f}, {pos[1]:+.4f}, {pos[2]:+.4f}] m", highlight=False,
                       markup=False)
+        note = point_note(robot, point)
+        if note is not None:
+            console.print(Text(f"    {note}", style="dim"))
 
 
 @app.command("list")

@@ -36,6 +36,11 @@ class StartConfigurationWarning(UserWarning):
     """A start configuration is usable but poor: a task point's Jacobian has lost rank there (a singular pose)."""
 
 
+class PointNote(UserWarning):
+    """A task point that moves in fewer than three directions at every configuration (its position Jacobian has rank
+    below 3 everywhere): some joints of its chain never move it. Written to run.log; ``softprio robots`` shows it."""
+
+
 class OutputError(ConfigError):
     """An output folder cannot be used or read: it holds files softprio did not write, it is incomplete or changed
     since softprio wrote it, it was written by another format version, or writing it failed (a full disk)."""

@@ -30,6 +30,31 @@ def generic_rank(robot: Robot, point: str, samples: int = 8, seed: int = 0) -> i
     return max(jacobian_rank(robot, point, q) for q in rng.uniform(lo, hi, size=(samples, robot.n_joints)))
 
 
+def idle_joints(robot: Robot, point: str, samples: int = 8, seed: int = 0) -> list[str]:
+    """The joints of ``point``'s chain that do not move it at any of ``samples`` seeded random configurations (its
+    Jacobian column is zero: the point lies on the joint's axis, as a link's origin often does on its own joint)."""
+    rng = np.random.default_rng(seed)
+    lo = np.where(np.isfinite(robot.joint_limits[:, 0]), robot.joint_limits[:, 0], -np.pi)
+    hi = np.where(np.isfinite(robot.joint_limits[:, 1]), robot.joint_limits[:, 1], np.pi)
+    moved = np.zeros(robot.n_joints)
+    for q in rng.uniform(lo, hi, size=(samples, robot.n_joints)):
+        moved = np.maximum(moved, np.linalg.norm(robot.jacobian(point, q), axis=0))
+    scale = max(float(moved.max()), 1e-12)
+    return [robot.joint_names[j] for j in robot.chain(point).joint_indices if moved[j] <= 1e-9 * scale]
+
+
+def point_note(robot: Robot, point: str) -> str | None:
+    """One line on a point whose Jacobian has rank below 3 everywhere (the joints that do not move it), or None."""
+    rank = generic_rank(robot, point)
+    if rank >= 3:
+        return None
+    idle = idle_joints(robot, point)
+    why = f"; joints {idle} of its chain do not move it (it lies on their axes)" if idle else ""
+    return (f"point {point!r} moves in {rank} directions only (its Jacobian has rank {rank} everywhere){why}: its "
+            "tasks can follow a reference only on that surface; a point further out (a child link, or an offset) "
+            "moves in all three")
+
+
 def rank_deficient_points(robot: Robot, q: Array, points: Sequence[str]) -> dict[str, tuple[int, int]]:
     """Points whose Jacobian rank at ``q`` is below their generic rank: point → (rank at q, generic rank)."""
     out: dict[str, tuple[int, int]] = {}

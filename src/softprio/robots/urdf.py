@@ -160,8 +160,12 @@ MAX_URDF_BYTES = 64 * 2**20
 MAX_URDF_LINKS = 1000
 #: The farthest a joint may sit from its parent link [m].
 MAX_ORIGIN_M = 1e4
-#: The elements of a URDF's <robot> that softprio reads; the others (gazebo, transmission, ...) are ignored.
-URDF_ELEMENTS = ("link", "joint", "material")
+#: The elements of a URDF's <robot> that softprio reads; the others (gazebo, transmission, materials, ...) are
+#: ignored.
+URDF_ELEMENTS = ("link", "joint")
+#: The elements of a <link> that softprio reads (its mass and inertia); its <visual> and <collision> geometry is
+#: left out before parsing, so a texture without a file or a mesh softprio does not need cannot stop a robot loading.
+LINK_ELEMENTS = ("inertial",)
 
 
 def _safe_parser() -> Any:
@@ -286,11 +290,15 @@ def parse_urdf(text: UrdfText) -> Any:
         raise ModelError(f"{text.where} is not XML: {exc}") from None
     if not isinstance(root.tag, str) or etree.QName(root).localname != "robot":
         raise ModelError(f"{text.where} is not a URDF: its root element is <{root.tag}>, expected <robot>")
-    # Only links, joints and materials make the kinematics; <gazebo>, <transmission>, <ros2_control> and tags of
-    # other tools are for those tools, and are left out rather than parsed.
+    # Only links (their inertials) and joints make the kinematics and the physics model; <gazebo>, <transmission>,
+    # <ros2_control>, materials, visual and collision geometry and tags of other tools are left out, not parsed.
     for child in list(root):
         if not isinstance(child.tag, str) or etree.QName(child).localname not in URDF_ELEMENTS:
             root.remove(child)
+        elif etree.QName(child).localname == "link":
+            for part in list(child):
+                if not isinstance(part.tag, str) or etree.QName(part).localname not in LINK_ELEMENTS:
+                    child.remove(part)
     n_links = sum(1 for c in root if etree.QName(c).localname == "link")
     if n_links > MAX_URDF_LINKS:
         raise ModelError(f"{text.where} has {n_links} links; softprio reads URDFs of at most {MAX_URDF_LINKS}")

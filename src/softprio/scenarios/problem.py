@@ -397,15 +397,17 @@ def warn_if_rank_deficient(robot: Robot, q0: Array, points: list[str]) -> list[s
     return list(bad)
 
 
-def scenario_robot(scenario: Scenario, warn: bool = True) -> tuple[Robot, Array, JointRecordings | None]:
-    """The scenario's robot, its start configuration and its ``[teaching]`` recordings (or None).
+def scenario_robot(scenario: Scenario, warn: bool = True, taught: Taught | None = None
+                   ) -> tuple[Robot, Array, JointRecordings | None]:
+    """The scenario's robot, its start configuration and its ``[teaching]`` recordings (or None; ``taught``'s
+    when given, read once for every run that teaches the same: :func:`teach`).
 
     The start is ``q0`` or ``robot.start`` when given; else, with ``[teaching]`` recordings, the mean of the
     recordings' first samples (where the demonstrations started); else the robot's default start. With ``warn``,
     a :class:`StartConfigurationWarning` names every task point whose Jacobian has lost rank there.
     """
     robot, q0 = build_robot(scenario)
-    recordings = load_scenario_recordings(scenario, robot)
+    recordings = taught.recordings if taught is not None else load_scenario_recordings(scenario, robot)
     start_given = isinstance(scenario.q0, list) or (not isinstance(scenario.robot, str)
                                                     and scenario.robot.start is not None)
     if recordings is not None and not start_given:
@@ -419,7 +421,15 @@ def scenario_robot(scenario: Scenario, warn: bool = True) -> tuple[Robot, Array,
         except ValueError as exc:
             raise ConfigError(f"tasks[{i}].point: {exc}") from None
     if warn:
-        warn_if_rank_deficient(robot, q0, list(dict.fromkeys(t.point for t in scenario.tasks if t.point is not None)))
+        points = list(dict.fromkeys(t.point for t in scenario.tasks if t.point is not None))
+        warn_if_rank_deficient(robot, q0, points)
+        from softprio.errors import PointNote
+        from softprio.robots.rank import point_note
+
+        for point in points:
+            note = point_note(robot, point)
+            if note is not None:
+                warnings.warn(note, PointNote, stacklevel=2)
     return robot, q0, recordings
 
 
@@ -533,12 +543,87 @@ def reference_start(robot: Robot, seed_q: Array, tasks: list[TrackingTask]) -> A
     return q
 
 
-def build_problem(scenario: Scenario) -> Problem:
+@dataclass(frozen=True)
+class Taught:
+    """What a scenario's teaching gives (its recordings, read, and every taught task's :class:`Teaching`), for the
+    runs that teach the same (equal :func:`teaching_key`) to share: a sweep teaches once per key."""
+
+    key: str
+    recordings: JointRecordings | None
+    teaching: dict[str, Teaching]
+
+
+def teaching_key(scenario: Scenario) -> str | None:
+    """A content key of everything the teaching of ``scenario`` depends on (the robot, the recordings table, the
+    tasks but their gains, the horizon, the teaching's seed, the folder its paths start from), 16 hex digits of
+    SHA-256; None when the scenario teaches nothing."""
+    import hashlib
+    import json
+
+    if scenario.teaching is None and all(t.teaching is None for t in scenario.tasks):
+        return None
+    data = scenario.model_dump(mode="json")
+    content = {
+        "robot": data["robot"], "teaching": data["teaching"], "n_steps": data["n_steps"], "dt": data["dt"],
+        "tasks": [{k: v for k, v in t.items() if k != "gain"} for t in data["tasks"]],
+        "seed": scenario.seed_of_teaching, "base_dir": str(Path(scenario.base_dir).resolve()),
+    }
+    return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def teach(scenario: Scenario) -> Taught:
+    """Read the recordings of ``scenario`` and teach each of its taught tasks (GMR references, demonstrations), as
+    :func:`build_problem` would; pass the result to :func:`build_problem` of every scenario with the same
+    :func:`teaching_key`."""
+    key = teaching_key(scenario)
+    if key is None:
+        raise ConfigError(f"scenario {scenario.name!r} teaches nothing: no [teaching] recordings, no task teaching")
+    robot, _ = build_robot(scenario)
+    recordings = load_scenario_recordings(scenario, robot)
+    teaching: dict[str, Teaching] = {}
+    for spec in scenario.tasks:
+        if spec.type == "tracking":
+            taught = _teach_task(spec, scenario, robot, recordings)
+            if taught is not None:
+                teaching[spec.name] = taught
+    return Taught(key, recordings, teaching)
+
+
+def _given_path(spec: TaskSpec, scenario: Scenario, robot: Robot) -> Array | None:
+    """A tracking task's own path on the control grid (waypoints, a file or a built-in path), or None."""
+    n = scenario.n_steps
+    if spec.waypoints is not None:
+        return waypoint_path(spec.waypoints, n)
+    if spec.reference is not None:
+        path = Path(scenario.base_dir) / spec.reference
+        if spec.reference.lower().endswith((".csv", ".npz")) or path.is_file():
+            return load_path_file(path, n)
+        return builtin_path(spec.reference, robot, n)
+    return None
+
+
+def _teach_task(spec: TaskSpec, scenario: Scenario, robot: Robot, recordings: JointRecordings | None
+                ) -> Teaching | None:
+    """The teaching of one tracking task (from the scenario's recordings or its own [tasks.teaching]), or None."""
+    given = _given_path(spec, scenario, robot)
+    if spec.name in scenario.recorded_tasks:
+        assert recordings is not None
+        return _teach_from_recordings(spec, given, recordings, scenario)
+    if spec.teaching is not None:
+        return _teach(spec, given, scenario)
+    return None
+
+
+def build_problem(scenario: Scenario, taught: Taught | None = None) -> Problem:
     """Resolve references, teach, extract feature points and compile the rollout of ``scenario``.
 
-    The robot and its start come from :func:`scenario_robot`.
+    The robot and its start come from :func:`scenario_robot`. ``taught``: the scenario's teaching, done once for
+    several runs (:func:`teach`; its key must be the scenario's :func:`teaching_key`).
     """
-    robot, q0, recordings = scenario_robot(scenario)
+    if taught is not None and taught.key != teaching_key(scenario):
+        raise ConfigError(f"scenario {scenario.name!r}: the teaching given was done for another teaching "
+                          f"configuration (key {taught.key}, the scenario's {teaching_key(scenario)})")
+    robot, q0, recordings = scenario_robot(scenario, taught=taught)
     recorded = set(scenario.recorded_tasks)
     names = [t.name for t in scenario.tasks]
     nominal: dict[str, Array] = {}
@@ -551,29 +636,20 @@ def build_problem(scenario: Scenario) -> Problem:
             deferred.append(len(slots))
             slots.append(None)
             continue
-        given: Array | None = None
-        if spec.waypoints is not None:
-            given = waypoint_path(spec.waypoints, n)
-        elif spec.reference is not None:
-            path = Path(scenario.base_dir) / spec.reference
-            if spec.reference.lower().endswith((".csv", ".npz")) or path.is_file():
-                given = load_path_file(path, n)
-            else:
-                given = builtin_path(spec.reference, robot, n)
-        if spec.name in recorded:
-            assert recordings is not None
-            taught = _teach_from_recordings(spec, given, recordings, scenario)
-        elif spec.teaching is not None:
-            taught = _teach(spec, given, scenario)
+        if spec.name in recorded or spec.teaching is not None:
+            done = (taught.teaching[spec.name] if taught is not None
+                    else _teach_task(spec, scenario, robot, recordings))
+            assert done is not None
         else:
+            given = _given_path(spec, scenario, robot)
             assert given is not None
             nominal[spec.name] = given
             slots.append(TrackingTask(str(spec.point), given, spec.gain, spec.name))
             continue
-        teaching[spec.name] = taught
-        if taught.nominal is not None:
-            nominal[spec.name] = taught.nominal
-        ref = taught.reference.mean
+        teaching[spec.name] = done
+        if done.nominal is not None:
+            nominal[spec.name] = done.nominal
+        ref = done.reference.mean
         slots.append(TrackingTask(str(spec.point), ref, spec.gain, spec.name))
     if scenario.q0 == "reference":
         q0 = reference_start(robot, q0, [t for t in slots if isinstance(t, TrackingTask)])

@@ -42,7 +42,7 @@ from softprio.scenarios.bounds import lower_bound
 from softprio.scenarios.learn import Baseline, LearnResult, deployed_problem, learn, ttc_baseline
 from softprio.scenarios.library import load_scenario, scenario_names
 from softprio.scenarios.oracle import oracle_unsupported, trajectory_oracle
-from softprio.scenarios.problem import Problem, build_problem
+from softprio.scenarios.problem import Problem, Taught, build_problem, teaching_key
 from softprio.scenarios.schema import Scenario
 
 Progress = Callable[[int, int, float], None]
@@ -103,13 +103,15 @@ def run_scenario(
     phase: Phase | None = None,
     plotly_js: str | None = None,
     oracle: bool = False,
+    taught: Taught | None = None,
 ) -> dict[str, Any]:
     """Learn ``scenario``, compare with the TTC baseline and the lower bound (and with ``oracle``, the trajectory
     oracle of :mod:`softprio.scenarios.oracle`), write the outputs to ``out_dir``.
 
     The folder is checked first (a :class:`ConfigError` before any learning); the run is written into a staging
     folder and moved into place when complete (:mod:`softprio.outputs`). ``plotly_js``: see
-    :func:`softprio.report.html.write_html_report`. Returns the content of ``result.json``.
+    :func:`softprio.report.html.write_html_report`. ``taught``: the scenario's teaching, done once for several runs
+    (:func:`~softprio.scenarios.problem.teach`; a sweep's runs share it). Returns the content of ``result.json``.
 
     ``seed`` replaces the learner's seed (the optimiser's and the lower bound's random starts; None: the scenario's
     own); the teaching (synthetic teacher, GMR, k-means) keeps its own
@@ -134,7 +136,7 @@ def run_scenario(
         # All the linear algebra here is on tiny matrices: one BLAS thread is fastest, and leaves the other cores to
         # the other scenarios of a reproduction (multi-threaded BLAS made a bound computation 7x slower there).
         with threadpool_limits(limits=1):
-            record = _run(scenario, stage, seed, max_evals, progress, figures, bound, say, plotly_js, oracle)
+            record = _run(scenario, stage, seed, max_evals, progress, figures, bound, say, plotly_js, oracle, taught)
         say("writing")
         record["wall_seconds"] = float(time.perf_counter() - t0)
         shown = _log_warnings(caught, log)
@@ -184,11 +186,12 @@ def _run(
     say: Phase,
     plotly_js: str | None = None,
     oracle: bool = False,
+    taught: Taught | None = None,
 ) -> dict[str, Any]:
     from softprio.runfolder import write_controller
 
-    say("teaching and setup")
-    problem = build_problem(scenario)
+    say("teaching and setup" + (" (the teaching shared with the other runs that teach the same)" if taught else ""))
+    problem = build_problem(scenario, taught)
     say(COMPILE_PHASE)
     problem.plan.run(None if problem.plan.n_params == 0 else np.zeros(problem.plan.n_params))
     say("learning")
@@ -226,6 +229,7 @@ def _run(
             "feasible": bool(baseline.evaluation.feasible),
         },
         "thesis": {"result": scenario.thesis.result, "errors": _floats(scenario.thesis.errors)},
+        "teaching": None if teaching_key(scenario) is None else ("shared" if taught is not None else "computed"),
         "trajectory_file": "trajectory.npz",
         "spec": scenario_spec(scenario),
     }

@@ -36,7 +36,7 @@ from softprio.errors import SoftprioError, Terminated
 from softprio.outputs import remove_scratch_leftovers
 from softprio.sweep.spec import PlannedRun, RunOptions
 from softprio.sweep.store import RunStore
-from softprio.sweep.task import RunOutput, error_message, execute_run
+from softprio.sweep.task import RunOutput, error_message, execute_run, teach_run
 
 #: Called with each run and its output as the client has stored it.
 OnRun = Callable[[PlannedRun, RunOutput], None]
@@ -57,6 +57,8 @@ class SweepProgress:
     failed: list[str] = field(default_factory=list)
     workers: int = 0
     wall_seconds: float = 0.0
+    #: distinct teachings computed for the runs of this call (each once, shared by the runs that teach the same)
+    teachings: int = 0
 
 
 class _Interrupts:
@@ -261,6 +263,25 @@ def run_sweep(
     return progress
 
 
+def _teaching_key(run: PlannedRun) -> str | None:
+    from softprio.scenarios.problem import teaching_key
+    from softprio.scenarios.schema import parse_scenario
+
+    return teaching_key(parse_scenario(run.data, source=f"{run.scenario!r} ({run.setting})", base_dir=run.base_dir))
+
+
+def _teachings(client: Any, todo: list[PlannedRun]) -> dict[str, Any]:
+    """One teaching task per distinct teaching key among ``todo`` (:func:`~softprio.sweep.task.teach_run`): its
+    future is handed to every run with that key, so a teaching is computed once however many seeds and settings
+    share it."""
+    futures: dict[str, Any] = {}
+    for run in todo:
+        key = _teaching_key(run)
+        if key is not None and key not in futures:
+            futures[key] = client.submit(teach_run, run, key=f"softprio-teach-{key}", pure=False)
+    return futures
+
+
 def _compute(client: Any, todo: list[PlannedRun], store: RunStore, options: RunOptions, progress: SweepProgress,
              interrupts: _Interrupts, on_start: Callable[[SweepProgress], None] | None, on_run: OnRun | None) -> None:
     from distributed import as_completed
@@ -268,8 +289,13 @@ def _compute(client: Any, todo: list[PlannedRun], store: RunStore, options: RunO
     progress.workers = len(client.scheduler_info().get("workers", {}))
     if on_start is not None:
         on_start(progress)
-    futures = {client.submit(execute_run, run, options, key=f"softprio-run-{run.run_id}", pure=False): run
-               for run in todo}
+    teachings = _teachings(client, todo)
+    progress.teachings = len(teachings)
+    futures: dict[Any, PlannedRun] = {}
+    for run in todo:
+        key = _teaching_key(run)
+        shared = teachings.get(key) if key is not None else None
+        futures[client.submit(execute_run, run, options, shared, key=f"softprio-run-{run.run_id}", pure=False)] = run
     try:
         for future in as_completed(futures):
             run = futures[future]
@@ -284,5 +310,5 @@ def _compute(client: Any, todo: list[PlannedRun], store: RunStore, options: RunO
                 on_run(run, output)
     except BaseException:
         with interrupts.ignored():
-            client.cancel(list(futures), force=True)
+            client.cancel([*futures, *teachings.values()], force=True)
         raise

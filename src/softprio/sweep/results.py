@@ -41,6 +41,8 @@ def run_rows(runs: Sequence[PlannedRun], store: RunStore, out: Path) -> list[dic
         status = "done" if record is not None else ("failed" if error is not None else "missing")
         rec = record or {}
         bound = rec.get("lower_bound")
+        ttc = (rec.get("baseline") or {}).get("cost")
+        cost = rec.get("cost")
         rows.append({
             "run_id": run.run_id,
             "scenario": run.scenario,
@@ -58,6 +60,8 @@ def run_rows(runs: Sequence[PlannedRun], store: RunStore, out: Path) -> list[dic
             "seconds": rec.get("seconds"),
             "wall_seconds": rec.get("wall_seconds"),
             "lower_bound": bound.get("cost") if isinstance(bound, dict) else None,
+            "ttc": ttc,
+            "learned_over_ttc": cost / ttc if cost is not None and ttc else None,
             "error": error,
             "folder": str(store.folder(run.run_id).relative_to(out)),
         })
@@ -65,17 +69,19 @@ def run_rows(runs: Sequence[PlannedRun], store: RunStore, out: Path) -> list[dic
 
 
 def write_results(out: Path, runs: Sequence[PlannedRun], spec: dict[str, Any], wall_seconds: float, workers: int,
-                  computed: int, figures: bool = True, title: str = "softprio sweep") -> dict[str, Any]:
+                  computed: int, figures: bool = True, title: str = "softprio sweep", teachings: int = 0
+                  ) -> dict[str, Any]:
     """Write ``sweep.json``, ``sweep.md``, ``sweep.csv`` and (with ``figures``) the box plots into ``out``; return
-    the content of ``sweep.json``. ``wall_seconds``, ``workers`` and ``computed`` describe this call. A sweep with
-    missing runs (interrupted) is marked ``"partial": true``."""
+    the content of ``sweep.json``. ``wall_seconds``, ``workers``, ``computed`` and ``teachings`` (distinct
+    teachings computed, each shared by its runs) describe this call. A sweep with missing runs (interrupted) is
+    marked ``"partial": true``."""
     store = RunStore(out)
     rows = run_rows(runs, store, out)
     stats = [{"scenario": sc, "setting": setting, **group_stats(rs)} for sc, setting, rs in groups(rows)]
     counts = {s: sum(r["status"] == s for r in rows) for s in ("done", "failed", "missing")}
     summary = {"spec": spec, "runs": rows, "stats": stats, "total": len(rows), **counts,
-               "partial": counts["missing"] > 0, "computed": computed, "wall_seconds": wall_seconds,
-               "workers": workers}
+               "partial": counts["missing"] > 0, "computed": computed, "teachings": teachings,
+               "wall_seconds": wall_seconds, "workers": workers}
     write_atomic(out / "sweep.json", json_text(summary))
     write_atomic(out / "sweep.md", sweep_markdown(summary, title))
     write_atomic(out / "sweep.csv", sweep_csv(rows))
@@ -99,10 +105,12 @@ def sweep_markdown(summary: dict[str, Any], title: str) -> str:
     lines += [
         f"{summary['total']} runs: {summary['done']} finished, {summary['failed']} failed, {summary['missing']} "
         f"missing; the last call computed {summary['computed']} in {summary['wall_seconds']:.1f} s on "
-        f"{summary['workers']} worker processes.",
+        f"{summary['workers']} worker processes, with {summary.get('teachings', 0)} distinct teachings (each "
+        "computed once and shared by the runs that teach the same).",
         "Over the seeds of each setting: the median, the interquartile range (IQR = q3 − q1), min and max of the cost",
         "(B-level) and of each task error (its unit in brackets; a pose task's angle part as `<task>.angle`);",
-        "feasible: the share of finished runs whose A-level constraints hold; evals: the median number of rollouts.",
+        "feasible: the share of finished runs whose A-level constraints hold; evals: the median number of rollouts;",
+        "TTC: the median cost of the best strict hierarchy (no learning); learned/TTC: the median of the runs' ratios.",
     ]
     units: dict[str, str] = {}
     for r in summary["runs"]:
@@ -112,7 +120,8 @@ def sweep_markdown(summary: dict[str, Any], title: str) -> str:
         by_scenario.setdefault(st["scenario"], []).append(st)
     for scenario, stats in by_scenario.items():
         tasks = list(dict.fromkeys(t for st in stats for t in st["errors"]))
-        head = ["setting", "runs", "failed", "feasible", "evals", "cost median", "IQR", "min", "max"]
+        head = ["setting", "runs", "failed", "feasible", "evals", "cost median", "IQR", "min", "max", "TTC",
+                "learned/TTC"]
         for t in tasks:
             unit = "rad" if t.endswith(".angle") else units.get(t, "m")
             head += [f"{t} [{unit}] median", "IQR", "min", "max"]
@@ -120,7 +129,7 @@ def sweep_markdown(summary: dict[str, Any], title: str) -> str:
         for st in stats:
             rate = "–" if st["feasible_rate"] is None else f"{100 * st['feasible_rate']:.0f} %"
             cells = [st["setting"], str(st["runs"]), str(st["failed"]), rate, fmt(st["evaluations"]),
-                     *_stat_cells(st["cost"])]
+                     *_stat_cells(st["cost"]), fmt(st["ttc"]["median"]), fmt(st["learned_over_ttc"]["median"], 3)]
             empty = {"median": None, "iqr": None, "min": None, "max": None}
             for t in tasks:
                 cells += _stat_cells(st["errors"].get(t, empty))
@@ -137,7 +146,8 @@ def sweep_csv(rows: list[dict[str, Any]]) -> str:
     tasks = list(dict.fromkeys(t for r in rows for t in r["errors"]))
     angles = list(dict.fromkeys(t for r in rows for t in r.get("angle_errors", {})))
     keys = list(dict.fromkeys(k for r in rows for k in r["overrides"]))
-    head = ["run_id", "scenario", "setting", "seed", "status", "feasible", "cost", "lower_bound", "evaluations",
+    head = ["run_id", "scenario", "setting", "seed", "status", "feasible", "cost", "ttc", "learned_over_ttc",
+            "lower_bound", "evaluations",
             "seconds", "wall_seconds", *[f"error_{t}" for t in tasks], *[f"angle_error_{t}" for t in angles],
             *[f"set_{k}" for k in keys], "error", "folder"]
     buf = io.StringIO()
@@ -146,7 +156,8 @@ def sweep_csv(rows: list[dict[str, Any]]) -> str:
     for r in rows:
         writer.writerow([
             r["run_id"], r["scenario"], r["setting"], r["seed"], r["status"], _cell(r["feasible"]), _cell(r["cost"]),
-            _cell(r["lower_bound"]), _cell(r["evaluations"]), _cell(r["seconds"]), _cell(r["wall_seconds"]),
+            _cell(r["ttc"]), _cell(r["learned_over_ttc"]), _cell(r["lower_bound"]), _cell(r["evaluations"]),
+            _cell(r["seconds"]), _cell(r["wall_seconds"]),
             *[_cell(r["errors"].get(t)) for t in tasks],
             *[_cell(r.get("angle_errors", {}).get(t)) for t in angles],
             *[json.dumps(r["overrides"][k]) if k in r["overrides"] else "" for k in keys],

@@ -47,6 +47,8 @@ def group_stats(rows: list[dict[str, Any]]) -> dict[str, Any]:
         "errors": {**{t: describe([r["errors"].get(t) for r in done]) for t in tasks},
                    **{f"{t}.angle": describe([r.get("angle_errors", {}).get(t) for r in done]) for t in poses}},
         "lower_bound": describe([r["lower_bound"] for r in done]),
+        "ttc": describe([r.get("ttc") for r in done]),
+        "learned_over_ttc": describe([r.get("learned_over_ttc") for r in done]),
         "evaluations": evals["median"],
         "seconds": secs["median"],
     }

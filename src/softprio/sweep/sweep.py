@@ -90,7 +90,7 @@ def execute_sweep(
                           seen.computed if seen else 0, figures=figures, title=title)
         raise
     summary = write_results(folder, runs, spec_json, time.perf_counter() - t0, progress.workers, progress.computed,
-                            figures=figures, title=title)
+                            figures=figures, title=title, teachings=progress.teachings)
     return SweepOutcome(progress, summary)
 
 

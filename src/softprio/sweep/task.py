@@ -50,8 +50,32 @@ def error_message(exc: BaseException) -> str:
     return str(exc) if isinstance(exc, SoftprioError) else f"{type(exc).__name__}: {exc}"
 
 
-def execute_run(run: PlannedRun, options: RunOptions) -> RunOutput:
-    """Compute ``run``: an exception of the run becomes a failed :class:`RunOutput` (the sweep goes on)."""
+@dataclass(frozen=True)
+class TeachingFailed:
+    """A shared teaching that failed: every run that needed it fails with this message."""
+
+    error: str
+    details: str = ""
+
+
+def teach_run(run: PlannedRun) -> Any:
+    """The teaching of ``run``'s scenario (:func:`softprio.scenarios.problem.teach`), computed once for every run
+    with the same teaching key; a :class:`TeachingFailed` instead of an exception (the runs report it)."""
+    from softprio.scenarios.problem import teach
+    from softprio.scenarios.schema import parse_scenario
+
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # each run records its own warnings
+            return teach(parse_scenario(run.data, source=f"{run.scenario!r} ({run.setting})", base_dir=run.base_dir))
+    except Exception as exc:
+        return TeachingFailed(error_message(exc), traceback.format_exc())
+
+
+def execute_run(run: PlannedRun, options: RunOptions, taught: Any = None) -> RunOutput:
+    """Compute ``run`` (with ``taught``, the teaching its scenario shares with others: :func:`teach_run`'s result):
+    an exception of the run becomes a failed :class:`RunOutput` (the sweep goes on)."""
     from softprio.errors import StartConfigurationWarning
     from softprio.outputs import scratch_folder
     from softprio.scenarios.runner import run_scenario
@@ -59,13 +83,15 @@ def execute_run(run: PlannedRun, options: RunOptions) -> RunOutput:
 
     os.environ.setdefault("MPLBACKEND", "Agg")
     worker = f"{socket.gethostname()}:{os.getpid()}"
+    if isinstance(taught, TeachingFailed):
+        return RunOutput(run.run_id, None, error=f"teaching: {taught.error}", details=taught.details, worker=worker)
     try:
         scenario = parse_scenario(run.data, source=f"{run.scenario!r} ({run.setting}, seed {run.seed})",
                                   base_dir=run.base_dir)
         with scratch_folder() as tmp, warnings.catch_warnings():
             # A singular start is in the run's run.log; a worker's terminal is not the user's.
             warnings.simplefilter("ignore", StartConfigurationWarning)
-            record = run_scenario(scenario, tmp / "run", figures=options.figures, bound=options.bound)
+            record = run_scenario(scenario, tmp / "run", figures=options.figures, bound=options.bound, taught=taught)
             files = {name: (tmp / "run" / name).read_bytes() for name in record["files"] if name != "result.json"}
     except Exception as exc:
         return RunOutput(run.run_id, None, error=error_message(exc), details=traceback.format_exc(), worker=worker)
