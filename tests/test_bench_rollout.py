@@ -61,7 +61,8 @@ def test_run_benchmark_rows_schema() -> None:
     available = [i for i in IMPLEMENTATIONS if i not in missing_implementations()]
     expected = [row for f in ("thesis", "exact") for row in (
         *[("kuka_lwr4", i, f, "ee+elbow") for i in available], ("kuka_lwr4", "online", f, "ee+elbow"),
-        ("panda", "compiled", f, "ee+elbow"), ("kuka_lwr4", "compiled", f, "pose+posture"))]
+        ("panda", "compiled", f, "ee+elbow"), ("kuka_lwr4", "compiled", f, "pose+posture"),
+        ("kuka_lwr4", "online", f, "pose+posture"))]
     assert [(r["robot"], r["implementation"], r["form"], r["stack"]) for r in rows] == expected
     for r in rows:
         assert set(r) == ROW_KEYS
@@ -70,7 +71,8 @@ def test_run_benchmark_rows_schema() -> None:
     json.dumps({"rollout": rows})  # JSON-serialisable as is
     assert messages and any("online LearnedController.step" in m and "agrees with the rollout" in m for m in messages)
     table = format_rollout_table(rows)
-    assert "x compiled" in table and "compiled" in table
+    assert "x compiled" in table and "x its compiled" in table and "compiled" in table
+    assert any("online LearnedController.step" in m and "pose+posture" in m for m in messages)
     for peer in missing_implementations():
         assert f"{peer} skipped" in table
 
@@ -87,10 +89,15 @@ def test_format_table_ratio_column() -> None:
     ]
     rows.append({"robot": "panda", "implementation": "compiled", "form": "exact", "us_per_step": 1.1,
                  "us_per_rollout": 220.0})
+    rows.append({"robot": "kuka_lwr4", "stack": "pose+posture", "implementation": "compiled", "form": "exact",
+                 "us_per_step": 3.0, "us_per_rollout": 600.0})
+    rows.append({"robot": "kuka_lwr4", "stack": "pose+posture", "implementation": "online", "form": "exact",
+                 "us_per_step": 7.5, "us_per_rollout": 1500.0})
     lines = format_rollout_table(rows).splitlines()
-    assert lines[2].split()[-1] == "1.0"
-    assert lines[3].split()[-1] == "50.0"
-    assert lines[4].split()[0] == "panda" and lines[4].split()[-1] == "1.10"
+    assert lines[2].split()[-2:] == ["1.0", "-"]
+    assert lines[3].split()[-2:] == ["50.0", "-"]
+    assert lines[4].split()[0] == "panda" and lines[4].split()[-2:] == ["1.10", "-"]
+    assert lines[6].split()[2] == "online" and lines[6].split()[-2:] == ["7.50", "2.50"]  # over its own compiled row
 
 
 def test_peer_rejects_other_robot() -> None:

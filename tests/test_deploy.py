@@ -224,3 +224,52 @@ def test_step_refuses_what_is_not_a_joint_state_or_a_time() -> None:
         ctrl.step(["a"] * 7, 0.0)
     with pytest.raises(InputError, match="box"):
         LearnedController(plan, np.full(plan.n_params, 100.0))
+
+
+# -- orientation, pose and posture tasks online -------------------------------------------------------------------
+
+
+def _frame_plan(controller, n_steps: int = 60) -> RolloutPlan:
+    from softprio.rotations import exp_map
+    from softprio.tasks import OrientationTask, PoseTask, PostureTask
+
+    tau = np.linspace(0, 1, n_steps + 1)[:, None]
+    r0 = KUKA.pose("ee", Q0)[:3, :3]
+    turn = np.stack([exp_map(np.array([0.0, 0.0, 0.6]) * s) @ r0 for s in tau[:, 0]])
+    tasks = [PoseTask("ee", KUKA.position("ee", Q0) + np.array([0.08, 0.06, -0.05]) * tau, turn, name="tool"),
+             PostureTask(np.deg2rad([10, 30, 0, -60, 0, 45, 0]), name="rest", gain=4.0)]
+    if isinstance(controller, StrictHierarchy) and controller.order == (1, 0):
+        tasks = [OrientationTask("ee", turn, name="tool"), tasks[1]]
+    return RolloutPlan(KUKA, tasks, controller, Q0, 0.01, n_steps, PriorityProfile(2, 5))
+
+
+@pytest.mark.parametrize("controller", [OTC("exact"), OTC("thesis"), StrictHierarchy(), StrictHierarchy(order=(1, 0)),
+                                        OTC(max_joint_speed=0.3)], ids=lambda c: f"{type(c).__name__}-{c.form}")
+def test_pose_orientation_and_posture_tasks_step_online_as_they_roll_out(controller) -> None:
+    plan = _frame_plan(controller)
+    assert plan.general
+    params = params_for(plan, seed=3)
+    assert_steps_match(LearnedController(plan, params), plan, params)
+
+
+def test_general_references_between_the_grid_and_after_the_horizon() -> None:
+    from softprio.rotations import angle_between
+
+    plan = _frame_plan(OTC())
+    params = params_for(plan)
+    ctrl = LearnedController(plan, params)
+    refs, dt = plan.references, plan.dt
+    np.testing.assert_allclose(ctrl.references(0.5 * dt), refs[:, 0] + 0.5 * (refs[:, 1] - refs[:, 0]), atol=1e-15)
+    np.testing.assert_allclose(ctrl.references(plan.horizon + 1.0), refs[:, -1], atol=0)
+    # the orientation between two instants lies on the rotation from one to the next
+    ctrl.step(plan.q0, 0.5 * dt)
+    rot = ctrl._general._tref_now[0, 0, 3:].reshape(3, 3)  # type: ignore[union-attr]
+    r_k, r_k1 = plan.rotation_references[0, 0], plan.rotation_references[0, 1]
+    assert angle_between(rot, r_k) == pytest.approx(0.5 * angle_between(r_k1, r_k), rel=1e-9)
+    # a closed loop at 2 ms over the motion ends where the rollout ends
+    r = plan.run(params)
+    q = plan.q0.copy()
+    for i in range(round(plan.horizon / 0.002)):
+        q = q + 0.002 * ctrl.step(q, i * 0.002)
+    assert np.linalg.norm(KUKA.position("ee", q) - r.points[0, -1]) < 2e-3
+    assert angle_between(KUKA.pose("ee", q)[:3, :3], r.rotations[0, -1]) < 2e-3

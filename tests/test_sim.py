@@ -7,6 +7,7 @@ import os
 import shutil
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import mujoco
@@ -344,3 +345,46 @@ def test_the_video_says_what_it_shows(tmp_path: Path) -> None:
     acting = (times >= 0.4) & (times < 0.7)
     assert all(caption) and all(red)
     assert all(magenta[k] for k in np.flatnonzero(acting)) and not any(magenta[k] for k in np.flatnonzero(~acting))
+
+
+POSE_POSTURE = """
+name = "pose-posture"
+robot = "kuka_lwr4"
+[[tasks]]
+name = "tool"
+type = "pose"
+point = "ee"
+reference = "kuka-ee"
+orientation = "start"
+[[tasks]]
+name = "rest"
+type = "posture"
+joints = ["a1", "a3"]
+gain = 4.0
+[cost]
+tasks = ["tool"]
+[optimizer]
+max_evals = 60
+"""
+
+
+def test_a_pose_and_posture_run_executes_in_closed_loop_and_recovers_from_a_push(tmp_path: Path) -> None:
+    from softprio.scenarios import load_scenario_file
+
+    toml = tmp_path / "s.toml"
+    toml.write_text(POSE_POSTURE, encoding="utf-8")
+    sc = load_scenario_file(toml)
+    run = tmp_path / "run"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        run_scenario(sc, run, bound=False, figures=False)
+    doc = execute_run(run, tmp_path / "exec", push="ee:40@0.5+0.3", video=False)
+    for task, kin in doc["kinematic"]["errors"].items():
+        closed = doc["closed_loop"]["errors"][task]
+        assert abs(closed - kin) <= max(0.10 * kin, 1e-3 * 150), (task, kin, closed)
+    kin_angle, closed_angle = doc["kinematic"]["angle_errors"]["tool"], doc["closed_loop"]["angle_errors"]["tool"]
+    assert abs(closed_angle - kin_angle) <= max(0.10 * kin_angle, np.radians(1.0) * 150 / 150)
+    pushed = doc["push"]
+    gap_open = pushed["open_loop"]["final_distance"]["tool"] - doc["open_loop"]["final_distance"]["tool"]
+    gap_closed = pushed["closed_loop"]["final_distance"]["tool"] - doc["closed_loop"]["final_distance"]["tool"]
+    assert gap_open > 2e-3 and gap_open > 3 * abs(gap_closed), (gap_open, gap_closed)

@@ -277,10 +277,13 @@ def run_rollout_benchmark(
         rows.append(_online_row(form, plan, params, int(repeats), say))
         rows.append(_panda_row(form, n_steps, int(repeats), say))
         rows.append(_pose_posture_row(form, n_steps, int(repeats), say))
+        pose_plan, pose_params = pose_posture_plan(form, n_steps)  # type: ignore[arg-type]
+        rows.append(_online_row(form, pose_plan, pose_params, int(repeats), say, "pose+posture"))
     return rows
 
 
-def _online_row(form: str, plan: RolloutPlan, params: Array, repeats: int, say: Progress) -> dict[str, Any]:
+def _online_row(form: str, plan: RolloutPlan, params: Array, repeats: int, say: Progress,
+                stack: str = "ee+elbow") -> dict[str, Any]:
     """The online controller (:class:`~softprio.deploy.LearnedController`) stepped on the compiled rollout's own
     joint states, one call per control step; checked against the rollout's joint velocities before timing."""
     from softprio.deploy import LearnedController
@@ -301,9 +304,9 @@ def _online_row(form: str, plan: RolloutPlan, params: Array, repeats: int, say: 
             step(q, t, out)
 
     seconds = _best_time(call, repeats)
-    row = {"robot": "kuka_lwr4", "implementation": "online", "form": form, "stack": "ee+elbow",
+    row = {"robot": "kuka_lwr4", "implementation": "online", "form": form, "stack": stack,
            "us_per_step": seconds * 1e6 / plan.n_steps, "us_per_rollout": seconds * 1e6}
-    say(f"online LearnedController.step ({form}): {row['us_per_step']:.3f} us/call, "
+    say(f"online LearnedController.step ({form}, {stack}): {row['us_per_step']:.3f} us/call, "
         f"q̇ agrees with the rollout to {dq:.1e} rad/s")
     return row
 
@@ -338,20 +341,26 @@ def format_rollout_table(rows: list[dict[str, Any]]) -> str:
     """A plain-text table of :func:`run_rollout_benchmark` rows with the ratio to the compiled kernel.
 
     ``x compiled`` is the row's time per step divided by the compiled kernel's on the KUKA for the same form (so
-    the KUKA's compiled row reads 1.0, larger is slower, and the Panda URDF row reads its ratio to the DH KUKA).
+    the KUKA's compiled row reads 1.0, larger is slower, and the Panda URDF row reads its ratio to the DH KUKA);
+    ``x its compiled``, for the online rows, the online step's time over the compiled rollout's per-step time of
+    the same robot, tasks and form (the online call's overhead).
     Peers missing from ``rows`` because their library is not importable are listed below the table with the reason.
     """
     base = {r["form"]: r["us_per_step"] for r in rows
             if r["implementation"] == "compiled" and r.get("robot", "kuka_lwr4") == "kuka_lwr4"
             and r.get("stack", "ee+elbow") == "ee+elbow"}
-    header = ("robot", "tasks", "implementation", "form", "us/step", "us/rollout", "x compiled")
+    same = {(r.get("robot", "kuka_lwr4"), r.get("stack", "ee+elbow"), r["form"]): r["us_per_step"] for r in rows
+            if r["implementation"] == "compiled"}
+    header = ("robot", "tasks", "implementation", "form", "us/step", "us/rollout", "x compiled", "x its compiled")
     lines = [header]
     for r in rows:
         ref = base.get(r["form"])
         digits = 2 if r.get("robot") == "panda" or r.get("stack", "ee+elbow") != "ee+elbow" else 1
         ratio = f"{r['us_per_step'] / ref:.{digits}f}" if ref else "-"
+        own = same.get((r.get("robot", "kuka_lwr4"), r.get("stack", "ee+elbow"), r["form"]))
+        own_ratio = f"{r['us_per_step'] / own:.2f}" if own and r["implementation"] == "online" else "-"
         lines.append((r.get("robot", "kuka_lwr4"), r.get("stack", "ee+elbow"), r["implementation"], r["form"],
-                      f"{r['us_per_step']:.3f}", f"{r['us_per_rollout']:.1f}", ratio))
+                      f"{r['us_per_step']:.3f}", f"{r['us_per_rollout']:.1f}", ratio, own_ratio))
     out = aligned(lines, left=4)
     present = {r["implementation"] for r in rows}
     for peer, reason in missing_implementations().items():

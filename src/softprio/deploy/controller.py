@@ -14,7 +14,8 @@ corrects tracking errors and recovers from pushes, where replaying ``trajectory.
         sleep_until_next_period()
 
 Each step is the rollout's own control step (:mod:`softprio.rollout.step`, the same arithmetic compiled for one
-instant; a test holds it equal to the rollout step by step): the same controller, priorities, references, gains,
+instant; for orientation, pose and posture tasks the general kernel for one step, :mod:`softprio.deploy.general`; a
+test holds it equal to the rollout step by step): the same controller, priorities, references, gains,
 joint limits and speed bound. Between the control grid's instants the references are interpolated and the
 priorities evaluated at the exact time; after the horizon the final references hold; ``speed`` < 1 plays the motion
 slower (the references and priorities run on τ = speed · t). The joint limits are enforced with the scenario's
@@ -32,6 +33,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from softprio.checks import as_float
+from softprio.deploy.general import GeneralStep
 from softprio.errors import InputError
 from softprio.rollout.plan import RolloutPlan
 from softprio.rollout.step import PackedStep, alpha_of, online_step, pack_plan, points_of
@@ -57,15 +59,21 @@ class LearnedController:
         self.plan = plan
         self.params: Array | None = None if p is None else plan.profile.check_params(p)
         self.speed = speed
-        if plan.general:
-            raise InputError("the online controller runs position tasks (tracking, reaching) so far; this plan has "
-                             "orientation, pose or posture tasks")
         if self.params is not None:
             lo, hi = plan.profile.bounds
             if np.any(self.params < lo) or np.any(self.params > hi):
                 raise InputError(f"priority parameters must lie in the profile's box [{lo[0]:g}, {hi[0]:g}] "
                                  "(the learner keeps them there)")
-        self._packed: PackedStep = pack_plan(plan, self.params, speed)
+        self._general: GeneralStep | None = None
+        if plan.general:  # orientation, pose or posture tasks: the general kernel, one instant
+            if self.params is None and plan.controller.uses_priorities:
+                raise InputError(f"{type(plan.controller).__name__} needs its learned priority parameters")
+            if not (np.isfinite(speed) and speed > 0):
+                raise InputError(f"speed must be a finite number > 0 (1 plays the motion as learned), got {speed}")
+            self._general = GeneralStep(plan, self.params, speed)
+            self._packed: PackedStep | None = None
+        else:
+            self._packed = pack_plan(plan, self.params, speed)
         self._n = plan.robot.n_joints
         self._t0 = 0.0
         # one step now: the first call into the compiled code loads it (about 20 ms), not the user's first period
@@ -137,11 +145,18 @@ class LearnedController:
         elif (type(out) is not np.ndarray or out.dtype != np.float64 or out.shape != (self._n,)
               or not out.flags.writeable or not out.flags.c_contiguous):
             raise InputError(f"out must be a writeable float64 array of shape ({self._n},), got {out!r}")
-        p = self._packed
         try:
             tt = float(t) - self._t0 if isinstance(t, numbers.Real) and not isinstance(t, bool) else float("nan")
         except (TypeError, ValueError, OverflowError):
             tt = float("nan")
+        if self._general is not None:
+            if not np.all(np.isfinite(qa)):
+                raise InputError("q must be finite")
+            if not np.isfinite(tt):
+                raise InputError(f"t must be a finite time [s] (a number), got {t!r}")
+            return self._general.step(qa, tt, out)
+        p = self._packed
+        assert p is not None
         if online_step(p.floats, p.ints, p.work, p.locked, qa, tt, out) < 0:
             if not np.all(np.isfinite(qa)):
                 raise InputError("q must be finite")
@@ -175,6 +190,8 @@ class LearnedController:
         """Task reference positions (n_tasks, 3) [m] at time ``t`` [s]: interpolated on the control grid, the final
         ones after the motion."""
         tau, k = self._instant(t)
+        if self._general is not None:
+            return self._general.references(tau)
         refs = self.plan.references
         if k >= self.plan.n_steps:
             return refs[:, -1].copy()
@@ -189,8 +206,14 @@ class LearnedController:
 
     def last_points(self) -> Array:
         """Task point positions (n_tasks, 3) [m] at the last :meth:`step`'s q."""
+        if self._general is not None:
+            return self._general.last_points()
+        assert self._packed is not None
         return points_of(self._packed)
 
     def last_alpha(self) -> Array:
         """The priorities (n_tasks,) the last :meth:`step` used."""
+        if self._general is not None:
+            return self._general.alpha.copy()
+        assert self._packed is not None
         return alpha_of(self._packed)

@@ -468,6 +468,38 @@ class RolloutPlan:
             self._ch_off_cos, self._ch_off_sin, self._ch_jidx, self._ch_len, self._ch_last_moves, self._task_chain,
         )  # fmt: skip
 
+    def trajectory_errors(self, qs: ArrayLike) -> tuple[Array, Array, Array | None]:
+        """What a rollout reports, for any joint trajectory ``qs`` (N+1, n) (e.g. an executed one): task points
+        (n_tasks, N+1, 3) [m] (0 for a posture), per-step errors (N+1, n_tasks) — ‖x_d − x‖ [m] for positions and
+        poses, the angle of R_d Rᵀ [rad] for orientations, ‖q_d − q‖ over the posture's joints [rad, m] — and the
+        angle errors (N+1, n_tasks) [rad] of orientation and pose tasks (None when every task is a position task)."""
+        from softprio.rotations import angle_between
+        from softprio.tasks import KIND_ORIENTATION, KIND_POSE, KIND_POSTURE
+
+        q = np.asarray(qs, dtype=float)
+        if q.ndim != 2 or q.shape != (self.n_steps + 1, self.robot.n_joints):
+            raise InputError(f"qs must have shape ({self.n_steps + 1}, {self.robot.n_joints}), got {q.shape}")
+        nt, n1 = len(self.tasks), self.n_steps + 1
+        points = np.zeros((nt, n1, 3))
+        errors = np.zeros((n1, nt))
+        angles = np.zeros((n1, nt)) if self.general else None
+        for i, task in enumerate(self.tasks):
+            kind = self.kinds[i]
+            if kind == KIND_POSTURE:
+                sel = self.joint_selection[i, : self.rows[i]]
+                errors[:, i] = np.linalg.norm(self.joint_references[i, :, : sel.shape[0]] - q[:, sel], axis=1)
+                continue
+            points[i] = self.robot.positions(task.point, q)
+            errors[:, i] = np.linalg.norm(self.references[i] - points[i], axis=1)
+            if kind in (KIND_ORIENTATION, KIND_POSE):
+                assert angles is not None
+                for k in range(n1):
+                    rot = self.robot.pose(task.point, q[k])[:3, :3]
+                    angles[k, i] = angle_between(self.rotation_references[i, k], rot)
+                if kind == KIND_ORIENTATION:
+                    errors[:, i] = angles[:, i]
+        return points, errors, angles
+
     def trajectory_kinematics(self, qs: ArrayLike) -> tuple[Array, Array]:
         """Task point positions (K, n_tasks, 3) [m] and position Jacobians (K, n_tasks, 3, n) at K configurations
         ``qs`` (K, n) (compiled, one call)."""

@@ -198,17 +198,19 @@ def score(problem: Any, q: Array) -> dict[str, Any]:
     """Task errors, A-level constraints and final distances of a joint trajectory (N+1, n), as in result.json."""
     plan = problem.plan
     names = problem.task_names
-    points = np.stack([problem.robot.positions(t.point, q) for t in plan.tasks])
-    errors = np.linalg.norm(plan.references - points, axis=2).T
-    ev = problem.evaluate_outputs(q, points, errors)
-    final = np.linalg.norm(points[:, -1] - plan.references[:, -1], axis=1)
-    return {
+    points, errors, angles = plan.trajectory_errors(q)
+    ev = problem.evaluate_outputs(q, points, errors, angles)
+    final = errors[-1]
+    out: dict[str, Any] = {
         "errors": {n: float(e) for n, e in zip(names, ev.errors, strict=True)},
         "constraints": [{"name": c, "value": float(v), "satisfied": bool(v <= 0.0)}
                         for c, v in zip(problem.constraint_names, ev.g, strict=True)],
         "cost": float(ev.cost),
         "final_distance": {n: float(d) for n, d in zip(names, final, strict=True)},
     }
+    if ev.angles is not None:
+        out["angle_errors"] = {n: float(a) for n, a, t in zip(names, ev.angles, plan.kinds, strict=True) if t in (1, 2)}
+    return out
 
 
 def closed_loop_command(controller: Any) -> Command:

@@ -71,9 +71,6 @@ def execute_run(run_dir: str | Path, out_dir: str | Path, push: str | None = Non
     run = Path(run_dir)
     problem, params, _ = load_run(run)
     run_state = state_of(run)
-    if problem.plan.general:
-        raise ConfigError(f"run {str(run)!r} has orientation, pose or posture tasks; execution runs position tasks "
-                          "(tracking, reaching) so far")
     stored = _stored_trajectory(run, problem)
     the_push = (parse_push(push, problem.robot.point_names, problem.plan.horizon) if push is not None else None)
     _check_apart(Path(out_dir), run)
@@ -189,23 +186,25 @@ def _write_figures(stage: Path, problem: Any, kin_q: Array, runs: dict[str, Any]
               "push_closed_loop": ("pushed, closed loop", "tab:green", "--"),
               "push_open_loop": ("pushed, open loop", "tab:orange", "--")}
     names = []
+    scored = {key: plan.trajectory_errors(q) for key, q in [("kinematic", kin_q), *[(k, r.q) for k, r in runs.items()]]}
     for i, task in enumerate(plan.tasks):
+        if not task.point:  # a posture: its joint distance only
+            continue
         fig = Figure(figsize=(10.0, 4.0), layout="constrained")
         ax_e = fig.add_subplot(1, 2, 1)
         ax_p = fig.add_subplot(1, 2, 2, projection="3d")
         ref = plan.references[i]
         ax_p.plot(ref[:, 0], ref[:, 1], ref[:, 2], color="red", lw=1, label="reference")
-        for key, q in [("kinematic", kin_q), *[(k, r.q) for k, r in runs.items()]]:
-            x = problem.robot.positions(task.point, q)
-            err = np.linalg.norm(ref - x, axis=1)
+        for key, (points, errors, _) in scored.items():
+            x = points[i]
             label, color, ls = styles.get(key, ("kinematic", "black", ":"))
-            ax_e.plot(times, 1000 * err, color=color, ls=ls, label=label)
+            ax_e.plot(times, 1000 * errors[:, i], color=color, ls=ls, label=label)
             ax_p.plot(x[:, 0], x[:, 1], x[:, 2], color=color, ls=ls, label=label)
         if push is not None:
             ax_e.axvspan(push.start, min(push.start + push.duration, float(times[-1])), color="0.85", zorder=0,
                          label=f"push on {push.point}")
         ax_e.set_xlabel("t [s]")
-        ax_e.set_ylabel("distance to the reference [mm]")
+        ax_e.set_ylabel("angle to the reference [mrad]" if plan.kinds[i] == 1 else "distance to the reference [mm]")
         ax_e.set_title(f"{task.name}: error, kinematic and executed")
         ax_e.legend(fontsize=8)
         ax_p.set_title(f"{task.name}: path [m]")
