@@ -90,10 +90,11 @@ def test_references_and_priorities_between_and_after_the_grid() -> None:
     q = plan.run(params).q[7]
     ctrl.step(q, 7.5 * dt)  # the compiled step uses the same references and priorities
     np.testing.assert_allclose(ctrl.last_alpha(), ctrl.alpha(7.5 * dt), atol=1e-14)
-    # after the horizon the references hold: at the final references' configuration the command is ~0
+    # after the horizon the references hold and the feed-forward has died away (END_RAMP = 0.1 s): the command
+    # settles to the feedback on the final references
     final = plan.run(params).q[-1]
-    late = [np.abs(ctrl.step(final, horizon + s)).max() for s in (1.0, 2.0)]
-    assert late[0] == late[1]
+    late = [np.abs(ctrl.step(final, horizon + s)).max() for s in (3.0, 4.0)]
+    assert late[0] == pytest.approx(late[1], abs=1e-9)
 
 
 def test_a_closed_loop_at_half_speed_follows_the_same_path() -> None:
@@ -273,3 +274,34 @@ def test_general_references_between_the_grid_and_after_the_horizon() -> None:
         q = q + 0.002 * ctrl.step(q, i * 0.002)
     assert np.linalg.norm(KUKA.position("ee", q) - r.points[0, -1]) < 2e-3
     assert angle_between(KUKA.pose("ee", q)[:3, :3], r.rotations[0, -1]) < 2e-3
+
+
+@pytest.mark.parametrize("name", ["kuka-ttc-elbow", "kuka-ttc-ee", "kuka-balanced-elbow-teach",
+                                  "kuka-balanced-ee-teach", "kuka-constrained-elbow", "kuka-constrained-ee",
+                                  "nao-ttc-left", "nao-ttc-right", "nao-balanced", "nao-tolerance-left",
+                                  "nao-tolerance-right", "panda-balanced", "panda-constrained-ee"])
+def test_a_smooth_end_the_command_at_the_horizon_carries_on(name: str) -> None:
+    """At T the final references hold and the last feed-forward dies away: the command changes by no more than the
+    motion's typical per-step change (its median, or its largest over the last ten steps); where the motion still
+    moved at T, dropping the feed-forward at once (the old end) jumped by more."""
+    import warnings
+
+    from softprio.scenarios import learn
+    from softprio.scenarios.learn import deployed_problem
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        problem = build_problem(load_scenario(name))
+    result = learn(problem, max_evals=100)
+    deployed = deployed_problem(problem, result)
+    params = result.params if deployed.plan.controller.uses_priorities else None
+    ctrl = LearnedController.from_problem(deployed, params)
+    r = deployed.plan.run(params)
+    horizon = deployed.plan.horizon
+    at_end = np.abs(ctrl.step(r.q[-1], horizon) - r.qdot[-1]).max()
+    dropped = np.abs(ctrl.step(r.q[-1], horizon + 5.0) - r.qdot[-1]).max()  # the feed-forward gone: the old end
+    changes = np.abs(np.diff(r.qdot, axis=0)).max(axis=1)
+    typical = max(float(np.median(changes)), float(changes[-10:].max()))  # over the motion, and near its end
+    assert at_end <= 1.1 * typical + 1e-9, (at_end, typical)
+    if name in ("kuka-ttc-elbow", "panda-constrained-ee"):  # still moving at T: the drop was the jump
+        assert dropped > 2 * at_end and dropped > typical, (dropped, at_end, typical)

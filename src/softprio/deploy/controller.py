@@ -17,7 +17,9 @@ Each step is the rollout's own control step (:mod:`softprio.rollout.step`, the s
 instant; for orientation, pose and posture tasks the general kernel for one step, :mod:`softprio.deploy.general`; a
 test holds it equal to the rollout step by step): the same controller, priorities, references, gains,
 joint limits and speed bound. Between the control grid's instants the references are interpolated and the
-priorities evaluated at the exact time; after the horizon the final references hold; ``speed`` < 1 plays the motion
+priorities evaluated at the exact time; after the horizon the final references hold while the last feed-forward
+velocity dies away (time constant :data:`softprio.rollout.step.END_RAMP`, 0.1 s), so the command does not jump
+at the end; ``speed`` < 1 plays the motion
 slower (the references and priorities run on τ = speed · t). The joint limits are enforced with the scenario's
 control period dt as look-ahead (q + dt q̇ stays inside them), and the speed bound also when measured joints are
 already past a limit.

@@ -9,7 +9,8 @@ inputs at the motion time τ = speed · t (k = ⌊τ/dt⌋, s = τ/dt − k ∈ 
 - orientations R_d(τ) = exp(s dt ω_k) R_d,k with ω_k = log(R_d,k+1 R_d,kᵀ)/dt (the rollout's angular feed-forward,
   so R_d(τ) reaches R_d,k+1 at s = 1), angular feed-forward speed · ω_k;
 - postures q_d(τ) = q_d,k + s (q_d,k+1 − q_d,k), feed-forward speed · (q_d,k+1 − q_d,k)/dt;
-- after the horizon T = N dt the final references hold and every feed-forward is 0;
+- after the horizon T = N dt the final references hold and every feed-forward decays from its last value as
+  exp(−(τ − T)/END_RAMP) (:data:`softprio.rollout.step.END_RAMP`): no jump in the commanded velocity at T;
 - priorities from the profile at τ (clamped to [0, T]); a strict hierarchy's weights row k (the last after T).
 
 At the grid instants t_k = k dt with speed 1 these are the rollout's own inputs, so fed the rollout's joint states the
@@ -22,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from softprio.rollout.step import END_RAMP
 from softprio.rotations import exp_map
 
 Array = NDArray[np.float64]
@@ -60,8 +62,10 @@ class GeneralStep:
     def _inputs(self, tau: float) -> None:
         plan, speed = self.plan, self.speed
         n_steps, dt = plan.n_steps, plan.dt
+        ramp = 0.0
         if tau >= plan.horizon:
             k, s, moving = n_steps, 0.0, False
+            ramp = float(np.exp(-(tau - plan.horizon) / END_RAMP))
         else:
             k = min(int(np.floor(tau / dt + 1e-9)), n_steps)
             s, moving = max(tau / dt - k, 0.0), k < n_steps
@@ -70,6 +74,9 @@ class GeneralStep:
         tff_now[:, 0] = 0.0
         self._qref_now[:, 0] = self._q_ref[:, k]
         self._qff_now[:, 0] = 0.0
+        if not moving:  # after the horizon: the last feed-forward dies away (softprio.rollout.step.END_RAMP)
+            tff_now[:, 0] = speed * ramp * self._tff[:, n_steps - 1]
+            self._qff_now[:, 0] = speed * ramp * self._q_ff[:, n_steps - 1]
         if moving:
             tff_now[:, 0] = speed * self._tff[:, k]
             self._qff_now[:, 0] = speed * self._q_ff[:, k]

@@ -9,7 +9,9 @@ about 30% faster; a test holds the two equal step by step), after evaluating at 
 
 - references x_d(τ): linear interpolation between the grid samples x_d,k and x_d,k+1 (k = ⌊τ/dt⌋); feed-forward
   ẋ_d(τ) = speed · (x_d,k+1 − x_d,k)/dt, the slope of that interpolation in t (the rollout's forward difference at
-  speed 1); after the horizon T = N dt the final references hold and the feed-forward is 0;
+  speed 1); after the horizon T = N dt the final references hold and the last feed-forward decays,
+  ẋ_d(τ) = speed · ẋ_d,N−1 · exp(−(τ − T)/:data:`END_RAMP`), so the commanded velocity has no jump at T (the
+  rollout, and an execution, end at T: over [0, T] the three agree);
 - priorities α(τ) from the RBF-sigmoid profile at τ (τ clamped to [0, T]); for a strict hierarchy, the weights row
   of step k (the stack active then; the last step's after the horizon);
 - the joint limits with the control period dt as look-ahead: the returned q̇ keeps q + dt q̇ inside the limits; and
@@ -36,6 +38,10 @@ from softprio.rollout.kernel import _FASTMATH, _limited_velocity, _task_kinemati
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+
+#: After the horizon T the last feed-forward velocity decays as exp(−(τ − T)/END_RAMP) [s] while the final references
+#: hold: the commanded velocity carries on from the last step's instead of dropping to the feedback alone.
+END_RAMP = 0.1
 
 # Positions in the int64 buffer's header (online_step reads the whole header by position).
 _I_N, _I_TASKS = 0, 1
@@ -276,9 +282,9 @@ def online_step(fb: Array, ib: IntArray, wk: Array, locked: NDArray[np.bool_], q
                 r0 = refs[i, k, c]
                 ref_now[i, 0, c] = r0 + frac * (refs[i, k + 1, c] - r0)
                 vel_now[i, 0, c] = speed * ffs[i, k, c] if speed != 1.0 else ffs[i, k, c]
-            else:
+            else:  # after the horizon: the final reference holds, the last feed-forward dies away smoothly
                 ref_now[i, 0, c] = refs[i, n_steps, c]
-                vel_now[i, 0, c] = 0.0
+                vel_now[i, 0, c] = speed * ffs[i, n_steps - 1, c] * np.exp(-(tau - horizon) / END_RAMP)
     # -- the hierarchy weights at tau
     if strict:
         kw = k if k < n_steps else n_steps - 1
