@@ -499,3 +499,35 @@ def test_csv_errors_name_the_file_line_and_column(tmp_path: Path) -> None:
     for path, message in cases:
         with pytest.raises(DemonstrationError, match=message):
             load_recordings(path, PANDA)
+
+
+@pytest.mark.parametrize(("ros", "storage"), [(1, ""), (2, "sqlite3"), (2, "mcap")])
+def test_sliced_messages_equal_decoded_ones(tmp_path: Path, ros: int, storage: str,
+                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    """Messages read by slicing their bytes (the layout of the first message of their kind) equal the ones rosbags
+    decodes, with shuffled and changing joint orders, another publisher's messages and zero stamps among them."""
+    from rosbags.highlevel import AnyReader
+
+    import softprio.demos.recordings as recordings
+
+    t, q = joint_motion(n=300)
+    messages = shuffled_messages(t[:100], q[:100])  # a new joint order each time: decoded
+    names = [*NAMES, "panda_finger_joint1", "head_pan"]
+    messages += [(None if 150 <= k < 160 else float(t[k]), float(t[k]) + 0.003, names, [*q[k], 0.02, 0.5])
+                 for k in range(100, 300)]  # one order: sliced, zero stamps among them
+    path = write_messages(tmp_path / ("m.bag" if ros == 1 else "m"), ros, storage, messages)
+    decoded = [0]
+    real = AnyReader.deserialize
+
+    def counting(self: AnyReader, raw: bytes, msgtype: str) -> object:
+        decoded[0] += 1
+        return real(self, raw, msgtype)
+
+    monkeypatch.setattr(AnyReader, "deserialize", counting)
+    fast = load_recordings(path, PANDA)
+    assert decoded[0] < 150  # the messages of one joint order were sliced, not decoded
+    monkeypatch.setattr(recordings, "_layout", lambda *args: None)  # decode every message
+    slow = load_recordings(path, PANDA)
+    np.testing.assert_array_equal(fast.q[0], slow.q[0])
+    np.testing.assert_array_equal(fast.times[0], slow.times[0])
+    np.testing.assert_array_equal(fast.q[0][:140], q[:140])  # (the zero stamps' receive times reorder a few later)

@@ -29,6 +29,7 @@ from __future__ import annotations
 import glob
 import itertools
 import re
+import struct
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -344,8 +345,25 @@ def _read_bag(path: Path, robot: Robot, topic: str, rename: JointNameMap = _SAME
         indices: list[int] = []  # message index of every kept sample, for messages
         index = 0
         skipped = 0
+        layouts: dict[tuple[int, int], _Layout | None] = {}
         try:
             for conn, received_ns, raw in reader.messages(connections=conns):
+                key = (conn.id, len(raw))
+                fast = layouts.get(key)
+                if fast is not None and raw[fast.mid_start:fast.mid_end] == fast.mid:
+                    # the same frame id and joint names as the message the layout was read from: positions and
+                    # stamp at the same bytes
+                    if fast.cols is None:
+                        skipped += 1
+                        index += 1
+                        continue
+                    sec, nanosec = struct.unpack_from(fast.stamp_format, raw, fast.stamp_offset)
+                    t = sec + 1e-9 * nanosec if (sec or nanosec) else 1e-9 * received_ns
+                    times.append(float(t))
+                    rows.append(np.frombuffer(raw, dtype="<f8", count=fast.n, offset=fast.position_offset)[fast.cols])
+                    indices.append(index)
+                    index += 1
+                    continue
                 msg: Any = reader.deserialize(raw, conn.msgtype)
                 names = tuple(msg.name)
                 if names not in maps:
@@ -362,6 +380,7 @@ def _read_bag(path: Path, robot: Robot, topic: str, rename: JointNameMap = _SAME
                 if position.shape[0] != len(names):
                     raise DemonstrationError(f"{where}, message {index}: {len(names)} joint names but "
                                              f"{position.shape[0]} positions")
+                layouts[key] = _layout(raw, msg, position, cols)  # the latest decoded message of its kind
                 stamp = msg.header.stamp
                 t = stamp.sec + 1e-9 * stamp.nanosec if (stamp.sec or stamp.nanosec) else 1e-9 * received_ns
                 times.append(float(t))
@@ -381,6 +400,40 @@ def _read_bag(path: Path, robot: Robot, topic: str, rename: JointNameMap = _SAME
     q = np.stack(rows) if rows else np.zeros((0, robot.n_joints))
     return [_Raw(where, str(path), np.asarray(times, dtype=float), q, "message", np.asarray(indices, dtype=np.int64),
                  skipped)]
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """Where a JointState message's stamp and positions lie in its serialised bytes, read from one message of a
+    connection by decoding it: every later message of that connection with the same length and the same bytes
+    between the stamp and the positions (frame id, joint names) has them at the same places, so it is read by
+    slicing instead of decoding (rosbags' decoding is most of a bag's reading time)."""
+
+    stamp_offset: int
+    stamp_format: str
+    position_offset: int
+    n: int
+    mid_start: int
+    mid_end: int
+    mid: bytes
+    cols: list[int] | None
+
+
+def _layout(raw: bytes, msg: Any, position: FloatArray, cols: list[int] | None) -> _Layout | None:
+    """The layout of ``raw`` (the serialised ``msg``), or None when its stamp or positions are not found once
+    exactly (then every message of its kind is decoded)."""
+    stamp = msg.header.stamp
+    if not position.size or not (stamp.sec or stamp.nanosec) or stamp.sec < 0:
+        return None
+    stamp_bytes = struct.pack("<iI", int(stamp.sec), int(stamp.nanosec))
+    pos_bytes = position.astype("<f8").tobytes()
+    s_off, p_off = raw.find(stamp_bytes), raw.find(pos_bytes)
+    if s_off < 0 or p_off < 0 or raw.find(stamp_bytes, s_off + 1) >= 0 or raw.find(pos_bytes, p_off + 1) >= 0:
+        return None
+    if not s_off + 8 <= p_off:
+        return None
+    return _Layout(s_off, "<iI", p_off, int(position.size), s_off + 8, p_off, bytes(raw[s_off + 8:p_off]),
+                   None if cols is None else list(cols))
 
 
 def _read(path: Path, robot: Robot, topic: str, rename: JointNameMap = _SAME_NAMES) -> list[_Raw]:
