@@ -24,8 +24,12 @@ from numba import njit
 
 from softprio.rollout.kernel import _BAND, _FASTMATH, _RANK_ABS_TOL, _RANK_TOL, _add_scaled, _advance_trig, _chain_fk
 
-jit = njit(cache=True, nogil=True, fastmath=_FASTMATH, error_model="numpy", inline="always")
-jit_call = njit(cache=True, nogil=True, fastmath=_FASTMATH, error_model="numpy")
+# The helpers are compiled as functions of their own, not inlined into the kernel: inlining them made the first
+# compile take 91 s instead of 15 s (on this project's 2-core machine) for a rollout 6 % faster (3.18 against 3.38 us
+# a step on the KUKA's pose + posture stack). The position kernel (softprio.rollout.kernel), the learner's hot loop,
+# keeps its inlining: there it buys 18 % for 7 s of compiling.
+jit = njit(cache=True, nogil=True, fastmath=_FASTMATH, error_model="numpy")
+jit_call = jit
 
 KIND_POSITION, KIND_ORIENTATION, KIND_POSE, KIND_POSTURE = 0, 1, 2, 3
 

@@ -47,7 +47,8 @@ from softprio.scenarios.schema import Scenario
 
 Progress = Callable[[int, int, float], None]
 #: The phase that loads the compiled rollout (compiles it, on the first run after installing: see softprio compile).
-COMPILE_PHASE = "compiled code (compiling on the first run after installing: a minute or more; see 'softprio compile')"
+COMPILE_PHASE = ("compiled code (compiling on the first run after installing: half a minute or so; see "
+                 "'softprio compile')")
 #: Called with the name of each phase as it starts ("teaching and setup", "learning", "TTC baseline", ...).
 Phase = Callable[[str], None]
 
