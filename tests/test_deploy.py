@@ -305,3 +305,13 @@ def test_a_smooth_end_the_command_at_the_horizon_carries_on(name: str) -> None:
     assert at_end <= 1.1 * typical + 1e-9, (at_end, typical)
     if name in ("kuka-ttc-elbow", "panda-constrained-ee"):  # still moving at T: the drop was the jump
         assert dropped > 2 * at_end and dropped > typical, (dropped, at_end, typical)
+
+
+def test_general_references_leave_the_last_steps_priorities() -> None:
+    plan = _frame_plan(OTC())
+    params = params_for(plan)
+    ctrl = LearnedController(plan, params)
+    ctrl.step(plan.q0, 0.0)
+    before = ctrl.last_alpha()
+    ctrl.references(0.9 * plan.horizon)
+    np.testing.assert_array_equal(ctrl.last_alpha(), before)

@@ -202,3 +202,24 @@ def test_cli_run_thesis_flag_and_record(tmp_path: Path) -> None:
     assert record["gains"] == {"ee": 10.0, "elbow": 10.0} and not record["learned_gains"]
     assert record["controller"] == "learned priorities"
     assert record["spec"]["learning"] == {"gains": False, "refine": 0, "strict_fallback": False}
+
+
+def test_a_budget_smaller_than_the_stages_learns_on_fewer_stages() -> None:
+    problem = _quiet_problem("kuka-ttc-ee")
+    for budget in (1, 2, 3):
+        result = learn(problem, max_evals=budget)
+        assert result.evaluations == budget and len(result.stop["resolutions"]) == min(budget, 3)
+
+
+def test_from_result_runs_what_learn_returned() -> None:
+    from softprio.deploy import LearnedController
+
+    for name, evals in (("kuka-ttc-elbow", 1500), ("nao-balanced", 200)):
+        problem = _quiet_problem(name)
+        result = learn(problem, max_evals=evals)
+        ctrl = LearnedController.from_result(problem, result)
+        r = result.rollout
+        for k in range(0, problem.plan.n_steps, 20):
+            np.testing.assert_allclose(ctrl.step(r.q[k], r.times[k]), r.qdot[k], rtol=0, atol=1e-9)
+    with pytest.raises(InputError, match="what learn"):
+        LearnedController.from_result(problem, None)

@@ -234,3 +234,39 @@ def test_a_point_that_moves_on_a_surface_only_is_named_with_its_idle_joints(tmp_
     log = (tmp_path / "r" / "run.log").read_text()
     assert "warning: PointNote: point 'elbow' moves in 2 directions only" in log
     assert not [w for w in caught if "moves in 2 directions" in str(w.message)]  # run.log only, not the terminal
+
+
+def test_a_shared_teaching_carries_its_warnings_into_every_run() -> None:
+    import dataclasses
+
+    from softprio.scenarios.problem import teach
+
+    sc = load_scenario("kuka-constrained-ee")
+    shared = dataclasses.replace(teach(sc), warnings=((UserWarning, "the GMR fit did not converge"),))
+    with pytest.warns(UserWarning, match="the GMR fit did not converge"):
+        build_problem(sc, shared)
+
+
+def test_robots_of_a_scenario_with_q0_reference_shows_the_start_run_uses(tmp_path: Path) -> None:
+    import re
+
+    from typer.testing import CliRunner
+
+    from softprio.cli import app
+    from softprio.scenarios import load_scenario_file
+
+    toml = tmp_path / "s.toml"
+    toml.write_text('name = "r"\nrobot = "kuka_lwr4"\nq0 = "reference"\n[[tasks]]\nname = "ee"\npoint = "ee"\n'
+                    'type = "tracking"\nreference = "kuka-ee"\n[cost]\ntasks = ["ee"]\n', encoding="utf-8")
+    res = CliRunner().invoke(app, ["robots", str(toml)], env={"COLUMNS": "200"})
+    assert res.exit_code == 0, res.output
+    shown = [float(v) for v in re.findall(r"^\s*a\d\s+\S+\s+\S+\s+\S+\s+\S+\s+(\S+)\s*$", res.output, re.M)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        q0 = build_problem(load_scenario_file(toml)).q0
+    np.testing.assert_allclose(shown, q0, atol=1e-4)
+    bad = tmp_path / "bad.toml"
+    bad.write_text(toml.read_text().replace('q0 = "reference"\n', "") + "[controller]\nmax_joint_speed = [1.0, 2.0]\n",
+                   encoding="utf-8")
+    res = CliRunner().invoke(app, ["robots", str(bad)], env={"COLUMNS": "200"})
+    assert res.exit_code != 0 and "max_joint_speed has 2 bounds for the 7 joints" in (res.output + str(res.exception))

@@ -90,6 +90,11 @@ def _robot_of(path: str, points: dict[str, str], packages: dict[str, str], any_f
         sc = load_scenario_file(p)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", PointNote)  # the table's own note says it
+            if sc.q0 == "reference":  # the start softprio run finds on the references (it needs them: teaching)
+                from softprio.scenarios import build_problem
+
+                problem = build_problem(sc)
+                return problem.robot, problem.q0, sc.controller.speed_bound
             robot, q0, _ = scenario_robot(sc, warn=True)
         return robot, q0, sc.controller.speed_bound
     if p.suffix.lower() in (".urdf", ".xacro"):
@@ -119,7 +124,13 @@ def _print_robot(robot: Any, q0: Any, bound: Any = None) -> None:
     speeds = np.asarray(robot.velocity_limits, dtype=float)
     caption = "units: rad, rad/s (prismatic: m, m/s); ±inf: no limit"
     if bound is not None:
-        speeds = np.minimum(speeds, np.broadcast_to(np.asarray(bound, dtype=float), speeds.shape))
+        limit = np.asarray(bound, dtype=float)
+        if limit.ndim and limit.shape != speeds.shape:
+            from softprio.errors import ConfigError
+
+            raise ConfigError(f"controller.max_joint_speed has {limit.shape[0]} bounds for the {robot.n_joints} "
+                              f"joints of {robot.name!r}")
+        speeds = np.minimum(speeds, np.broadcast_to(limit, speeds.shape))
         caption += "; max speed: the robot's limit or the scenario's max_joint_speed, the lower"
     title = Text(f"{robot.name}: {robot.n_joints} joints, points {', '.join(robot.point_names)}")
     table = Table(title=title, box=box.SIMPLE_HEAD, padding=(0, 1), caption=caption)

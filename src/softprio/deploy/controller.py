@@ -85,13 +85,26 @@ class LearnedController:
 
     @classmethod
     def from_problem(cls, problem: Any, params: ArrayLike | None, speed: float = 1.0) -> LearnedController:
-        """The controller of a :class:`~softprio.scenarios.problem.Problem` with learned ``params`` (e.g.
-        ``learn(problem).params``; None or empty for a strict hierarchy)."""
+        """The controller of a :class:`~softprio.scenarios.problem.Problem` with priority ``params`` for its own
+        profile and gains (None or empty for a strict hierarchy). For what :func:`~softprio.scenarios.learn` returned
+        (learned gains, a finer profile, or a strict hierarchy that beat the priorities) use :meth:`from_result`."""
         from softprio.scenarios.problem import Problem
 
         if not isinstance(problem, Problem):
             raise InputError(f"problem must be a softprio Problem (build_problem), got {problem!r}")
         return cls(problem.plan, params, speed)
+
+    @classmethod
+    def from_result(cls, problem: Any, result: Any, speed: float = 1.0) -> LearnedController:
+        """The controller ``learn(problem)`` returned, as it ran: its gains, its profile's resolution, or the strict
+        hierarchy that beat the learned priorities (:func:`~softprio.scenarios.learn.deployed_problem`)."""
+        from softprio.scenarios.learn import LearnResult, deployed_problem
+
+        if not isinstance(result, LearnResult):
+            raise InputError(f"result must be what learn(problem) returned, got {result!r}")
+        deployed = deployed_problem(problem, result)
+        params = result.params if deployed.plan.controller.uses_priorities else None
+        return cls.from_problem(deployed, params, speed)
 
     @classmethod
     def load(cls, run_dir: str | Path, speed: float = 1.0) -> LearnedController:

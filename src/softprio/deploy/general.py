@@ -125,6 +125,9 @@ class GeneralStep:
         return self._out_x[:, 0].copy()
 
     def references(self, tau: float) -> Array:
-        """Task reference positions (n_tasks, 3) [m] at motion time ``tau``."""
+        """Task reference positions (n_tasks, 3) [m] at motion time ``tau`` (the last step's priorities kept)."""
+        alpha, w = self.alpha.copy(), self._w_now.copy()
         self._inputs(tau)
-        return self._tref_now[:, 0, :3].copy()
+        refs = self._tref_now[:, 0, :3].copy()
+        self.alpha, self._w_now[:] = alpha, w
+        return refs

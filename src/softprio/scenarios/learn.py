@@ -154,6 +154,7 @@ def learn(
                           f"(priorities.bound); entries {outside.tolist()} are outside")
     stages = resolution_stages(sc.priorities.n_rbf, sc.learning.refine) if plan.n_params else [sc.priorities.n_rbf]
     shares = _stage_budgets(budget, len(stages))
+    stages = stages[: len(shares)]
     history: list[tuple[int, float]] = []
     stops: list[dict[str, Any]] = []
     best = [np.inf]
@@ -228,7 +229,9 @@ def resolution_stages(n_rbf: int, refine: int) -> list[int]:
 
 
 def _stage_budgets(budget: int, n_stages: int) -> list[int]:
-    """The rollout budget split evenly over the stages (the first takes the remainder)."""
+    """The rollout budget split evenly over the stages (the first takes the remainder); a budget smaller than the
+    number of stages gives fewer stages (each gets at least one rollout)."""
+    n_stages = max(1, min(n_stages, budget))
     share = budget // n_stages
     return [budget - share * (n_stages - 1), *([share] * (n_stages - 1))]
 

@@ -551,6 +551,8 @@ class Taught:
     key: str
     recordings: JointRecordings | None
     teaching: dict[str, Teaching]
+    #: the warnings the teaching raised (category, message), raised again by every run that shares it
+    warnings: tuple[tuple[type[Warning], str], ...] = ()
 
 
 def teaching_key(scenario: Scenario) -> str | None:
@@ -579,14 +581,16 @@ def teach(scenario: Scenario) -> Taught:
     if key is None:
         raise ConfigError(f"scenario {scenario.name!r} teaches nothing: no [teaching] recordings, no task teaching")
     robot, _ = build_robot(scenario)
-    recordings = load_scenario_recordings(scenario, robot)
-    teaching: dict[str, Teaching] = {}
-    for spec in scenario.tasks:
-        if spec.type == "tracking":
-            taught = _teach_task(spec, scenario, robot, recordings)
-            if taught is not None:
-                teaching[spec.name] = taught
-    return Taught(key, recordings, teaching)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        recordings = load_scenario_recordings(scenario, robot)
+        teaching: dict[str, Teaching] = {}
+        for spec in scenario.tasks:
+            if spec.type == "tracking":
+                taught = _teach_task(spec, scenario, robot, recordings)
+                if taught is not None:
+                    teaching[spec.name] = taught
+    return Taught(key, recordings, teaching, tuple((w.category, str(w.message)) for w in caught))
 
 
 def _given_path(spec: TaskSpec, scenario: Scenario, robot: Robot) -> Array | None:
@@ -623,6 +627,8 @@ def build_problem(scenario: Scenario, taught: Taught | None = None) -> Problem:
     if taught is not None and taught.key != teaching_key(scenario):
         raise ConfigError(f"scenario {scenario.name!r}: the teaching given was done for another teaching "
                           f"configuration (key {taught.key}, the scenario's {teaching_key(scenario)})")
+    for category, message in taught.warnings if taught is not None else ():
+        warnings.warn(message, category, stacklevel=2)  # the shared teaching's, in this run's log too
     robot, q0, recordings = scenario_robot(scenario, taught=taught)
     recorded = set(scenario.recorded_tasks)
     names = [t.name for t in scenario.tasks]

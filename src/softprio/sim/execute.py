@@ -195,7 +195,8 @@ def _simulate(sm: SimModel, q0: Array, dt: float, n_steps: int, command: Command
 
 
 def score(problem: Any, q: Array) -> dict[str, Any]:
-    """Task errors, A-level constraints and final distances of a joint trajectory (N+1, n), as in result.json."""
+    """Task errors, A-level constraints and final errors of a joint trajectory (N+1, n), as in result.json:
+    ``final_distance`` is the last instant's error [m; rad for an orientation, joint distance for a posture]."""
     plan = problem.plan
     names = problem.task_names
     points, errors, angles = plan.trajectory_errors(q)

@@ -65,10 +65,8 @@ def teach_run(run: PlannedRun) -> Any:
     from softprio.scenarios.schema import parse_scenario
 
     os.environ.setdefault("MPLBACKEND", "Agg")
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # each run records its own warnings
-            return teach(parse_scenario(run.data, source=f"{run.scenario!r} ({run.setting})", base_dir=run.base_dir))
+    try:  # the teaching's warnings travel with it (Taught.warnings): every run that shares it logs them
+        return teach(parse_scenario(run.data, source=f"{run.scenario!r} ({run.setting})", base_dir=run.base_dir))
     except Exception as exc:
         return TeachingFailed(error_message(exc), traceback.format_exc())
 
