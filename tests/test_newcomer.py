@@ -153,7 +153,7 @@ def test_robots_shows_one_start_for_one_urdf_and_the_scenarios_speed_bound(tmp_p
     assert len(flange) == 7 and all(leaf[k] == flange[k] for k in flange)
     assert flange["panda_joint4"] == pytest.approx(-3 * np.pi / 4, abs=1e-4)
     toml = tmp_path / "s.toml"
-    toml.write_text(load_scenario("panda-balanced").model_dump_json() and """
+    toml.write_text("""
 name = "slow"
 robot = "panda"
 [controller]
@@ -174,11 +174,9 @@ tasks = ["ee"]
 
 def test_a_sweep_teaches_once_per_teaching_configuration(tmp_path: Path) -> None:
     import csv
-    import os
-    import subprocess
-    import sys
 
     from softprio.scenarios.problem import teach, teaching_key
+    from test_sweep import cli
 
     sc = load_scenario("kuka-constrained-ee")
     assert teaching_key(sc) == teaching_key(with_seed(sc, 7)) == teaching_key(
@@ -194,9 +192,7 @@ def test_a_sweep_teaches_once_per_teaching_configuration(tmp_path: Path) -> None
     spec.write_text('scenarios = ["kuka-constrained-ee"]\nseeds = "0:4"\n[grid]\n'
                     '"tasks.ee.teaching.deviation" = [0.008, 0.01]\n"optimizer.max_evals" = [20]\n'
                     '[run]\nbound = false\nfigures = false\n', encoding="utf-8")
-    env = {**os.environ, "COLUMNS": "200", "MPLBACKEND": "Agg"}
-    proc = subprocess.run([sys.executable, "-m", "softprio.cli", "sweep", str(spec), "--out", str(tmp_path / "out"),
-                           "--workers", "2", "--quiet"], capture_output=True, text=True, timeout=600, env=env)
+    proc = cli("sweep", str(spec), "--out", str(tmp_path / "out"), "--workers", "2", "--quiet", timeout=600)
     assert proc.returncode in (0, 1), proc.stderr
     summary = json.loads((tmp_path / "out" / "sweep.json").read_text())
     assert summary["total"] == 8 and summary["done"] == 8 and summary["teachings"] == 2

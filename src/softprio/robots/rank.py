@@ -21,23 +21,25 @@ def jacobian_rank(robot: Robot, point: str, q: Array) -> int:
     return int(np.sum(sv > RELATIVE_RANK_TOL * max(float(sv[0]), 1e-12)))
 
 
-def generic_rank(robot: Robot, point: str, samples: int = 8, seed: int = 0) -> int:
-    """The largest rank of ``point``'s position Jacobian over seeded random configurations inside the limits
-    (its rank almost everywhere: 2 for a point that keeps a fixed distance from a joint, such as an elbow)."""
+def _random_configurations(robot: Robot, samples: int, seed: int) -> Array:
+    """``samples`` seeded random configurations inside the joint limits (±π for an unlimited joint), (samples, n)."""
     rng = np.random.default_rng(seed)
     lo = np.where(np.isfinite(robot.joint_limits[:, 0]), robot.joint_limits[:, 0], -np.pi)
     hi = np.where(np.isfinite(robot.joint_limits[:, 1]), robot.joint_limits[:, 1], np.pi)
-    return max(jacobian_rank(robot, point, q) for q in rng.uniform(lo, hi, size=(samples, robot.n_joints)))
+    return rng.uniform(lo, hi, size=(samples, robot.n_joints))
+
+
+def generic_rank(robot: Robot, point: str, samples: int = 8, seed: int = 0) -> int:
+    """The largest rank of ``point``'s position Jacobian over seeded random configurations inside the limits
+    (its rank almost everywhere: 2 for a point that keeps a fixed distance from a joint, such as an elbow)."""
+    return max(jacobian_rank(robot, point, q) for q in _random_configurations(robot, samples, seed))
 
 
 def idle_joints(robot: Robot, point: str, samples: int = 8, seed: int = 0) -> list[str]:
     """The joints of ``point``'s chain that do not move it at any of ``samples`` seeded random configurations (its
     Jacobian column is zero: the point lies on the joint's axis, as a link's origin often does on its own joint)."""
-    rng = np.random.default_rng(seed)
-    lo = np.where(np.isfinite(robot.joint_limits[:, 0]), robot.joint_limits[:, 0], -np.pi)
-    hi = np.where(np.isfinite(robot.joint_limits[:, 1]), robot.joint_limits[:, 1], np.pi)
     moved = np.zeros(robot.n_joints)
-    for q in rng.uniform(lo, hi, size=(samples, robot.n_joints)):
+    for q in _random_configurations(robot, samples, seed):
         moved = np.maximum(moved, np.linalg.norm(robot.jacobian(point, q), axis=0))
     scale = max(float(moved.max()), 1e-12)
     return [robot.joint_names[j] for j in robot.chain(point).joint_indices if moved[j] <= 1e-9 * scale]

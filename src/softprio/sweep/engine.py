@@ -270,16 +270,18 @@ def _teaching_key(run: PlannedRun) -> str | None:
     return teaching_key(parse_scenario(run.data, source=f"{run.scenario!r} ({run.setting})", base_dir=run.base_dir))
 
 
-def _teachings(client: Any, todo: list[PlannedRun]) -> dict[str, Any]:
-    """One teaching task per distinct teaching key among ``todo`` (:func:`~softprio.sweep.task.teach_run`): its
-    future is handed to every run with that key, so a teaching is computed once however many seeds and settings
-    share it."""
-    futures: dict[str, Any] = {}
+def _teachings(client: Any, todo: list[PlannedRun]) -> tuple[dict[str, Any], list[Any]]:
+    """One teaching task per distinct teaching key among ``todo`` (:func:`~softprio.sweep.task.teach_run`), handed
+    to every run with that key, so a teaching is computed once however many seeds and settings share it. Returns
+    (run id → its teaching's future, or None for a run that teaches nothing; the distinct futures)."""
+    by_key: dict[str, Any] = {}
+    shared: dict[str, Any] = {}
     for run in todo:
         key = _teaching_key(run)
-        if key is not None and key not in futures:
-            futures[key] = client.submit(teach_run, run, key=f"softprio-teach-{key}", pure=False)
-    return futures
+        if key is not None and key not in by_key:
+            by_key[key] = client.submit(teach_run, run, key=f"softprio-teach-{key}", pure=False)
+        shared[run.run_id] = by_key.get(key) if key is not None else None
+    return shared, list(by_key.values())
 
 
 def _compute(client: Any, todo: list[PlannedRun], store: RunStore, options: RunOptions, progress: SweepProgress,
@@ -289,13 +291,10 @@ def _compute(client: Any, todo: list[PlannedRun], store: RunStore, options: RunO
     progress.workers = len(client.scheduler_info().get("workers", {}))
     if on_start is not None:
         on_start(progress)
-    teachings = _teachings(client, todo)
+    shared, teachings = _teachings(client, todo)
     progress.teachings = len(teachings)
-    futures: dict[Any, PlannedRun] = {}
-    for run in todo:
-        key = _teaching_key(run)
-        shared = teachings.get(key) if key is not None else None
-        futures[client.submit(execute_run, run, options, shared, key=f"softprio-run-{run.run_id}", pure=False)] = run
+    futures = {client.submit(execute_run, run, options, shared[run.run_id], key=f"softprio-run-{run.run_id}",
+                             pure=False): run for run in todo}
     try:
         for future in as_completed(futures):
             run = futures[future]
@@ -310,5 +309,5 @@ def _compute(client: Any, todo: list[PlannedRun], store: RunStore, options: RunO
                 on_run(run, output)
     except BaseException:
         with interrupts.ignored():
-            client.cancel([*futures, *teachings.values()], force=True)
+            client.cancel([*futures, *teachings], force=True)
         raise
