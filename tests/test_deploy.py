@@ -14,6 +14,7 @@ from softprio.deploy import LearnedController
 from softprio.priorities import PriorityProfile
 from softprio.robots import Robot, kuka_lwr4, nao_two_arms, start_configuration
 from softprio.rollout import RolloutPlan
+from softprio.rollout.general_step import last_references
 from softprio.scenarios.library import load_scenario
 from softprio.scenarios.problem import build_problem
 from softprio.scenarios.runner import run_scenario
@@ -264,7 +265,7 @@ def test_general_references_between_the_grid_and_after_the_horizon() -> None:
     np.testing.assert_allclose(ctrl.references(plan.horizon + 1.0), refs[:, -1], atol=0)
     # the orientation between two instants lies on the rotation from one to the next
     ctrl.step(plan.q0, 0.5 * dt)
-    rot = ctrl._general._tref_now[0, 0, 3:].reshape(3, 3)  # type: ignore[union-attr]
+    rot = last_references(ctrl._packed)[0, 3:].reshape(3, 3)
     r_k, r_k1 = plan.rotation_references[0, 0], plan.rotation_references[0, 1]
     assert angle_between(rot, r_k) == pytest.approx(0.5 * angle_between(r_k1, r_k), rel=1e-9)
     # a closed loop at 2 ms over the motion ends where the rollout ends
@@ -315,3 +316,84 @@ def test_general_references_leave_the_last_steps_priorities() -> None:
     before = ctrl.last_alpha()
     ctrl.references(0.9 * plan.horizon)
     np.testing.assert_array_equal(ctrl.last_alpha(), before)
+
+
+# -- the fast path and its checks ---------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("kind", ["position", "general"])
+def test_every_accepted_form_of_q_and_t_gives_the_fast_paths_command(kind: str) -> None:
+    """What a loop passes (C-contiguous float64 q, a float t) goes straight into the compiled step; every other
+    accepted form (a list, float32, a read-only or strided array, an int or numpy time) is converted first and gives
+    the same command."""
+    plan = kuka_plan(OTC()) if kind == "position" else _frame_plan(OTC())
+    ctrl = LearnedController(plan, params_for(plan))
+    q = (Q0 + 0.01).astype(np.float32).astype(np.float64)  # exact in float32 too
+    ref = ctrl.step(q, 1.0).copy()
+    readonly = q.copy()
+    readonly.setflags(write=False)
+    strided = np.repeat(q, 2)[::2]
+    for qq in (list(q), q.astype(np.float32), readonly, strided):
+        np.testing.assert_array_equal(ctrl.step(qq, 1.0), ref)
+    for tt in (1, np.float64(1.0), np.int64(1)):
+        np.testing.assert_array_equal(ctrl.step(q, tt), ref)  # type: ignore[arg-type]
+    out = np.full(7, 7.0)
+    with pytest.raises(InputError, match="finite"):
+        ctrl.step(np.full(7, np.inf), 1.0, out)
+    with pytest.raises(InputError, match="shape"):
+        ctrl.step(np.zeros(8), 1.0, out)
+    with pytest.raises(InputError, match="out must be"):
+        ctrl.step(q, 1.0, np.zeros(7, dtype=np.float32))
+    with pytest.raises(InputError, match="finite time"):
+        ctrl.step(q, True)
+    np.testing.assert_array_equal(out, 7.0)  # nothing written on bad input
+
+
+@pytest.mark.parametrize("kind", ["position", "general"])
+def test_the_typed_step_refuses_other_types_and_buffers_of_the_wrong_size(kind: str) -> None:
+    from softprio.rollout.general_step import pack_general_plan
+    from softprio.rollout.step import pack_plan, typed_step
+
+    plan = kuka_plan(OTC()) if kind == "position" else _frame_plan(OTC())
+    packed = (pack_plan if kind == "position" else pack_general_plan)(plan, params_for(plan))
+    call = typed_step(packed.general)
+    out = np.zeros(7)
+    assert call(packed.floats, packed.ints, packed.work, packed.locked, Q0.copy(), 0.5, out) >= 0
+    with pytest.raises(TypeError):
+        call(packed.floats, packed.ints, packed.work, packed.locked, Q0.astype(np.float32), 0.5, out)
+    with pytest.raises(TypeError):
+        call(packed.floats, packed.ints, packed.work, packed.locked, np.zeros((1, 7)), 0.5, out)
+    short = packed.floats[:-1].copy()
+    short.setflags(write=False)
+    out[:] = 5.0
+    assert call(short, packed.ints, packed.work, packed.locked, Q0.copy(), 0.5, out) == -3
+    assert call(packed.floats, packed.ints, packed.work[:-1].copy(), packed.locked, Q0.copy(), 0.5, out) == -3
+    assert call(packed.floats, packed.ints, packed.work, packed.locked, np.zeros(6), 0.5, out) == -3
+    ints = packed.ints[:5].copy()
+    ints.setflags(write=False)
+    assert call(packed.floats, ints, packed.work, packed.locked, Q0.copy(), 0.5, out) == -3
+    np.testing.assert_array_equal(out, 5.0)
+
+
+def test_buffer_views_equal_numpys_slices_and_reshapes() -> None:
+    from numba import njit
+
+    from softprio.rollout.buffers import view
+
+    @njit
+    def cut(fb, ib, bb):  # type: ignore[no-untyped-def]
+        a = view(fb, 3, (2, 3, 4))
+        b = view(fb, 27, 5)
+        c = view(ib, 1, (2, 2))
+        d = view(bb, 2, 3)
+        a[1, 2, 3] = -1.0  # a view writes through to its buffer
+        return a.sum(), b.sum(), c[1, 0], c.sum(), d[0], d.shape[0], a.strides[0], a.strides[1]
+
+    fb = np.arange(40.0)
+    ib = np.arange(10, dtype=np.int64)
+    bb = np.array([False, False, True, False, True])
+    expect_a = fb[3:27].reshape(2, 3, 4).copy()
+    expect_a[1, 2, 3] = -1.0
+    got = cut(fb, ib, bb)
+    assert got == (expect_a.sum(), fb[27:32].sum(), ib[1:5].reshape(2, 2)[1, 0], ib[1:5].sum(), True, 3, 96, 32)
+    assert fb[26] == -1.0

@@ -35,8 +35,9 @@ def _position_parts(tmp: Any) -> None:
 
 
 def _general_parts(tmp: Any) -> None:
-    """The general kernel (orientation, pose and posture tasks)."""
+    """The general kernel (orientation, pose and posture tasks) and its online step."""
     from softprio.control import OTC
+    from softprio.deploy import LearnedController
     from softprio.priorities import PriorityProfile
     from softprio.robots import kuka_lwr4, start_configuration
     from softprio.rollout import RolloutPlan
@@ -47,6 +48,7 @@ def _general_parts(tmp: Any) -> None:
     tasks: list[Any] = [PoseTask("ee"), PostureTask(q0[:3].copy(), joints=(0, 1, 2))]
     plan = RolloutPlan(robot, tasks, OTC(), q0, 0.01, 5, PriorityProfile(2, 3))
     plan.run(np.zeros(plan.n_params))
+    LearnedController(plan, np.zeros(plan.n_params))
 
 
 def _recording_parts(tmp: Any) -> None:

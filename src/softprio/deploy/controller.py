@@ -14,7 +14,7 @@ corrects tracking errors and recovers from pushes, where replaying ``trajectory.
         sleep_until_next_period()
 
 Each step is the rollout's own control step (:mod:`softprio.rollout.step`, the same arithmetic compiled for one
-instant; for orientation, pose and posture tasks the general kernel for one step, :mod:`softprio.deploy.general`; a
+instant; for orientation, pose and posture tasks the general kernel's, :mod:`softprio.rollout.general_step`; a
 test holds it equal to the rollout step by step): the same controller, priorities, references, gains,
 joint limits and speed bound. Between the control grid's instants the references are interpolated and the
 priorities evaluated at the exact time; after the horizon the final references hold while the last feed-forward
@@ -35,13 +35,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from softprio.checks import as_float
-from softprio.deploy.general import GeneralStep
 from softprio.errors import InputError
+from softprio.rollout.general_step import pack_general_plan
 from softprio.rollout.plan import RolloutPlan
-from softprio.rollout.step import PackedStep, alpha_of, online_step, pack_plan, points_of
+from softprio.rollout.step import alpha_of, pack_plan, points_of, typed_step
 
 Array = NDArray[np.float64]
-
 
 
 class LearnedController:
@@ -66,16 +65,11 @@ class LearnedController:
             if np.any(self.params < lo) or np.any(self.params > hi):
                 raise InputError(f"priority parameters must lie in the profile's box [{lo[0]:g}, {hi[0]:g}] "
                                  "(the learner keeps them there)")
-        self._general: GeneralStep | None = None
-        if plan.general:  # orientation, pose or posture tasks: the general kernel, one instant
-            if self.params is None and plan.controller.uses_priorities:
-                raise InputError(f"{type(plan.controller).__name__} needs its learned priority parameters")
-            if not (np.isfinite(speed) and speed > 0):
-                raise InputError(f"speed must be a finite number > 0 (1 plays the motion as learned), got {speed}")
-            self._general = GeneralStep(plan, self.params, speed)
-            self._packed: PackedStep | None = None
-        else:
-            self._packed = pack_plan(plan, self.params, speed)
+        pack = pack_general_plan if plan.general else pack_plan  # orientation, pose or posture: the general kernel
+        self._packed = pack(plan, self.params, speed)
+        self._fb, self._ib, self._wk, self._locked = (self._packed.floats, self._packed.ints, self._packed.work,
+                                                      self._packed.locked)
+        self._call = typed_step(self._packed.general)
         self._n = plan.robot.n_joints
         self._t0 = 0.0
         # one step now: the first call into the compiled code loads it (about 20 ms), not the user's first period
@@ -152,30 +146,36 @@ class LearnedController:
         """The joint velocity command q̇ (n,) [rad/s, m/s for prismatic joints] for measured joints ``q`` (n,)
         [rad, m] at time ``t`` [s] of the caller's clock (see :meth:`reset`).
 
-        ``out`` (n,) float64, if given, receives q̇ (and is returned), so a loop allocates nothing.
+        ``out`` (n,) float64, if given, receives q̇ (and is returned), so a loop allocates nothing. A C-contiguous
+        float64 ``q``, a float ``t`` and such an ``out`` go straight into the compiled step, which checks sizes and
+        finiteness itself; anything else is checked and converted first (a little slower), and bad input raises
+        :class:`InputError` with ``out`` untouched.
         """
-        qa = q if type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (self._n,) else self._check_q(q)
         if out is None:
             out = np.empty(self._n)
-        elif (type(out) is not np.ndarray or out.dtype != np.float64 or out.shape != (self._n,)
-              or not out.flags.writeable or not out.flags.c_contiguous):
+        if isinstance(t, float):
+            try:
+                k = self._call(self._fb, self._ib, self._wk, self._locked, q, t - self._t0, out)
+            except TypeError:  # not the types a control loop passes: checked and converted below
+                k = -4
+            if k >= 0:
+                return out
+        return self._step_checked(q, t, out)
+
+    def _step_checked(self, q: ArrayLike, t: float, out: Array) -> Array:
+        qa = self._check_q(q)
+        if (type(out) is not np.ndarray or out.dtype != np.float64 or out.shape != (self._n,)
+                or not out.flags.writeable or not out.flags.c_contiguous):
             raise InputError(f"out must be a writeable float64 array of shape ({self._n},), got {out!r}")
         try:
             tt = float(t) - self._t0 if isinstance(t, numbers.Real) and not isinstance(t, bool) else float("nan")
         except (TypeError, ValueError, OverflowError):
             tt = float("nan")
-        if self._general is not None:
-            if not np.all(np.isfinite(qa)):
-                raise InputError("q must be finite")
-            if not np.isfinite(tt):
-                raise InputError(f"t must be a finite time [s] (a number), got {t!r}")
-            return self._general.step(qa, tt, out)
-        p = self._packed
-        assert p is not None
-        if online_step(p.floats, p.ints, p.work, p.locked, qa, tt, out) < 0:
-            if not np.all(np.isfinite(qa)):
-                raise InputError("q must be finite")
+        if not np.isfinite(tt):
             raise InputError(f"t must be a finite time [s] (a number), got {t!r}")
+        k = self._call(self._fb, self._ib, self._wk, self._locked, qa, tt, out)
+        if k < 0:
+            raise InputError(f"the compiled step refused its input (code {k}): q {qa!r}, t {t!r}")
         return out
 
     def _check_q(self, q: ArrayLike) -> Array:
@@ -184,7 +184,7 @@ class LearnedController:
         kind = np.asarray(q).dtype.kind if isinstance(q, np.ndarray | list | tuple) else "f"
         if kind not in "iuf":
             raise InputError(f"q must be real joint positions [rad, m], got an array of {np.asarray(q).dtype}")
-        qa = np.ascontiguousarray(as_array(q, "q"))
+        qa = np.require(as_array(q, "q"), dtype=np.float64, requirements=["C", "W"])
         if qa.shape != (self._n,):
             raise InputError(f"q must have shape ({self._n},) for joints {self.joint_names}, got {qa.shape}")
         if not np.all(np.isfinite(qa)):
@@ -205,8 +205,6 @@ class LearnedController:
         """Task reference positions (n_tasks, 3) [m] at time ``t`` [s]: interpolated on the control grid, the final
         ones after the motion."""
         tau, k = self._instant(t)
-        if self._general is not None:
-            return self._general.references(tau)
         refs = self.plan.references
         if k >= self.plan.n_steps:
             return refs[:, -1].copy()
@@ -221,14 +219,8 @@ class LearnedController:
 
     def last_points(self) -> Array:
         """Task point positions (n_tasks, 3) [m] at the last :meth:`step`'s q."""
-        if self._general is not None:
-            return self._general.last_points()
-        assert self._packed is not None
         return points_of(self._packed)
 
     def last_alpha(self) -> Array:
         """The priorities (n_tasks,) the last :meth:`step` used."""
-        if self._general is not None:
-            return self._general.alpha.copy()
-        assert self._packed is not None
         return alpha_of(self._packed)

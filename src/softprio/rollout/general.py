@@ -598,6 +598,52 @@ def _gsolve(big_j, vel, row0, rows, kinds, sel, acts, orders, depths, weights, k
             qdot[c] += w * h[c]
 
 
+# The kernel's step, in two parts, for the online step (softprio.rollout.general_step): the rollout keeps the same
+# lines written out, which keeps it a third faster (as calls, the ~30 arrays each part takes made it 5.1 against
+# 3.4 us a step); a test holds the online step equal to the rollout step by step.
+@jit
+def _gtasks(q, q_cos, q_sin, ch_fixed, ch_dh, ch_prism, ch_mult, ch_off, ch_off_cos, ch_off_sin, ch_jidx, ch_len,
+            ch_last_moves, task_chain, kinds, row0, rows, sel, tref, tff, q_ref, q_ff, tconst, kr, n, jpos, tmp, zs,
+            os_, big_j, vel, acts, tout):
+    """Every task's rows, desired velocities, activation and outputs (tout) at joints q and reference step kr
+    (:func:`_frame_task`, :func:`_posture_task`), as the kernel's step."""
+    for t in range(kinds.shape[0]):
+        if kinds[t] == KIND_POSTURE:
+            _posture_task(q, row0, rows, sel, q_ref, q_ff, kr, tconst, n, t, big_j, vel, acts, tout)
+        else:
+            _frame_task(q, q_cos, q_sin, ch_fixed, ch_dh, ch_prism, ch_mult, ch_off, ch_off_cos, ch_off_sin, ch_jidx,
+                        ch_len, ch_last_moves, task_chain, kinds, row0, tref, tff, tconst, kr, n, t, jpos, tmp, zs, os_,
+                        big_j, vel, acts, tout)
+
+
+@jit
+def _glimited(q, dt, lower, upper, big_j, work_j, vel, row0, rows, kinds, sel, acts, orders, depths, weights, kw, exact,
+              lam2, max_speed, speed_scale, max_passes, n, n_h, h, dlt, null, jp, mats, amat, vecs, u, locked, qdot):
+    """The blended velocity q̇ (n,) of the stacked task rows (:func:`_gsolve`), solved again with the joints whose
+    step q + dt q̇ leaves the limits locked (their Jacobian columns zeroed in work_j), up to max_passes solves, as
+    the kernel's step."""
+    r_tot = big_j.shape[0]
+    _gsolve(big_j, vel, row0, rows, kinds, sel, acts, orders, depths, weights, kw, exact, lam2, max_speed,
+            speed_scale, n, n_h, h, dlt, null, jp, mats, amat, vecs, u, qdot)
+    for c in range(n):
+        locked[c] = False
+    for _p in range(max_passes - 1):
+        newly = False
+        for c in range(n):
+            if not locked[c]:
+                qn = q[c] + dt * qdot[c]
+                if qn > upper[c] or qn < lower[c]:
+                    locked[c] = True
+                    newly = True
+        if not newly:
+            break
+        for r in range(r_tot):
+            for c in range(n):
+                work_j[r, c] = 0.0 if locked[c] else big_j[r, c]
+        _gsolve(work_j, vel, row0, rows, kinds, sel, acts, orders, depths, weights, kw, exact, lam2, max_speed,
+                speed_scale, n, n_h, h, dlt, null, jp, mats, amat, vecs, u, qdot)
+
+
 @njit(cache=True, nogil=True, fastmath=_FASTMATH, error_model="numpy")
 def general_kernel(q0, dt, n_steps, lower, upper, ch_fixed, ch_dh, ch_prism, ch_mult, ch_off, ch_off_cos, ch_off_sin,
                    ch_jidx, ch_len, ch_last_moves, task_chain, kinds, row0, rows, sel, tref, tff, q_ref, q_ff, tconst,
