@@ -580,12 +580,17 @@ def bench_learn(
                                         "default: all)"),
     max_evals: int | None = typer.Option(None, "--max-evals", min=1, help="rollout budget per run (default: each "
                                          "scenario's optimizer.max_evals)"),
+    threads: int | None = typer.Option(None, "--threads", min=1, max=256, help="softprio's threads (default: one "
+                                       "per core; the results do not depend on it)"),
+    method: str | None = typer.Option(None, "--method", help="softprio's search method for every scenario: auto, "
+                                      "portfolio or restarts (default: each scenario's optimizer.method)"),
 ) -> None:
     """The built-in scenarios' learning: our learner against pycma's CMA-ES, same start, step size and rollouts."""
     from softprio.bench.learn import format_learn_table, run_learn_benchmark
 
     _check_json_path(json_path)
-    rows = run_learn_benchmark(seeds=seeds, progress=_say, scenarios=scenarios or None, max_evals=max_evals)
+    rows = run_learn_benchmark(seeds=seeds, progress=_say, scenarios=scenarios or None, max_evals=max_evals,
+                               threads=threads, method=method)
     _report_rows("learn", rows, format_learn_table(rows), json_path)
 
 

@@ -1,13 +1,16 @@
 """Benchmark of the learning itself: softprio's learner against pycma's CMA-ES on the built-in scenarios.
 
 Protocol. Each built-in scenario (or the ones named) is compiled once with
-:func:`~softprio.scenarios.problem.build_problem` in the thesis's setting
-(:func:`~softprio.scenarios.overrides.thesis_setting`: fixed gains, one resolution, no strict fallback); both
+:func:`~softprio.scenarios.problem.build_problem` on the thesis's search space
+(:func:`~softprio.scenarios.overrides.thesis_space`: fixed gains, one resolution, no strict fallback); both
 optimisers then search the same priority parameters π (n_tasks × n_rbf) of that one
 :class:`~softprio.scenarios.problem.Problem`:
 
-- **softprio**: :func:`softprio.scenarios.learn.learn` exactly as ``softprio reproduce`` runs it (the constrained
-  (1+1)-CMA-ES with its restarts), seed s, budget ``max_evals``;
+- **softprio**: :func:`softprio.scenarios.learn.learn` with the scenario's search method (``optimizer.method``,
+  default ``"auto"``: the portfolio of :mod:`softprio.scenarios.portfolio` without A-level constraints, the
+  restarted (1+1)-CMA-ES with them; ``--method`` picks one for every scenario), seed s, budget ``max_evals``, on
+  one thread per core (``--threads``); its rollouts are counted in the search's fixed order, the same for any
+  number of threads;
 - **pycma**: ``cma.fmin_con2`` (its default (μ/μ_w, λ)-CMA-ES with augmented-Lagrangian constraints, no restarts)
   where the scenario has A-level constraints, ``cma.fmin2`` where it has none; seed s, pycma's defaults otherwise.
 
@@ -34,7 +37,6 @@ final best feasible cost over all runs (a run without a feasible rollout counts 
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import statistics
 import time
@@ -133,39 +135,19 @@ class _Recorder:
         return RunTrace(optimizer, seed, np.array(self.feasible, dtype=bool), np.array(self.cost, dtype=np.float64))
 
 
-@dataclasses.dataclass
-class _RecordedProblem(Problem):
-    """The same problem (its fields shared, not copied), every rollout of :meth:`evaluate` recorded (also by the
-    finer problems that coarse-to-fine learning derives from it)."""
-
-    recorder: _Recorder | None = None
-
-    def evaluate(self, params: Array | None, gains: Array | None = None) -> Evaluation:
-        ev = super().evaluate(params, gains)
-        assert self.recorder is not None
-        self.recorder.add(ev)
-        return ev
-
-
-def _recorded(problem: Problem, recorder: _Recorder) -> _RecordedProblem:
-    shared = {f.name: getattr(problem, f.name) for f in dataclasses.fields(problem)}
-    out = _RecordedProblem(**shared)
-    out.recorder = recorder
-    return out
-
-
 def _start(problem: Problem) -> Array:
     """The start x0 of the scenario, as the learner takes it: zeros, or ``optimizer.x0``."""
     x0 = problem.scenario.optimizer.x0
     return np.zeros(problem.plan.n_params) if x0 is None else np.asarray(x0, dtype=np.float64)
 
 
-def softprio_trace(problem: Problem, seed: int, budget: int) -> RunTrace:
-    """One run of :func:`softprio.scenarios.learn.learn` (restarts included), every rollout recorded."""
+def softprio_trace(problem: Problem, seed: int, budget: int, threads: int | None = None) -> RunTrace:
+    """One run of :func:`softprio.scenarios.learn.learn` (restarts included) on ``threads`` threads (default the
+    scenario's), every search rollout recorded in the search's fixed order (the same for any number of threads)."""
     from softprio.scenarios.learn import learn
 
     recorder = _Recorder()
-    learn(_recorded(problem, recorder), seed=seed, max_evals=budget)
+    learn(problem, seed=seed, max_evals=budget, threads=threads, observe=recorder.add)
     return recorder.trace("softprio", seed)
 
 
@@ -298,35 +280,49 @@ def run_learn_benchmark(
     *,
     scenarios: Sequence[str | Scenario] | None = None,
     max_evals: int | None = None,
+    threads: int | None = None,
+    method: str | None = None,
 ) -> list[dict[str, Any]]:
     """Learn each scenario with softprio (and pycma); rows of the ``{"learn": [...]}`` JSON schema.
 
     seeds: runs per scenario and optimiser (seeds 1..seeds); include_pycma: also run pycma (skipped with a note
     through ``progress`` when it is not installed); progress: called with a line of text after each scenario and
     optimiser; scenarios: built-in names or :class:`~softprio.scenarios.schema.Scenario` s (default: all built-in);
-    max_evals: rollout budget per run (default: each scenario's ``optimizer.max_evals``).
+    max_evals: rollout budget per run (default: each scenario's ``optimizer.max_evals``); threads: softprio's
+    threads (default one per core); method: softprio's ``optimizer.method`` (default each scenario's).
 
     Each row: ``{"scenario", "optimizer": "softprio" | "pycma", "function": "learn" | "fmin_con2" | "fmin2",
     "runs", "successes", "median_evals": float | None (median rollouts to the target over the successful runs),
     "median_cost": float | None (median final best feasible cost over all runs; None when it is +inf, i.e. at
     least half the runs found no feasible point), "target": float | None (None: no run found a feasible point),
     "target_rule": "absolute" | "relative", "feasible_runs", "budget", "median_rollouts" (rollouts a run spent),
-    "seconds" (wall time of the optimiser's runs on the scenario)}``. A scenario with nothing to learn (a strict
+    "seconds" (wall time of the optimiser's runs on the scenario), "threads" (threads the optimiser used),
+    "method" (softprio's search method; pycma's function for pycma)}``. A scenario with nothing to learn (a strict
     hierarchy) is skipped with a note.
     """
     if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
         raise ConfigError(f"seeds must be an integer >= 1, got {seeds!r}")
     if max_evals is not None and (isinstance(max_evals, bool) or not isinstance(max_evals, int) or max_evals < 1):
         raise ConfigError(f"max_evals must be None or an integer >= 1, got {max_evals!r}")
+    from softprio.scenarios.learn import resolve_threads, search_method
+
+    n_threads = resolve_threads(0 if threads is None else _check_threads(threads))
     loaded = _scenarios(scenarios)
-    runners: list[tuple[str, Callable[[Problem, int, int], RunTrace]]] = [("softprio", softprio_trace)]
+
+    def ours(problem: Problem, seed: int, budget: int) -> RunTrace:
+        return softprio_trace(problem, seed, budget, n_threads)
+
+    runners: list[tuple[str, Callable[[Problem, int, int], RunTrace]]] = [("softprio", ours)]
     add_pycma(runners, pycma_trace, include_pycma, progress)
     rows: list[dict[str, Any]] = []
-    from softprio.scenarios.overrides import thesis_setting
+    from softprio.scenarios.overrides import apply_overrides, thesis_space
 
     for scenario in loaded:
         # the optimisers are compared on one search space, the thesis's: the priorities alone
-        problem = build_problem(thesis_setting(scenario))
+        spaced = thesis_space(scenario)
+        if method is not None:
+            spaced = apply_overrides(spaced, {"optimizer.method": method}, source="softprio bench learn --method")
+        problem = build_problem(spaced)
         if problem.plan.n_params == 0:
             if progress is not None:
                 progress(f"{scenario.name}: a strict hierarchy, nothing to learn: skipped")
@@ -342,12 +338,20 @@ def run_learn_benchmark(
         target = learn_target(min(t.best_cost for _, _, traces, _ in runs for t in traces), reaching)
         for label, function, traces, seconds in runs:
             row = _row(scenario.name, label, function, traces, target, reaching, budget, seconds)
+            row["threads"] = n_threads if label == "softprio" else 1
+            row["method"] = search_method(problem) if label == "softprio" else function
             rows.append(row)
             if progress is not None:
                 progress(f"{scenario.name}: {label} ({function}) {row['successes']}/{row['runs']} successes, "
                          f"median evals {_fmt_evals(row['median_evals'])}, median cost "
                          f"{_fmt_cost(row['median_cost'])}, target {_fmt_cost(target, '-')} ({seconds:.1f} s)")
     return rows
+
+
+def _check_threads(threads: Any) -> int:
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+        raise ConfigError(f"threads must be an integer >= 1, got {threads!r}")
+    return threads
 
 
 def _fmt_evals(value: float | None) -> str:
@@ -367,12 +371,13 @@ def format_learn_table(rows: Sequence[dict[str, Any]]) -> str:
 
     def cells(row: dict[str, Any] | None) -> list[str]:
         if row is None:
-            return ["-", "-", "-"]
-        return [f"{row['successes']}/{row['runs']}", _fmt_evals(row["median_evals"]), _fmt_cost(row["median_cost"])]
+            return ["-", "-", "-", "-"]
+        return [f"{row['successes']}/{row['runs']}", _fmt_evals(row["median_evals"]), _fmt_cost(row["median_cost"]),
+                f"{row['seconds']:.1f}"]
 
-    header = ["scenario", "budget", "target", "softprio succ", "evals", "cost"]
+    header = ["scenario", "budget", "target", "softprio succ", "evals", "cost", "s"]
     if has_pycma:
-        header += ["pycma succ", "evals", "cost", "ratio"]
+        header += ["pycma succ", "evals", "cost", "s", "ratio"]
     lines = [header]
     any_inf = False
     for name in names:
@@ -389,9 +394,12 @@ def format_learn_table(rows: Sequence[dict[str, Any]]) -> str:
             line.append(f"{a / b:.2f}" if a is not None and b is not None and b > 0 else "-")
         lines.append(line)
     text = aligned(lines)
+    methods = sorted({str(r.get("method", "?")) for r in rows if r["optimizer"] == "softprio"})
+    threads = sorted({int(r.get("threads", 1)) for r in rows if r["optimizer"] == "softprio"})
     footer = [
         "evals: median rollouts to the first feasible cost <= target, over successful runs; cost: median final best "
-        "feasible cost over all runs",
+        "feasible cost over all runs; s: wall time of all the optimiser's runs on the scenario",
+        f"softprio: learn, method {'/'.join(methods)}, {'/'.join(map(str, threads))} thread(s); pycma: 1 thread",
         f"target: best feasible cost of any run + {REACHING_ABS_TOL:g} (reaching costs, [m]) or + "
         f"{REL_TOL:.0%} (others)",
     ]

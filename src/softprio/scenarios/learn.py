@@ -102,6 +102,8 @@ def learn(
     seed: int | None = None,
     max_evals: int | None = None,
     progress: Callable[[int, int, float], None] | None = None,
+    threads: int | None = None,
+    observe: Callable[[Evaluation], None] | None = None,
 ) -> LearnResult:
     """Learn the priorities of ``problem`` (and, with ``[learning] gains``, every task's feedback gain).
 
@@ -110,6 +112,14 @@ def learn(
         seed: optimiser seed (default: the scenario's).
         max_evals: rollout budget (default: the scenario's ``optimizer.max_evals``).
         progress: called as ``progress(evaluations, budget, best_cost)`` during the search.
+        threads: threads evaluating rollouts at once (default the scenario's ``optimizer.threads``; 0: one per
+            core). A seeded result is the same for any number.
+        observe: called with every search rollout's evaluation, in the search's fixed order (the same for any
+            number of threads), e.g. to trace a benchmark.
+
+    ``optimizer.method`` picks the search (:func:`search_method`): ``"portfolio"``
+    (:func:`~softprio.scenarios.portfolio.portfolio_search`) or ``"restarts"`` (the thesis's (1+1)-CMA-ES, restarted
+    when a run stops early).
 
     With ``[learning] strict_fallback`` the result is then compared with every strict hierarchy (each task order,
     at the learned gains and at the tasks' own): one that is better is returned instead (``order``), so the result
@@ -127,6 +137,8 @@ def learn(
 
         max_evals = as_int(max_evals, "max_evals", ConfigError, low=1, high=MAX_EVALS)
     budget = sc.optimizer.max_evals if max_evals is None else max_evals
+    n_threads = resolve_threads(sc.optimizer.threads if threads is None else threads)
+    method = search_method(problem)
     plan = problem.plan
     space = SearchSpace.of(problem)
     # Load (or, on the first run after installing, compile) the rollout kernel before the clock starts, so that
@@ -180,8 +192,12 @@ def learn(
             starts = _first_starts(space, x0, plan)
             sigma = space.sigma0(sc.optimizer.sigma0)
         stage_end = used + share
-        stage_best, used, restart = _search(problem, space, starts, sigma, used, stage_end, budget, seed, restart,
-                                            history, stops, best, progress)
+        if method == "portfolio":
+            stage_best, used, restart = _portfolio(problem, space, starts, sigma, used, share, budget, seed, restart,
+                                                   stage, n_threads, history, stops, best, progress, observe)
+        else:
+            stage_best, used, restart = _search(problem, space, starts, sigma, used, stage_end, budget, seed,
+                                                restart, history, stops, best, progress, observe)
         best_res = stage_best
         if kept is None or _better(stage_best.feasible, stage_best.f, float(np.sum(stage_best.violations)),
                                    kept[2].feasible, kept[2].f, float(np.sum(kept[2].violations))):
@@ -205,6 +221,7 @@ def learn(
             stop["strict_fallback"] = {"order": list(order), "gains": [float(g) for g in gains]}
     seconds = time.perf_counter() - start
     stop["resolutions"] = stages
+    stop["method"] = method
     return LearnResult(sc.name, params, rollout, ev, problem.constraint_names, problem.task_names, used, seconds,
                        seed, history, stop, gains=np.asarray(gains, dtype=float), order=order,
                        n_rbf=plan.profile.n_rbf)
@@ -249,7 +266,8 @@ def _first_starts(space: Any, x0: Array, plan: RolloutPlan) -> list[Array]:
 
 def _search(problem: Problem, space: Any, starts: list[Array], sigma0: Array, used: int, stage_end: int, budget: int,
             seed: int, restart: int, history: list[tuple[int, float]], stops: list[dict[str, Any]], best: list[float],
-            progress: Callable[[int, int, float], None] | None) -> tuple[OptimizeResult, int, int]:
+            progress: Callable[[int, int, float], None] | None,
+            observe: Callable[[Evaluation], None] | None) -> tuple[OptimizeResult, int, int]:
     """Runs of the constrained (1+1)-CMA-ES on ``problem`` until ``stage_end`` rollouts are used: from each of
     ``starts`` in turn while a run stops early (step size or stagnation), then from seeded random points of the
     box. Returns (the best run, rollouts used so far, restarts so far); ``history``, ``stops`` and ``best`` (the best
@@ -258,6 +276,8 @@ def _search(problem: Problem, space: Any, starts: list[Array], sigma0: Array, us
     def fg(x: Array) -> tuple[float, Array]:
         params, gains = space.split(x)
         ev = problem.evaluate(params, gains)
+        if observe is not None:
+            observe(ev)
         return ev.cost, ev.g
 
     lo, hi = space.bounds
@@ -292,6 +312,53 @@ def _search(problem: Problem, space: Any, starts: list[Array], sigma0: Array, us
             break
     assert best_res is not None
     return best_res, used, restart
+
+
+def _portfolio(problem: Problem, space: Any, starts: list[Array], sigma0: Array, used: int, share: int, budget: int,
+               seed: int, restart: int, stage: int, threads: int, history: list[tuple[int, float]],
+               stops: list[dict[str, Any]], best: list[float], progress: Callable[[int, int, float], None] | None,
+               observe: Callable[[Evaluation], None] | None) -> tuple[OptimizeResult, int, int]:
+    """One stage's :func:`~softprio.scenarios.portfolio.portfolio_search` with ``share`` rollouts (screening the
+    box in the first stage only), its history, stops and progress in the whole run's terms."""
+    from softprio.scenarios.portfolio import portfolio_search
+
+    offset = used
+
+    def shown(done: int, cost: float) -> None:
+        best[0] = min(best[0], cost)
+        if progress is not None:
+            progress(offset + done, budget, best[0])
+
+    out = portfolio_search(problem, space, starts, sigma0, share, seed, problem.scenario.optimizer.runs, threads,
+                           stage=stage, screen=stage == 0,
+                           observe=None if observe is None else (lambda _i, _x, ev: observe(ev)), progress=shown)
+    for e, f in out.result.history:
+        if not history or f < history[-1][1]:
+            history.append((offset + int(e), float(f)))
+    stops.extend(out.stops)
+    return out.result, used + out.evaluations, restart + len(out.stops)
+
+
+def search_method(problem: Problem) -> str:
+    """The scenario's ``optimizer.method``, ``"auto"`` resolved: the portfolio for a problem without A-level
+    constraints, the restarted (1+1)-CMA-ES with them (there its one long run, which learns the constraints'
+    directions, beat every portfolio tried on ``softprio bench learn``)."""
+    method = problem.scenario.optimizer.method
+    if method == "auto":
+        return "restarts" if problem.n_constraints else "portfolio"
+    return str(method)
+
+
+def resolve_threads(threads: int) -> int:
+    """Threads for ``threads`` (0: one per core this process may use)."""
+    import os
+
+    if threads:
+        return int(threads)
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - platforms without sched_getaffinity
+        return max(1, os.cpu_count() or 1)
 
 
 @dataclass(frozen=True)

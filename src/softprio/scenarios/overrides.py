@@ -153,11 +153,20 @@ def describe_overrides(overrides: Mapping[str, Any]) -> str:
 
 
 #: The thesis's own setting of the learner: the priorities alone, at the tasks' fixed gains, returned as found.
-THESIS_SETTING: dict[str, Any] = {"learning.gains": False, "learning.refine": 0, "learning.strict_fallback": False}
+#: The thesis's search space: the priorities alone, at one resolution, every task at its own gain, no fallback.
+THESIS_SPACE: dict[str, Any] = {"learning.gains": False, "learning.refine": 0, "learning.strict_fallback": False}
+#: The thesis's setting: its search space, searched by its (restarted) (1+1)-CMA-ES.
+THESIS_SETTING: dict[str, Any] = {**THESIS_SPACE, "optimizer.method": "restarts"}
 
 
 def thesis_setting(scenario: Scenario) -> Scenario:
     """``scenario`` as the thesis learns it (:data:`THESIS_SETTING`): only the priorities (the profile of the file,
-    ``n_rbf = 5`` for the built-ins, no refinement), every task at its own gain, and no fallback to a strict
-    hierarchy."""
+    ``n_rbf = 5`` for the built-ins, no refinement), every task at its own gain, no fallback to a strict
+    hierarchy, and the (1+1)-CMA-ES restarted when a run stops early (``optimizer.method = "restarts"``)."""
     return apply_overrides(scenario, THESIS_SETTING, source=f"{scenario.name!r} in the thesis's setting")
+
+
+def thesis_space(scenario: Scenario) -> Scenario:
+    """``scenario`` on the thesis's search space (:data:`THESIS_SPACE`), searched by its own ``optimizer.method``:
+    what ``softprio bench learn`` compares the optimisers on."""
+    return apply_overrides(scenario, THESIS_SPACE, source=f"{scenario.name!r} on the thesis's search space")

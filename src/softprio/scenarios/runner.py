@@ -105,6 +105,7 @@ def run_scenario(
     plotly_js: str | None = None,
     oracle: bool = False,
     taught: Taught | None = None,
+    threads: int | None = None,
 ) -> dict[str, Any]:
     """Learn ``scenario``, compare with the TTC baseline and the lower bound (and with ``oracle``, the trajectory
     oracle of :mod:`softprio.scenarios.oracle`), write the outputs to ``out_dir``.
@@ -112,7 +113,9 @@ def run_scenario(
     The folder is checked first (a :class:`ConfigError` before any learning); the run is written into a staging
     folder and moved into place when complete (:mod:`softprio.outputs`). ``plotly_js``: see
     :func:`softprio.report.html.write_html_report`. ``taught``: the scenario's teaching, done once for several runs
-    (:func:`~softprio.scenarios.problem.teach`; a sweep's runs share it). Returns the content of ``result.json``.
+    (:func:`~softprio.scenarios.problem.teach`; a sweep's runs share it). ``threads``: the learner's threads
+    (default the scenario's ``optimizer.threads``; the result does not depend on it). Returns the content of
+    ``result.json``.
 
     ``seed`` replaces the learner's seed (the optimiser's and the lower bound's random starts; None: the scenario's
     own); the teaching (synthetic teacher, GMR, k-means) keeps its own
@@ -137,7 +140,8 @@ def run_scenario(
         # All the linear algebra here is on tiny matrices: one BLAS thread is fastest, and leaves the other cores to
         # the other scenarios of a reproduction (multi-threaded BLAS made a bound computation 7x slower there).
         with threadpool_limits(limits=1):
-            record = _run(scenario, stage, seed, max_evals, progress, figures, bound, say, plotly_js, oracle, taught)
+            record = _run(scenario, stage, seed, max_evals, progress, figures, bound, say, plotly_js, oracle, taught,
+                          threads)
         say("writing")
         record["wall_seconds"] = float(time.perf_counter() - t0)
         shown = _log_warnings(caught, log)
@@ -188,6 +192,7 @@ def _run(
     plotly_js: str | None = None,
     oracle: bool = False,
     taught: Taught | None = None,
+    threads: int | None = None,
 ) -> dict[str, Any]:
     from softprio.runfolder import write_controller
 
@@ -196,7 +201,7 @@ def _run(
     say(COMPILE_PHASE)
     problem.plan.run(None if problem.plan.n_params == 0 else np.zeros(problem.plan.n_params))
     say("learning")
-    result = learn(problem, seed=seed, max_evals=max_evals, progress=progress)
+    result = learn(problem, seed=seed, max_evals=max_evals, progress=progress, threads=threads)
     say("TTC baseline")
     baseline = ttc_baseline(problem)
     names = problem.task_names

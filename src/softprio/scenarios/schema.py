@@ -89,6 +89,8 @@ FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 Coordinate = Annotated[float, Field(ge=-1e3, le=1e3, allow_inf_nan=False)]
 Vector3 = Annotated[list[Coordinate], Field(min_length=3, max_length=3)]
 #: The largest rollout budget a scenario or the command line may ask for (about a day of learning).
+MAX_RUNS = 256
+MAX_THREADS = 256
 MAX_EVALS = 10_000_000
 Name = Annotated[str, Field(min_length=1)]
 Seed = Annotated[int, Field(ge=0, le=MAX_SEED)]
@@ -430,9 +432,19 @@ class CostSpec(_Strict):
 
 
 class OptimizerSpec(_Strict):
+    """The learner (:mod:`softprio.scenarios.learn`). ``method``: ``"portfolio"`` — many short (1+1)-CMA-ES runs,
+    halved by merit, on every core (:mod:`softprio.scenarios.portfolio`); ``"restarts"`` — the thesis's one
+    (1+1)-CMA-ES run, restarted from the strict-hierarchy corners and random points when it stops early; ``"auto"``
+    — the portfolio without A-level constraints, restarts with them (on ``softprio bench learn`` each is the better
+    of the two there). ``runs``: the portfolio's members in its first round. ``threads``: threads evaluating
+    rollouts at once, 0 for one per core; a seeded result does not depend on it."""
+
     max_evals: Annotated[int, Field(ge=1, le=MAX_EVALS)] = 1500
     sigma0: PositiveFloat = 3.0
     x0: list[FiniteFloat] | None = None
+    method: Literal["auto", "portfolio", "restarts"] = "auto"
+    runs: Annotated[int, Field(ge=2, le=MAX_RUNS)] = 16
+    threads: Annotated[int, Field(ge=0, le=MAX_THREADS)] = 0
 
 
 class LearningSpec(_Strict):

@@ -89,7 +89,9 @@ def execute_run(run: PlannedRun, options: RunOptions, taught: Any = None) -> Run
         with scratch_folder() as tmp, warnings.catch_warnings():
             # A singular start is in the run's run.log; a worker's terminal is not the user's.
             warnings.simplefilter("ignore", StartConfigurationWarning)
-            record = run_scenario(scenario, tmp / "run", figures=options.figures, bound=options.bound, taught=taught)
+            # one thread: a sweep's runs are its parallel work, each on a worker of its own
+            record = run_scenario(scenario, tmp / "run", figures=options.figures, bound=options.bound, taught=taught,
+                                  threads=1)
             files = {name: (tmp / "run" / name).read_bytes() for name in record["files"] if name != "result.json"}
     except Exception as exc:
         return RunOutput(run.run_id, None, error=error_message(exc), details=traceback.format_exc(), worker=worker)

@@ -1,0 +1,241 @@
+"""The portfolio search: many short (1+1)-CMA-ES runs, halved by merit, evaluated on every core.
+
+The learning problems have several basins, and their balanced costs (the largest of the task errors) a ridge where
+a single-sample strategy's step size collapses: one long run of the thesis's (1+1)-CMA-ES finds one basin and then
+spends most of its budget on ever smaller improvements along the ridge. The portfolio spends the same budget as
+
+1. a **screen**: :data:`SCREEN_SHARE` of the budget on seeded uniform points of the box, ranked (feasible first,
+   then cost; infeasible by total violation);
+2. **rounds of successive halving**: ``runs`` members start from the given starts (equal priorities, every strict
+   hierarchy's corner), then the best screened points; each round splits its share of the budget evenly over the
+   members, every member runs the constrained (1+1)-CMA-ES (:func:`softprio.optim.minimize`) from its point, and
+   the better half (by the best rollout each found) goes on to the next round from where it got to, at its own step
+   size, until two remain; the last round takes what is left of the budget.
+
+Members minimise, for a ``balanced`` cost max_i c_i, the smooth upper bound (Σ_i c_i^p)^(1/p) with p =
+:data:`SMOOTH_POWER` (at most 2^(1/p) max_i c_i for two tasks, 9 % above the max for p = 8, and smooth where the
+max has a ridge); every rollout is also scored by the true cost, which alone ranks members and picks the result.
+
+The members of a round are independent runs, each with its own seed drawn from (seed, stage, round, member): they
+are evaluated on a pool of threads (the compiled rollout releases the GIL), and their rollouts are reported in a
+fixed order (member by member, round by round), so a seeded search returns the same result, bit for bit, whatever
+the number of threads.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from softprio.optim import OptimizeResult, minimize
+from softprio.scenarios.problem import Evaluation, Problem
+
+Array = NDArray[np.float64]
+
+#: Share of a stage's budget spent on the screen of uniform points (the first stage only).
+SCREEN_SHARE = 1.0 / 15.0
+#: The power p of the smooth upper bound a member minimises in place of a balanced cost.
+SMOOTH_POWER = 8
+#: Members left after the last halving.
+LAST_ROUND = 2
+#: Rollouts a first-round member gets at least (a small budget has fewer members).
+MIN_MEMBER_EVALS = 10
+#: A continuing member's step size is kept at least this fraction of the initial one (a run that converged to a
+#: point still searches around it).
+MIN_SIGMA_FRACTION = 1e-3
+
+
+@dataclass
+class _Member:
+    """One run of the portfolio: where it goes on from and the best rollout it has seen."""
+
+    x: Array
+    sigma: Array
+    state: Any = None
+    best_x: Array | None = None
+    best: Evaluation | None = None
+    evaluations: list[tuple[Array, Evaluation]] = field(default_factory=list)
+
+    def key(self) -> tuple[bool, float, float]:
+        """The member's rank: feasible first, then the lower true cost, or the lower total violation."""
+        if self.best is None:
+            return True, math.inf, math.inf
+        ev = self.best
+        return not ev.feasible, ev.cost if ev.feasible else math.inf, _violation(ev)
+
+
+def _violation(ev: Evaluation) -> float:
+    return float(np.sum(np.maximum(ev.g, 0.0)))
+
+
+def _ranks_before(a: Evaluation, b: Evaluation | None) -> bool:
+    """Whether rollout ``a`` is better than ``b`` (feasible first, then cost; infeasible by total violation)."""
+    if b is None:
+        return True
+    if a.feasible != b.feasible:
+        return a.feasible
+    return a.cost < b.cost if a.feasible else _violation(a) < _violation(b)
+
+
+def search_cost(problem: Problem, ev: Evaluation, power: int = SMOOTH_POWER) -> float:
+    """What a member minimises: the true cost, or for a ``balanced`` cost max_i c_i (c_i the weighted metrics) the
+    smooth upper bound max_i c_i · (Σ_i (c_i / max_i c_i)^p)^(1/p)."""
+    if problem.scenario.cost.aggregate != "balanced" or not math.isfinite(ev.cost) or ev.cost <= 0.0:
+        return float(ev.cost)
+    c = problem.cost_weights * ev.metrics[problem.cost_index]
+    return float(ev.cost * np.sum((c / ev.cost) ** power) ** (1.0 / power))
+
+
+def round_sizes(runs: int) -> list[int]:
+    """Members per round: ``runs``, then halved (rounded up) down to :data:`LAST_ROUND` (one round of ``runs``
+    when that is fewer)."""
+    sizes = [max(int(runs), 1)]
+    while sizes[-1] > LAST_ROUND:
+        sizes.append(max(LAST_ROUND, (sizes[-1] + 1) // 2))
+    return sizes
+
+
+@dataclass(frozen=True)
+class PortfolioResult:
+    """The best rollout the portfolio saw (``result``, an :class:`OptimizeResult` of the true cost), the rollouts
+    it spent and one stop record per member run."""
+
+    result: OptimizeResult
+    evaluations: int
+    stops: list[dict[str, Any]]
+
+
+def portfolio_search(
+    problem: Problem,
+    space: Any,
+    starts: list[Array],
+    sigma0: Array,
+    budget: int,
+    seed: int,
+    runs: int,
+    threads: int,
+    *,
+    stage: int = 0,
+    screen: bool = True,
+    observe: Callable[[int, Array, Evaluation], None] | None = None,
+    progress: Callable[[int, float], None] | None = None,
+) -> PortfolioResult:
+    """Search ``space`` (a :class:`~softprio.scenarios.space.SearchSpace` of ``problem``) with at most ``budget``
+    rollouts, as the module docstring describes.
+
+    Args:
+        starts: the first members' starting points, (n,) each, in order of preference.
+        sigma0: initial step sizes, (n,).
+        seed: the search's seed; ``stage`` (the coarse-to-fine stage) enters every member's seed.
+        runs: members in the first round (≥ 2).
+        threads: threads evaluating members at once (≥ 1); the result does not depend on it.
+        screen: spend :data:`SCREEN_SHARE` of the budget on uniform points first (off when refining a result:
+            then the members beyond the starts start from the starts again, with seeds of their own).
+        observe: called as ``observe(index, x, evaluation)`` for every rollout, in the fixed order, with index the
+            rollout's 1-based position in that order.
+        progress: called as ``progress(rollouts, best_cost)`` as the rollouts happen (from the member threads, in
+            no fixed order; for display).
+    """
+    lo, hi = space.bounds
+    count = [0]
+
+    def report(x: Array, ev: Evaluation) -> None:
+        count[0] += 1
+        if observe is not None:
+            observe(count[0], x, ev)
+
+    def evaluate(x: Array) -> Evaluation:
+        params, gains = space.split(x)
+        return problem.evaluate(params, gains)
+
+    best_x: Array | None = None
+    best: Evaluation | None = None
+    history: list[tuple[int, float]] = []
+
+    def consider(x: Array, ev: Evaluation) -> None:
+        nonlocal best_x, best
+        report(x, ev)
+        if _ranks_before(ev, best):
+            best_x, best = x.copy(), ev
+            if ev.feasible and (not history or ev.cost < history[-1][1]):
+                history.append((count[0], float(ev.cost)))
+
+    pool = ThreadPoolExecutor(max_workers=max(1, int(threads)), thread_name_prefix="softprio-learn")
+    try:
+        points = list(starts)
+        n_screen = int(budget * SCREEN_SHARE) if screen else 0
+        if n_screen >= 1:
+            rng = np.random.default_rng([seed, stage, 0x5C2EE2])
+            candidates = [rng.uniform(lo, hi) for _ in range(n_screen)]
+            screened = list(pool.map(evaluate, candidates))
+            for point, ev in zip(candidates, screened, strict=True):
+                consider(point, ev)
+            order = sorted(range(n_screen), key=lambda i: (not screened[i].feasible,
+                                                           screened[i].cost if screened[i].feasible else math.inf,
+                                                           _violation(screened[i]), i))
+            points += [candidates[i] for i in order]
+        left = budget - n_screen
+        # a small budget gives fewer members, each at least MIN_MEMBER_EVALS rollouts a round where it can
+        sizes = round_sizes(max(1, min(int(runs), left // (MIN_MEMBER_EVALS * 2))))
+        while len(points) < sizes[0]:  # fewer points than members: the starts again (a refinement's members all
+            points.append(points[len(points) % len(starts)])  # start from the coarse result, with seeds of their own)
+        members = [_Member(p.copy(), sigma0.copy()) for p in points[: sizes[0]]]
+        stops: list[dict[str, Any]] = []
+        lock = threading.Lock()  # the progress counter, updated from the member threads
+        done: list[Any] = [count[0], min((c for _, c in history), default=math.inf)]
+        for r, size in enumerate(sizes):
+            members = members[:size]
+            share = left // (len(sizes) - r)
+            per_member = share // size if r < len(sizes) - 1 else left // size
+            if per_member < 1:
+                break
+
+            def run(i: int, member: _Member, per_member: int = per_member, r: int = r) -> OptimizeResult:
+                def fg(x: Array) -> tuple[float, Array]:
+                    ev = evaluate(x)
+                    member.evaluations.append((x.copy(), ev))
+                    if progress is not None:
+                        with lock:
+                            done[0] += 1
+                            if ev.feasible:
+                                done[1] = min(done[1], float(ev.cost))
+                            progress(done[0], done[1])
+                    if _ranks_before(ev, member.best):
+                        member.best_x, member.best = x.copy(), ev
+                    return search_cost(problem, ev), ev.g
+
+                member_seed = int(np.random.SeedSequence([seed, stage, r, i]).generate_state(1)[0])
+                return minimize(None, member.x, member.sigma, bounds=(lo, hi), max_evals=per_member,
+                                seed=member_seed, fg=fg, resume=member.state)
+
+            results = list(pool.map(run, range(size), members))
+            for member, res in zip(members, results, strict=True):
+                for point, ev in member.evaluations:  # the fixed order: member by member
+                    consider(point, ev)
+                left -= len(member.evaluations)
+                member.evaluations.clear()
+                stops.append({"round": r, **dict(res.stop)})
+                # on from where the run got to: its parent and search state (a run still infeasible starts afresh
+                # from its least-violating point)
+                member.x = res.x.copy()
+                member.state = res.state if res.feasible else None
+                if member.state is not None:
+                    member.state.sigma = max(member.state.sigma, MIN_SIGMA_FRACTION * float(np.max(sigma0)))
+            members.sort(key=_Member.key)  # stable: ties keep the member order
+    finally:
+        pool.shutdown(wait=True)
+    assert best is not None and best_x is not None
+    result = OptimizeResult(
+        x=best_x, f=float(best.cost) if best.feasible else math.inf, feasible=best.feasible,
+        evaluations=count[0], constraint_evaluations=count[0], feasibility_evaluations=0,
+        violations=np.maximum(best.g, 0.0), stop={"portfolio": float(len(stops))}, history=tuple(history),
+        sigma=float(np.max(sigma0)), iterations=count[0],
+    )
+    return PortfolioResult(result, count[0], stops)
