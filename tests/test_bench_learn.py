@@ -21,7 +21,7 @@ from softprio.scenarios.problem import Evaluation, Problem, build_problem
 
 SMALL = "nao-tolerance-left"  # a reaching cost with one A-level constraint: pycma runs fmin_con2
 ROW_KEYS = {"scenario", "optimizer", "function", "runs", "successes", "median_evals", "median_cost", "target",
-            "target_rule", "feasible_runs", "budget", "median_rollouts", "seconds"}
+            "target_rule", "feasible_runs", "budget", "median_rollouts", "seconds", "threads", "method"}
 
 
 def _problem(name: str = SMALL) -> Problem:
@@ -147,14 +147,16 @@ def test_table_reports_medians_ratio_and_inf() -> None:
     base = {"function": "learn", "target_rule": "relative", "budget": 1500, "target": 2.02}
     rows = [
         {**base, "scenario": "a", "optimizer": "softprio", "runs": 11, "successes": 11, "median_evals": 200.0,
-         "median_cost": 2.0},
+         "median_cost": 2.0, "seconds": 3.25, "threads": 2, "method": "portfolio"},
         {**base, "scenario": "a", "optimizer": "pycma", "function": "fmin_con2", "runs": 11, "successes": 4,
-         "median_evals": 800.0, "median_cost": None},
+         "median_evals": 800.0, "median_cost": None, "seconds": 7.0, "threads": 1, "method": "fmin_con2"},
     ]
     lines = bench.format_learn_table(rows).splitlines()
-    assert lines[0].split() == ["scenario", "budget", "target", "softprio", "succ", "evals", "cost", "pycma", "succ",
-                                "evals", "cost", "ratio"]
-    assert lines[2].split() == ["a", "1500", "2.02", "11/11", "200", "2", "4/11", "800", "inf", "0.25"]
+    assert lines[0].split() == ["scenario", "budget", "target", "softprio", "succ", "evals", "cost", "s", "pycma",
+                                "succ", "evals", "cost", "s", "ratio"]
+    assert lines[2].split() == ["a", "1500", "2.02", "11/11", "200", "2", "3.2", "4/11", "800", "inf", "7.0",
+                                "0.25"]
+    assert any("softprio: learn, method portfolio, 2 thread(s); pycma: 1 thread" in line for line in lines)
     assert any(line.startswith("inf: at least half of the runs found no feasible point") for line in lines)
     assert any("cma.fmin_con2 on the scenarios with A-level constraints (a)" in line for line in lines)
 

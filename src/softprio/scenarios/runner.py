@@ -338,7 +338,8 @@ def _run_named(folder: str, out_dir: str, seed: int | None, max_evals: int | Non
                oracle: bool = False) -> dict[str, Any]:
     """One scenario of a reproduction into ``out_dir/folder``. A ``thesis-`` folder holds the scenario learned in
     the thesis's setting (:func:`~softprio.scenarios.overrides.thesis_setting`), for the summary's comparison:
-    without figures, bound or oracle (those are the scenario's, shown with the default setting's row)."""
+    without figures, bound or oracle (those are the scenario's, shown with the default setting's row). The learning
+    runs on one thread: a reproduction's scenarios are its parallel work, one per worker process."""
     from softprio.report.html import PLOTLY_JS
     from softprio.scenarios.overrides import thesis_setting
 
@@ -346,9 +347,9 @@ def _run_named(folder: str, out_dir: str, seed: int | None, max_evals: int | Non
     name, thesis = folder_scenario(folder)
     if thesis:
         return run_scenario(thesis_setting(load_scenario(name)), Path(out_dir) / folder, seed=seed,
-                            max_evals=max_evals, figures=False, bound=False)
+                            max_evals=max_evals, figures=False, bound=False, threads=1)
     return run_scenario(load_scenario(name), Path(out_dir) / folder, seed=seed, max_evals=max_evals, figures=figures,
-                        plotly_js=f"../{PLOTLY_JS}", oracle=oracle)
+                        plotly_js=f"../{PLOTLY_JS}", oracle=oracle, threads=1)
 
 
 def _worker_init() -> None:

@@ -1,0 +1,130 @@
+"""The portfolio search: rounds of successive halving on a pool of threads, the same result whatever the number of
+threads, within its budget; the method setting and its bad values."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from softprio.errors import ConfigError, OptimizationError
+from softprio.optim import minimize
+from softprio.scenarios import build_problem, learn, load_scenario
+from softprio.scenarios.learn import resolve_threads, search_method
+from softprio.scenarios.overrides import THESIS_SETTING, apply_overrides, thesis_setting, thesis_space
+from softprio.scenarios.portfolio import LAST_ROUND, SMOOTH_POWER, round_sizes, search_cost
+
+
+def _problem(name: str, **overrides: object):  # type: ignore[no-untyped-def]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return build_problem(apply_overrides(load_scenario(name), dict(overrides)))
+
+
+def test_round_sizes_halve_down_to_the_last_round() -> None:
+    assert round_sizes(16) == [16, 8, 4, 2]
+    assert round_sizes(5) == [5, 3, 2]
+    assert round_sizes(2) == [2] and round_sizes(1) == [1]
+    assert LAST_ROUND == 2
+
+
+@pytest.mark.parametrize("name", ["kuka-balanced-ee-teach", "nao-balanced"])
+def test_a_seeded_portfolio_is_the_same_on_one_and_two_threads(name: str) -> None:
+    problem = _problem(name, **{"optimizer.method": "portfolio", "optimizer.max_evals": 240})
+    seen: dict[int, list[float]] = {1: [], 2: []}
+    results = {}
+    for threads in (1, 2):
+        results[threads] = learn(problem, seed=4, threads=threads,
+                                 observe=lambda ev, t=threads: seen[t].append(float(ev.cost)))
+    one, two = results[1], results[2]
+    assert np.array_equal(one.params, two.params) and np.array_equal(one.gains, two.gains)
+    assert one.evaluation.cost == two.evaluation.cost and one.history == two.history
+    assert seen[1] == seen[2]  # every rollout, in the same order
+    assert one.evaluations == len(seen[1]) <= 240
+    assert one.stop["method"] == "portfolio"
+
+
+def costs_of(costs: list[float]):  # type: ignore[no-untyped-def]
+    return lambda ev: costs.append(float(ev.cost))
+
+
+def test_the_portfolio_keeps_its_budget_and_its_best_rollout() -> None:
+    problem = _problem("kuka-balanced-ee-teach", **{"optimizer.method": "portfolio"})
+    for budget in (1, 2, 7, 31, 200):
+        costs: list[float] = []
+        result = learn(problem, max_evals=budget, threads=2, observe=costs_of(costs))
+        assert result.evaluations == len(costs) <= budget, budget
+        # the result is the best rollout seen (or a strict hierarchy that beat it)
+        assert result.evaluation.cost <= min(costs) + 1e-12 or result.order is not None, budget
+
+
+def test_the_portfolio_beats_one_run_on_a_balanced_cost_at_the_same_budget() -> None:
+    """kuka-balanced-ee-teach on the thesis's search space, 1500 rollouts, seeds 1-5: the portfolio's median cost
+    below the restarted (1+1)-CMA-ES's (bench learn measures this on 11 seeds)."""
+    base = thesis_space(load_scenario("kuka-balanced-ee-teach"))
+    costs = {}
+    for method in ("restarts", "portfolio"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            problem = build_problem(apply_overrides(base, {"optimizer.method": method}))
+        costs[method] = float(np.median([learn(problem, seed=s).evaluation.cost for s in range(1, 6)]))
+    assert costs["portfolio"] < costs["restarts"], costs
+
+
+def test_search_cost_is_a_smooth_upper_bound_of_a_balanced_cost() -> None:
+    balanced = _problem("kuka-balanced-ee-teach")
+    ev = balanced.evaluate(np.zeros(balanced.plan.n_params))
+    smooth = search_cost(balanced, ev)
+    assert ev.cost <= smooth <= 2 ** (1 / SMOOTH_POWER) * ev.cost
+    summed = _problem("kuka-ttc-ee")
+    ev2 = summed.evaluate(np.zeros(summed.plan.n_params))
+    assert search_cost(summed, ev2) == ev2.cost
+
+
+def test_auto_picks_restarts_with_constraints_and_the_portfolio_without() -> None:
+    assert search_method(_problem("kuka-constrained-ee")) == "restarts"
+    assert search_method(_problem("kuka-balanced-ee-teach")) == "portfolio"
+    assert search_method(_problem("kuka-constrained-ee", **{"optimizer.method": "portfolio"})) == "portfolio"
+    assert THESIS_SETTING["optimizer.method"] == "restarts"
+    assert thesis_setting(load_scenario("kuka-ttc-ee")).optimizer.method == "restarts"
+    assert thesis_space(load_scenario("kuka-ttc-ee")).optimizer.method == "auto"
+    assert resolve_threads(3) == 3 and resolve_threads(0) >= 1
+
+
+@pytest.mark.parametrize(("key", "value", "message"), [
+    ("optimizer.method", "cmaes", r"optimizer\.method: Input should be 'auto', 'portfolio' or 'restarts'"),
+    ("optimizer.runs", 1, r"optimizer\.runs: Input should be greater than or equal to 2"),
+    ("optimizer.runs", 1000, r"optimizer\.runs: Input should be less than or equal to 256"),
+    ("optimizer.threads", -1, r"optimizer\.threads: Input should be greater than or equal to 0"),
+])
+def test_bad_method_settings_get_one_line(key: str, value: object, message: str) -> None:
+    with pytest.raises(ConfigError, match=message) as info:
+        apply_overrides(load_scenario("kuka-ttc-ee"), {key: value})
+    assert "\n" not in str(info.value)
+
+
+def test_cli_refuses_a_method_that_does_not_exist(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from test_hostile import cli
+
+    proc = cli("run", "kuka-ttc-ee", "--out", str(tmp_path / "r"), "--quiet", "--set", "optimizer.method=cmaes")
+    assert proc.returncode == 2 and "optimizer.method" in proc.stderr and proc.stderr.count("\n") == 1
+    assert not (tmp_path / "r").exists()
+    proc = cli("bench", "learn", "--method", "nope", "--seeds", "1", "--scenarios", "kuka-ttc-ee")
+    assert proc.returncode == 2 and "optimizer.method" in proc.stderr and proc.stderr.count("\n") == 1
+
+
+def test_minimize_resumes_a_run_where_it_ended() -> None:
+    def fg(x: np.ndarray) -> tuple[float, np.ndarray]:
+        return float(np.sum((x - 1.0) ** 2)), np.zeros(0)
+
+    first = minimize(None, np.zeros(4), 1.0, max_evals=150, seed=1, fg=fg)
+    assert first.state is not None and first.state.sigma < 1.0
+    resumed = minimize(None, first.x, 1.0, max_evals=150, seed=2, fg=fg, resume=first.state)
+    fresh = minimize(None, first.x, 1.0, max_evals=150, seed=2, fg=fg)
+    assert resumed.f <= first.f
+    assert resumed.f < fresh.f  # it goes on at its adapted step size instead of starting over at sigma0
+    assert math.isfinite(resumed.sigma)
+    with pytest.raises(OptimizationError, match="resume must be the state of a run in 3 dimensions"):
+        minimize(None, np.zeros(3), 1.0, max_evals=10, seed=1, fg=fg, resume=first.state)
