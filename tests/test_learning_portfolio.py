@@ -3,14 +3,12 @@ threads, within its budget; the method setting and its bad values."""
 
 from __future__ import annotations
 
-import math
 import warnings
 
 import numpy as np
 import pytest
 
-from softprio.errors import ConfigError, OptimizationError
-from softprio.optim import minimize
+from softprio.errors import ConfigError
 from softprio.scenarios import build_problem, learn, load_scenario
 from softprio.scenarios.learn import resolve_threads, search_method
 from softprio.scenarios.overrides import THESIS_SETTING, apply_overrides, thesis_setting, thesis_space
@@ -113,18 +111,3 @@ def test_cli_refuses_a_method_that_does_not_exist(tmp_path) -> None:  # type: ig
     assert not (tmp_path / "r").exists()
     proc = cli("bench", "learn", "--method", "nope", "--seeds", "1", "--scenarios", "kuka-ttc-ee")
     assert proc.returncode == 2 and "optimizer.method" in proc.stderr and proc.stderr.count("\n") == 1
-
-
-def test_minimize_resumes_a_run_where_it_ended() -> None:
-    def fg(x: np.ndarray) -> tuple[float, np.ndarray]:
-        return float(np.sum((x - 1.0) ** 2)), np.zeros(0)
-
-    first = minimize(None, np.zeros(4), 1.0, max_evals=150, seed=1, fg=fg)
-    assert first.state is not None and first.state.sigma < 1.0
-    resumed = minimize(None, first.x, 1.0, max_evals=150, seed=2, fg=fg, resume=first.state)
-    fresh = minimize(None, first.x, 1.0, max_evals=150, seed=2, fg=fg)
-    assert resumed.f <= first.f
-    assert resumed.f < fresh.f  # it goes on at its adapted step size instead of starting over at sigma0
-    assert math.isfinite(resumed.sigma)
-    with pytest.raises(OptimizationError, match="resume must be the state of a run in 3 dimensions"):
-        minimize(None, np.zeros(3), 1.0, max_evals=10, seed=1, fg=fg, resume=first.state)

@@ -39,7 +39,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from softprio.errors import OptimizationError
-from softprio.optim.cmaes11 import CMAES11, CMAES11State, _as_value, as_sigma0, as_vector
+from softprio.optim.cmaes11 import CMAES11, _as_value, as_sigma0, as_vector
 from softprio.optim.constraints import (
     BoxBounds,
     as_bounds,
@@ -159,7 +159,6 @@ def minimize(
     f_target: float | None = None,
     max_constraint_evals: int | None = None,
     options: CMAES11Options | Mapping[str, Any] | None = None,
-    resume: CMAES11State | None = None,
 ) -> OptimizeResult:
     """Minimise f(x) subject to g(x) ≤ 0 and lower ≤ x ≤ upper with the constrained (1+1)-CMA-ES.
 
@@ -180,9 +179,6 @@ def minimize(
     f_target: stop (reason ``"f_target"``) once a feasible x with f(x) ≤ f_target is found.
     max_constraint_evals: optional cap on ``constraint_evaluations`` (reason ``"max_constraint_evals"``).
     options: :class:`CMAES11Options` or a mapping of option names (unknown names raise).
-    resume: the ``state`` of an earlier run's result on the same problem: a feasible x0 (typically that result's
-        x) then goes on with its step size, covariance factor, search path, success rate and constraint vectors
-        instead of sigma0's (an infeasible x0 starts afresh).
 
     Returns
     -------
@@ -285,16 +281,6 @@ def minimize(
         es.state.sigma = carried.state.sigma
         es.state.A = carried.state.A.copy()
         es.state.A_inv = carried.state.A_inv.copy()
-    elif resume is not None:
-        if not isinstance(resume, CMAES11State) or resume.A.shape != (n, n):
-            raise OptimizationError(f"resume must be the state of a run in {n} dimensions, got {resume!r}")
-        es.state.sigma = resume.sigma
-        es.state.A = resume.A.copy()
-        es.state.A_inv = resume.A_inv.copy()
-        es.state.s = resume.s.copy()
-        es.state.p_succ = resume.p_succ
-        if resume.v.shape == es.state.v.shape:
-            es.state.v = resume.v.copy()
     history: list[tuple[int, float]] = [(ev.evaluations, es.f)] if math.isfinite(es.f) else []
     while True:
         if f_target is not None and es.f <= f_target:
@@ -333,5 +319,4 @@ def minimize(
         x=es.x, f=es.f, feasible=True, evaluations=ev.evaluations,
         constraint_evaluations=ev.constraint_evaluations, feasibility_evaluations=ev.feasibility_evaluations,
         violations=violations, stop=stop, history=tuple(history), sigma=es.sigma, iterations=iterations,
-        state=es.state,
     )

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -31,8 +31,6 @@ class OptimizeResult:
     history: (evaluations, best feasible f) each time the best feasible f improved, in order.
     sigma: the final global step size σ.
     iterations: offspring sampled over both phases.
-    state: the search state the run ended in (step size, covariance factor, constraint vectors, …), which
-        ``minimize(..., resume=state)`` continues from; None when the run never reached the optimisation phase.
     """
 
     x: FloatArray
@@ -46,7 +44,6 @@ class OptimizeResult:
     history: tuple[tuple[int, float], ...]
     sigma: float
     iterations: int
-    state: Any = None
 
 
 @dataclass(frozen=True)

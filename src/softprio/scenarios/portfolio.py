@@ -1,25 +1,29 @@
-"""The portfolio search: many short (1+1)-CMA-ES runs, halved by merit, evaluated on every core.
+"""The portfolio search: one run first, then many short (1+1)-CMA-ES runs halved by merit, on every core.
 
 The learning problems have several basins, and their balanced costs (the largest of the task errors) a ridge where
 a single-sample strategy's step size collapses: one long run of the thesis's (1+1)-CMA-ES finds one basin and then
 spends most of its budget on ever smaller improvements along the ridge. The portfolio spends the same budget as
 
-1. a **screen**: :data:`SCREEN_SHARE` of the budget on seeded uniform points of the box, ranked (feasible first,
+1. a **leader**: :data:`LEADER_SHARE` of the budget on one run from the first start (equal priorities), which is
+   what an easy problem needs; beside it, on the other threads,
+2. a **screen**: :data:`SCREEN_SHARE` of the budget on seeded uniform points of the box, ranked (feasible first,
    then cost; infeasible by total violation);
-2. **rounds of successive halving**: ``runs`` members start from the given starts (equal priorities, every strict
-   hierarchy's corner), then the best screened points; each round splits its share of the budget evenly over the
-   members, every member runs the constrained (1+1)-CMA-ES (:func:`softprio.optim.minimize`) from its point, and
-   the better half (by the best rollout each found) goes on to the next round from where it got to, at its own step
-   size, until two remain; the last round takes what is left of the budget.
+3. **rounds of successive halving**: ``runs`` members, the leader first, then the other starts (every strict
+   hierarchy's corner) and the best screened points; each round splits its share of the rest of the budget evenly
+   over the members, every member runs the constrained (1+1)-CMA-ES (:func:`softprio.optim.minimize`) from where
+   it got to, at the step size it ended with, and the better half (by the best rollout each found) goes on to the
+   next round, until :data:`LAST_ROUND` remain; the last round takes what is left of the budget.
 
 Members minimise, for a ``balanced`` cost max_i c_i, the smooth upper bound (Σ_i c_i^p)^(1/p) with p =
 :data:`SMOOTH_POWER` (at most 2^(1/p) max_i c_i for two tasks, 9 % above the max for p = 8, and smooth where the
 max has a ridge); every rollout is also scored by the true cost, which alone ranks members and picks the result.
 
-The members of a round are independent runs, each with its own seed drawn from (seed, stage, round, member): they
-are evaluated on a pool of threads (the compiled rollout releases the GIL), and their rollouts are reported in a
-fixed order (member by member, round by round), so a seeded search returns the same result, bit for bit, whatever
-the number of threads.
+The runs are independent, each with its own seed drawn from (seed, stage, round, member): they are evaluated on a
+pool of threads (the compiled rollout releases the GIL), and their rollouts are reported in a fixed order (the
+leader's, the screen's, then member by member, round by round), so a seeded search returns the same result, bit
+for bit, whatever the number of threads. On the thesis's search space this beat the restarted single run on every
+scenario without A-level constraints (``softprio bench learn``); with constraints one long run, which learns the
+constraints' directions, did better, and ``optimizer.method = "auto"`` uses it there.
 """
 
 from __future__ import annotations
@@ -41,6 +45,9 @@ Array = NDArray[np.float64]
 
 #: Share of a stage's budget spent on the screen of uniform points (the first stage only).
 SCREEN_SHARE = 1.0 / 15.0
+#: Share of a stage's budget the first start's run gets before the portfolio (the first stage only): an easy
+#: problem is solved there, as by one run.
+LEADER_SHARE = 0.2
 #: The power p of the smooth upper bound a member minimises in place of a balanced cost.
 SMOOTH_POWER = 8
 #: Members left after the last halving.
@@ -58,7 +65,6 @@ class _Member:
 
     x: Array
     sigma: Array
-    state: Any = None
     best_x: Array | None = None
     best: Evaluation | None = None
     evaluations: list[tuple[Array, Evaluation]] = field(default_factory=list)
@@ -167,67 +173,81 @@ def portfolio_search(
             if ev.feasible and (not history or ev.cost < history[-1][1]):
                 history.append((count[0], float(ev.cost)))
 
+    lock = threading.Lock()  # the progress counter, updated from the member threads
+    done: list[Any] = [0, math.inf]
+
+    def run(member: _Member, evals: int, member_seed: int) -> OptimizeResult:
+        """One member's (1+1)-CMA-ES run of ``evals`` rollouts, on from where it got to; its rollouts are kept
+        (in order) for the fixed-order report."""
+        def fg(x: Array) -> tuple[float, Array]:
+            ev = evaluate(x)
+            member.evaluations.append((x.copy(), ev))
+            if progress is not None:
+                with lock:
+                    done[0] += 1
+                    if ev.feasible:
+                        done[1] = min(done[1], float(ev.cost))
+                    progress(done[0], done[1])
+            if _ranks_before(ev, member.best):
+                member.best_x, member.best = x.copy(), ev
+            return search_cost(problem, ev), ev.g
+
+        return minimize(None, member.x, member.sigma, bounds=(lo, hi), max_evals=evals, seed=member_seed, fg=fg)
+
+    stops: list[dict[str, Any]] = []
+
+    def absorb(member: _Member, res: OptimizeResult, r: int) -> None:
+        """Report a member's rollouts of round r in order; the member goes on from the run's last parent (its
+        least-violating point while infeasible) at the run's final step size, with a fresh (isotropic) covariance:
+        on these problems that re-explored better than carrying the run's covariance over."""
+        for point, ev in member.evaluations:
+            consider(point, ev)
+        member.evaluations.clear()
+        stops.append({"round": r, **dict(res.stop)})
+        member.x = res.x.copy()
+        member.sigma = sigma0 * max(res.sigma / float(np.max(sigma0)), MIN_SIGMA_FRACTION)
+
+    def member_seed(r: int, i: int) -> int:
+        return int(np.random.SeedSequence([seed, stage, r + 1, i]).generate_state(1)[0])
+
     pool = ThreadPoolExecutor(max_workers=max(1, int(threads)), thread_name_prefix="softprio-learn")
     try:
         points = list(starts)
+        leader = _Member(points[0].copy(), sigma0.copy())
+        n_lead = int(budget * LEADER_SHARE) if screen else 0
         n_screen = int(budget * SCREEN_SHARE) if screen else 0
+        if n_lead >= 1:  # the first start's run goes first, the screen beside it on the other threads
+            lead = pool.submit(run, leader, n_lead, member_seed(-1, 0))
+        candidates: list[Array] = []
+        screened: list[Evaluation] = []
         if n_screen >= 1:
             rng = np.random.default_rng([seed, stage, 0x5C2EE2])
             candidates = [rng.uniform(lo, hi) for _ in range(n_screen)]
             screened = list(pool.map(evaluate, candidates))
-            for point, ev in zip(candidates, screened, strict=True):
-                consider(point, ev)
-            order = sorted(range(n_screen), key=lambda i: (not screened[i].feasible,
-                                                           screened[i].cost if screened[i].feasible else math.inf,
-                                                           _violation(screened[i]), i))
-            points += [candidates[i] for i in order]
-        left = budget - n_screen
+        if n_lead >= 1:
+            absorb(leader, lead.result(), -1)
+        for point, ev in zip(candidates, screened, strict=True):
+            consider(point, ev)
+        order = sorted(range(len(candidates)), key=lambda i: (not screened[i].feasible,
+                                                              screened[i].cost if screened[i].feasible else math.inf,
+                                                              _violation(screened[i]), i))
+        points += [candidates[i] for i in order]
+        left = budget - count[0]
         # a small budget gives fewer members, each at least MIN_MEMBER_EVALS rollouts a round where it can
         sizes = round_sizes(max(1, min(int(runs), left // (MIN_MEMBER_EVALS * 2))))
         while len(points) < sizes[0]:  # fewer points than members: the starts again (a refinement's members all
             points.append(points[len(points) % len(starts)])  # start from the coarse result, with seeds of their own)
-        members = [_Member(p.copy(), sigma0.copy()) for p in points[: sizes[0]]]
-        stops: list[dict[str, Any]] = []
-        lock = threading.Lock()  # the progress counter, updated from the member threads
-        done: list[Any] = [count[0], min((c for _, c in history), default=math.inf)]
+        members = [leader, *(_Member(p.copy(), sigma0.copy()) for p in points[1 : sizes[0]])]
         for r, size in enumerate(sizes):
             members = members[:size]
             share = left // (len(sizes) - r)
             per_member = share // size if r < len(sizes) - 1 else left // size
             if per_member < 1:
                 break
-
-            def run(i: int, member: _Member, per_member: int = per_member, r: int = r) -> OptimizeResult:
-                def fg(x: Array) -> tuple[float, Array]:
-                    ev = evaluate(x)
-                    member.evaluations.append((x.copy(), ev))
-                    if progress is not None:
-                        with lock:
-                            done[0] += 1
-                            if ev.feasible:
-                                done[1] = min(done[1], float(ev.cost))
-                            progress(done[0], done[1])
-                    if _ranks_before(ev, member.best):
-                        member.best_x, member.best = x.copy(), ev
-                    return search_cost(problem, ev), ev.g
-
-                member_seed = int(np.random.SeedSequence([seed, stage, r, i]).generate_state(1)[0])
-                return minimize(None, member.x, member.sigma, bounds=(lo, hi), max_evals=per_member,
-                                seed=member_seed, fg=fg, resume=member.state)
-
-            results = list(pool.map(run, range(size), members))
-            for member, res in zip(members, results, strict=True):
-                for point, ev in member.evaluations:  # the fixed order: member by member
-                    consider(point, ev)
-                left -= len(member.evaluations)
-                member.evaluations.clear()
-                stops.append({"round": r, **dict(res.stop)})
-                # on from where the run got to: its parent and search state (a run still infeasible starts afresh
-                # from its least-violating point)
-                member.x = res.x.copy()
-                member.state = res.state if res.feasible else None
-                if member.state is not None:
-                    member.state.sigma = max(member.state.sigma, MIN_SIGMA_FRACTION * float(np.max(sigma0)))
+            results = list(pool.map(run, members, [per_member] * size, [member_seed(r, i) for i in range(size)]))
+            for member, res in zip(members, results, strict=True):  # the fixed order: member by member
+                absorb(member, res, r)
+            left = budget - count[0]
             members.sort(key=_Member.key)  # stable: ties keep the member order
     finally:
         pool.shutdown(wait=True)
