@@ -397,3 +397,21 @@ def test_buffer_views_equal_numpys_slices_and_reshapes() -> None:
     got = cut(fb, ib, bb)
     assert got == (expect_a.sum(), fb[27:32].sum(), ib[1:5].reshape(2, 2)[1, 0], ib[1:5].sum(), True, 3, 96, 32)
     assert fb[26] == -1.0
+
+
+@pytest.mark.parametrize("kind", ["position", "general"])
+def test_a_loops_arguments_take_the_fast_path(kind: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A C-contiguous float64 q, a float t and an out array never reach the checked (slower) path."""
+    plan = kuka_plan(OTC()) if kind == "position" else _frame_plan(OTC())
+    ctrl = LearnedController(plan, params_for(plan))
+    out = np.empty(7)
+    expect = ctrl.step(Q0, 0.3, out).copy()
+
+    def refuse(*_a: object) -> None:
+        raise AssertionError("the checked path was taken")
+
+    monkeypatch.setattr(ctrl, "_step_checked", refuse)
+    np.testing.assert_array_equal(ctrl.step(Q0, 0.3, out), expect)
+    np.testing.assert_array_equal(ctrl.step(Q0, 0.3), expect)
+    with pytest.raises(AssertionError, match="checked path"):
+        ctrl.step(list(Q0), 0.3)

@@ -111,3 +111,22 @@ def test_cli_refuses_a_method_that_does_not_exist(tmp_path) -> None:  # type: ig
     assert not (tmp_path / "r").exists()
     proc = cli("bench", "learn", "--method", "nope", "--seeds", "1", "--scenarios", "kuka-ttc-ee")
     assert proc.returncode == 2 and "optimizer.method" in proc.stderr and proc.stderr.count("\n") == 1
+
+
+def test_rounds_give_first_round_members_their_minimum_and_no_point_is_rolled_out_twice() -> None:
+    from softprio.scenarios.portfolio import MIN_MEMBER_EVALS, plan_rounds, portfolio_search
+    from softprio.scenarios.space import SearchSpace
+
+    for budget in (20, 100, 367, 500, 1100):
+        sizes = plan_rounds(16, budget)
+        assert sizes[0] == 1 or budget // len(sizes) // sizes[0] >= MIN_MEMBER_EVALS, budget
+    assert plan_rounds(16, 1100) == [16, 8, 4, 2] and plan_rounds(16, 367) == [9, 5, 3, 2] and plan_rounds(16, 5) == [1]
+    problem = _problem("kuka-balanced-ee-teach")
+    space = SearchSpace.of(problem)
+    start = space.join(np.zeros(space.n_priorities))
+    seen: list[bytes] = []
+    out = portfolio_search(problem, space, [start], space.sigma0(1.0), 200, 3, 8, 2, stage=1, screen=False,
+                           observe=lambda _i, x, _ev: seen.append(x.tobytes()))
+    assert out.evaluations == len(seen) <= 200
+    assert len(set(seen)) == len(seen)  # a refinement's members share their start: rolled out once
+    assert seen[0] == start.tobytes()

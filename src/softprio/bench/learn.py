@@ -338,8 +338,9 @@ def run_learn_benchmark(
         target = learn_target(min(t.best_cost for _, _, traces, _ in runs for t in traces), reaching)
         for label, function, traces, seconds in runs:
             row = _row(scenario.name, label, function, traces, target, reaching, budget, seconds)
-            row["threads"] = n_threads if label == "softprio" else 1
-            row["method"] = search_method(problem) if label == "softprio" else function
+            method_used = search_method(problem) if label == "softprio" else function
+            row["threads"] = n_threads if method_used == "portfolio" else 1  # the restarted run is sequential
+            row["method"] = method_used
             rows.append(row)
             if progress is not None:
                 progress(f"{scenario.name}: {label} ({function}) {row['successes']}/{row['runs']} successes, "

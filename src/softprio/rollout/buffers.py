@@ -5,7 +5,8 @@ thirty arrays on every call. Numba's own ``buf[o : o + m].reshape(shape)`` costs
 is a call into a generic C helper) plus a reference count taken and released per view: for the KUKA's two-task step
 that was 2.3 µs of a 4.1 µs call. :func:`view` builds the same C-contiguous array from the buffer's data pointer,
 offset and shape directly, and leaves it *untracked* (no reference count): it is valid while the buffer lives, which
-the caller guarantees by holding the buffer for the whole call. A view must therefore never be returned or stored.
+the caller guarantees by holding the buffer for the whole call. A view must therefore never outlive the call: not
+be returned to Python or stored (the online steps' inlined helpers return views into the step itself, which is safe).
 
 There is no bounds check: the caller walks its buffers with the sizes it packed them with and compares the end
 offset against the buffer's length (see :func:`softprio.rollout.step.online_step`).

@@ -353,6 +353,11 @@ def resolve_threads(threads: int) -> int:
     """Threads for ``threads`` (0: one per core this process may use)."""
     import os
 
+    from softprio.checks import as_int
+    from softprio.errors import ConfigError
+    from softprio.scenarios.schema import MAX_THREADS
+
+    threads = as_int(threads, "threads", ConfigError, low=0, high=MAX_THREADS)
     if threads:
         return int(threads)
     try:

@@ -152,7 +152,6 @@ def describe_overrides(overrides: Mapping[str, Any]) -> str:
     return ", ".join(f"{k}={v!r}" for k, v in overrides.items())
 
 
-#: The thesis's own setting of the learner: the priorities alone, at the tasks' fixed gains, returned as found.
 #: The thesis's search space: the priorities alone, at one resolution, every task at its own gain, no fallback.
 THESIS_SPACE: dict[str, Any] = {"learning.gains": False, "learning.refine": 0, "learning.strict_fallback": False}
 #: The thesis's setting: its search space, searched by its (restarted) (1+1)-CMA-ES.

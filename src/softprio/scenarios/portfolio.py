@@ -52,7 +52,7 @@ LEADER_SHARE = 0.2
 SMOOTH_POWER = 8
 #: Members left after the last halving.
 LAST_ROUND = 2
-#: Rollouts a first-round member gets at least (a small budget has fewer members).
+#: Rollouts a first-round member gets at least (a small budget has fewer members, :func:`plan_rounds`).
 MIN_MEMBER_EVALS = 10
 #: A continuing member's step size is kept at least this fraction of the initial one (a run that converged to a
 #: point still searches around it).
@@ -97,6 +97,17 @@ def search_cost(problem: Problem, ev: Evaluation, power: int = SMOOTH_POWER) -> 
         return float(ev.cost)
     c = problem.cost_weights * ev.metrics[problem.cost_index]
     return float(ev.cost * np.sum((c / ev.cost) ** power) ** (1.0 / power))
+
+
+def plan_rounds(runs: int, budget: int) -> list[int]:
+    """Members per round for ``budget`` rollouts: :func:`round_sizes` of the most members (at most ``runs``) whose
+    first round gives each at least :data:`MIN_MEMBER_EVALS` rollouts (each round takes an equal share); one member
+    when even two would get fewer."""
+    for r in range(max(1, int(runs)), 1, -1):
+        sizes = round_sizes(r)
+        if budget // len(sizes) // sizes[0] >= MIN_MEMBER_EVALS:
+            return sizes
+    return [1]
 
 
 def round_sizes(runs: int) -> list[int]:
@@ -180,6 +191,11 @@ def portfolio_search(
         """One member's (1+1)-CMA-ES run of ``evals`` rollouts, on from where it got to; its rollouts are kept
         (in order) for the fixed-order report."""
         def fg(x: Array) -> tuple[float, Array]:
+            seen = known.get(x.tobytes())  # a run starts by evaluating its start: rolled out already
+            if seen is not None:
+                if _ranks_before(seen, member.best):
+                    member.best_x, member.best = x.copy(), seen
+                return search_cost(problem, seen), seen.g
             ev = evaluate(x)
             member.evaluations.append((x.copy(), ev))
             if progress is not None:
@@ -192,9 +208,32 @@ def portfolio_search(
                 member.best_x, member.best = x.copy(), ev
             return search_cost(problem, ev), ev.g
 
-        return minimize(None, member.x, member.sigma, bounds=(lo, hi), max_evals=evals, seed=member_seed, fg=fg)
+        start_known = member.x.tobytes() in known  # the start's look-up does not count against the run's rollouts
+        return minimize(None, member.x, member.sigma, bounds=(lo, hi), max_evals=evals + start_known,
+                        seed=member_seed, fg=fg)
 
     stops: list[dict[str, Any]] = []
+    # every rollout so far by the bytes of its point; written between rounds only (the member threads read it)
+    known: dict[bytes, Evaluation] = {}
+
+    def shown(evs: list[Evaluation]) -> None:
+        """Rollouts made in the main thread, for the progress display."""
+        if progress is None:
+            return
+        with lock:
+            for ev in evs:
+                done[0] += 1
+                if ev.feasible:
+                    done[1] = min(done[1], float(ev.cost))
+            progress(done[0], done[1])
+
+    def evaluated(points: list[Array]) -> None:
+        """Roll out ``points`` on the pool and report them, in order."""
+        evs = list(pool.map(evaluate, points))
+        shown(evs)
+        for point, ev in zip(points, evs, strict=True):
+            consider(point, ev)
+            known[point.tobytes()] = ev
 
     def absorb(member: _Member, res: OptimizeResult, r: int) -> None:
         """Report a member's rollouts of round r in order; the member goes on from the run's last parent (its
@@ -202,6 +241,7 @@ def portfolio_search(
         on these problems that re-explored better than carrying the run's covariance over."""
         for point, ev in member.evaluations:
             consider(point, ev)
+            known[point.tobytes()] = ev
         member.evaluations.clear()
         stops.append({"round": r, **dict(res.stop)})
         member.x = res.x.copy()
@@ -224,19 +264,25 @@ def portfolio_search(
             rng = np.random.default_rng([seed, stage, 0x5C2EE2])
             candidates = [rng.uniform(lo, hi) for _ in range(n_screen)]
             screened = list(pool.map(evaluate, candidates))
+            shown(screened)
         if n_lead >= 1:
             absorb(leader, lead.result(), -1)
         for point, ev in zip(candidates, screened, strict=True):
             consider(point, ev)
+            known[point.tobytes()] = ev
         order = sorted(range(len(candidates)), key=lambda i: (not screened[i].feasible,
                                                               screened[i].cost if screened[i].feasible else math.inf,
                                                               _violation(screened[i]), i))
-        points += [candidates[i] for i in order]
-        left = budget - count[0]
-        # a small budget gives fewer members, each at least MIN_MEMBER_EVALS rollouts a round where it can
-        sizes = round_sizes(max(1, min(int(runs), left // (MIN_MEMBER_EVALS * 2))))
+        points = [leader.x, *points[1:], *(candidates[i] for i in order)]
+        sizes = plan_rounds(runs, budget - count[0])
         while len(points) < sizes[0]:  # fewer points than members: the starts again (a refinement's members all
             points.append(points[len(points) % len(starts)])  # start from the coarse result, with seeds of their own)
+        # the members' starts not rolled out yet, once each (else every run of a refinement would roll out the
+        # same start)
+        fresh = {p.tobytes(): p for p in points[: sizes[0]] if p.tobytes() not in known}
+        if fresh and budget - count[0] > len(fresh):
+            evaluated(list(fresh.values()))
+        left = budget - count[0]
         members = [leader, *(_Member(p.copy(), sigma0.copy()) for p in points[1 : sizes[0]])]
         for r, size in enumerate(sizes):
             members = members[:size]
@@ -250,7 +296,7 @@ def portfolio_search(
             left = budget - count[0]
             members.sort(key=_Member.key)  # stable: ties keep the member order
     finally:
-        pool.shutdown(wait=True)
+        pool.shutdown(wait=True, cancel_futures=True)
     assert best is not None and best_x is not None
     result = OptimizeResult(
         x=best_x, f=float(best.cost) if best.feasible else math.inf, feasible=best.feasible,

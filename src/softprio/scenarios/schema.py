@@ -88,9 +88,10 @@ FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 #: A coordinate [m]: a robot's world is smaller than a kilometre (larger values overflow the costs to inf).
 Coordinate = Annotated[float, Field(ge=-1e3, le=1e3, allow_inf_nan=False)]
 Vector3 = Annotated[list[Coordinate], Field(min_length=3, max_length=3)]
-#: The largest rollout budget a scenario or the command line may ask for (about a day of learning).
+#: The most portfolio members (``optimizer.runs``) and learning threads (``optimizer.threads``).
 MAX_RUNS = 256
 MAX_THREADS = 256
+#: The largest rollout budget a scenario or the command line may ask for (about a day of learning).
 MAX_EVALS = 10_000_000
 Name = Annotated[str, Field(min_length=1)]
 Seed = Annotated[int, Field(ge=0, le=MAX_SEED)]
