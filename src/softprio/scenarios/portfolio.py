@@ -284,17 +284,25 @@ def portfolio_search(
             evaluated(list(fresh.values()))
         left = budget - count[0]
         members = [leader, *(_Member(p.copy(), sigma0.copy()) for p in points[1 : sizes[0]])]
-        for r, size in enumerate(sizes):
+        r = 0
+        while left > 0:
+            # the planned rounds, then (when runs stopped early and left rollouts over) the best member goes on
+            size = sizes[r] if r < len(sizes) else 1
             members = members[:size]
-            share = left // (len(sizes) - r)
-            per_member = share // size if r < len(sizes) - 1 else left // size
-            if per_member < 1:
+            last = r >= len(sizes) - 1
+            share = left if last else left // (len(sizes) - r)
+            evals = [share // size + (i < share % size if last else 0) for i in range(size)]
+            if evals[0] < 1:
                 break
-            results = list(pool.map(run, members, [per_member] * size, [member_seed(r, i) for i in range(size)]))
+            results = list(pool.map(run, members, evals, [member_seed(r, i) for i in range(size)]))
             for member, res in zip(members, results, strict=True):  # the fixed order: member by member
                 absorb(member, res, r)
+            spent = budget - count[0] < left
             left = budget - count[0]
             members.sort(key=_Member.key)  # stable: ties keep the member order
+            r += 1
+            if last and not spent:
+                break
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
     assert best is not None and best_x is not None
