@@ -289,7 +289,7 @@ def run_learn_benchmark(
     through ``progress`` when it is not installed); progress: called with a line of text after each scenario and
     optimiser; scenarios: built-in names or :class:`~softprio.scenarios.schema.Scenario` s (default: all built-in);
     max_evals: rollout budget per run (default: each scenario's ``optimizer.max_evals``); threads: softprio's
-    threads (default one per core); method: softprio's ``optimizer.method`` (default each scenario's).
+    threads (default or 0: one per core); method: softprio's ``optimizer.method`` (default each scenario's).
 
     Each row: ``{"scenario", "optimizer": "softprio" | "pycma", "function": "learn" | "fmin_con2" | "fmin2",
     "runs", "successes", "median_evals": float | None (median rollouts to the target over the successful runs),
@@ -306,7 +306,7 @@ def run_learn_benchmark(
         raise ConfigError(f"max_evals must be None or an integer >= 1, got {max_evals!r}")
     from softprio.scenarios.learn import resolve_threads, search_method
 
-    n_threads = resolve_threads(0 if threads is None else _check_threads(threads))
+    n_threads = resolve_threads(0 if threads is None else threads)
     loaded = _scenarios(scenarios)
 
     def ours(problem: Problem, seed: int, budget: int) -> RunTrace:
@@ -347,12 +347,6 @@ def run_learn_benchmark(
                          f"median evals {_fmt_evals(row['median_evals'])}, median cost "
                          f"{_fmt_cost(row['median_cost'])}, target {_fmt_cost(target, '-')} ({seconds:.1f} s)")
     return rows
-
-
-def _check_threads(threads: Any) -> int:
-    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
-        raise ConfigError(f"threads must be an integer >= 1, got {threads!r}")
-    return threads
 
 
 def _fmt_evals(value: float | None) -> str:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -214,8 +214,7 @@ def learn(
     if sc.learning.strict_fallback and plan.controller.uses_priorities:
         fallback = best_strict(problem, [gains, space.nominal_gains])
         stop["learned_cost"] = float(ev.cost)
-        if fallback is not None and _better(fallback.evaluation.feasible, fallback.evaluation.cost,
-                                            _violation(fallback.evaluation), ev.feasible, ev.cost, _violation(ev)):
+        if fallback is not None and fallback.evaluation.rank() < ev.rank():
             order, gains, rollout, ev, params = fallback.order, fallback.gains, fallback.rollout, fallback.evaluation, \
                 np.zeros(0)
             stop["strict_fallback"] = {"order": list(order), "gains": [float(g) for g in gains]}
@@ -387,18 +386,24 @@ def strict_plans(problem: Problem) -> list[tuple[tuple[int, ...], RolloutPlan]]:
     return plans
 
 
-def best_strict(problem: Problem, gain_sets: list[Array]) -> StrictCandidate | None:
-    """The best strict hierarchy (feasible first, then lowest cost) over every task order and every gain vector
-    of ``gain_sets`` (each (n_tasks,) [1/s])."""
-    best: StrictCandidate | None = None
+def _strict_rollouts(problem: Problem, gain_sets: list[Array | None]) -> Iterator[tuple[tuple[str, ...], Array | None,
+                                                                                         RolloutResult, Evaluation]]:
+    """(task order by name, gains, rollout, its evaluation) of every strict hierarchy at every gain vector of
+    ``gain_sets`` (None: the tasks' own)."""
     for order, plan in strict_plans(problem):
         for gains in gain_sets:
             rollout = plan.run(gains=gains)
             ev = problem.evaluate_outputs(rollout.q, rollout.points, rollout.errors, rollout.angle_errors)
-            if best is None or _better(ev.feasible, ev.cost, _violation(ev), best.evaluation.feasible,
-                                       best.evaluation.cost, _violation(best.evaluation)):
-                best = StrictCandidate(tuple(problem.task_names[i] for i in order), np.array(gains, dtype=float),
-                                       rollout, ev)
+            yield tuple(problem.task_names[i] for i in order), gains, rollout, ev
+
+
+def best_strict(problem: Problem, gain_sets: list[Array]) -> StrictCandidate | None:
+    """The best strict hierarchy (feasible first, then lowest cost) over every task order and every gain vector
+    of ``gain_sets`` (each (n_tasks,) [1/s])."""
+    best: StrictCandidate | None = None
+    for order, gains, rollout, ev in _strict_rollouts(problem, list(gain_sets)):
+        if best is None or ev.rank() < best.evaluation.rank():
+            best = StrictCandidate(order, np.array(gains, dtype=float), rollout, ev)
     return best
 
 
@@ -408,10 +413,6 @@ def _better(feasible: bool, cost: float, violation: float, other_feasible: bool,
     if feasible != other_feasible:
         return feasible
     return cost < other_cost if feasible else violation < other_violation
-
-
-def _violation(ev: Evaluation) -> float:
-    return float(np.sum(np.maximum(ev.g, 0.0)))
 
 
 @dataclass(frozen=True)
@@ -440,13 +441,9 @@ def ttc_baseline(problem: Problem) -> Baseline:
     then lowest cost)."""
     best: Baseline | None = None
     tried: list[Array] = []
-    for order, plan in strict_plans(problem):
-        rollout = plan.run()
-        ev = problem.evaluate_outputs(rollout.q, rollout.points, rollout.errors, rollout.angle_errors)
+    for order, _, rollout, ev in _strict_rollouts(problem, [None]):
         tried.append(rollout.q)
-        cand = Baseline(tuple(problem.task_names[i] for i in order), rollout, ev)
-        if best is None or _better(ev.feasible, ev.cost, _violation(ev), best.evaluation.feasible,
-                                   best.evaluation.cost, _violation(best.evaluation)):
-            best = cand
+        if best is None or ev.rank() < best.evaluation.rank():
+            best = Baseline(order, rollout, ev)
     assert best is not None
     return dataclasses.replace(best, all_q=tuple(tried))

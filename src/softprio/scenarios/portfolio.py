@@ -70,24 +70,13 @@ class _Member:
     evaluations: list[tuple[Array, Evaluation]] = field(default_factory=list)
 
     def key(self) -> tuple[bool, float, float]:
-        """The member's rank: feasible first, then the lower true cost, or the lower total violation."""
-        if self.best is None:
-            return True, math.inf, math.inf
-        ev = self.best
-        return not ev.feasible, ev.cost if ev.feasible else math.inf, _violation(ev)
-
-
-def _violation(ev: Evaluation) -> float:
-    return float(np.sum(np.maximum(ev.g, 0.0)))
+        """The member's rank: its best rollout's (:meth:`Evaluation.rank`)."""
+        return (True, math.inf, math.inf) if self.best is None else self.best.rank()
 
 
 def _ranks_before(a: Evaluation, b: Evaluation | None) -> bool:
-    """Whether rollout ``a`` is better than ``b`` (feasible first, then cost; infeasible by total violation)."""
-    if b is None:
-        return True
-    if a.feasible != b.feasible:
-        return a.feasible
-    return a.cost < b.cost if a.feasible else _violation(a) < _violation(b)
+    """Whether rollout ``a`` is better than ``b`` (None: nothing yet)."""
+    return b is None or a.rank() < b.rank()
 
 
 def search_cost(problem: Problem, ev: Evaluation, power: int = SMOOTH_POWER) -> float:
@@ -270,9 +259,7 @@ def portfolio_search(
         for point, ev in zip(candidates, screened, strict=True):
             consider(point, ev)
             known[point.tobytes()] = ev
-        order = sorted(range(len(candidates)), key=lambda i: (not screened[i].feasible,
-                                                              screened[i].cost if screened[i].feasible else math.inf,
-                                                              _violation(screened[i]), i))
+        order = sorted(range(len(candidates)), key=lambda i: (*screened[i].rank(), i))
         points = [leader.x, *points[1:], *(candidates[i] for i in order)]
         sizes = plan_rounds(runs, budget - count[0])
         while len(points) < sizes[0]:  # fewer points than members: the starts again (a refinement's members all

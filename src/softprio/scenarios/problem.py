@@ -78,6 +78,16 @@ class Evaluation:
         """All A-level constraints hold and the rollout was numerically sound (finite cost)."""
         return bool(np.all(self.g <= 0.0) and np.isfinite(self.cost))
 
+    @property
+    def violation(self) -> float:
+        """The total violation of the A-level constraints, Σ_j max(g_j, 0)."""
+        return float(np.sum(np.maximum(self.g, 0.0)))
+
+    def rank(self) -> tuple[bool, float, float]:
+        """A sort key, smaller is better: feasible first, then the lower cost; infeasible by total violation."""
+        feasible = self.feasible
+        return not feasible, self.cost if feasible else np.inf, self.violation
+
 
 @dataclass
 class Problem:
