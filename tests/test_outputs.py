@@ -389,6 +389,35 @@ def _interrupt_at_timings(tmp_path: Path, make_args, check=None) -> None:  # typ
                 check(where, proc.returncode == status)
 
 
+REDELIVER_SCRIPT = """
+import os, signal, sys, time
+from softprio import launch
+launch.install_handlers()
+def slow_default_hook(unraisable):  # a signal comes while the hook runs
+    os.kill(os.getpid(), signal.{sig})
+    time.sleep(0.05)
+launch._default_unraisable = slow_default_hook
+class Failing:
+    def __del__(self):
+        raise ValueError("from a finalizer")
+Failing()
+try:
+    time.sleep(5)
+    print("lost")
+except KeyboardInterrupt as exc:
+    print("raised", type(exc).__name__)
+"""
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_a_signal_inside_the_unraisable_hook_is_held_back_and_raised_after_it(sig: str) -> None:
+    proc = subprocess.run([sys.executable, "-c", REDELIVER_SCRIPT.format(sig=sig)], capture_output=True, text=True,
+                          timeout=60)
+    name = "Terminated" if sig == "SIGTERM" else "KeyboardInterrupt"
+    assert proc.stdout.strip() == f"raised {name}", (proc.stdout, proc.stderr)
+    assert "Exception ignored" not in proc.stderr, proc.stderr
+
+
 SMALL_RUN = SMALL_TOML.format(name="small", evals=400)  # a two-task NAO reaching scenario, a few seconds
 
 

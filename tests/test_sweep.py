@@ -76,10 +76,16 @@ def strict_json(path: Path) -> Any:
     return json.loads(path.read_text(encoding="utf-8"), parse_constant=refuse)
 
 
+def result_files(out: Path) -> list[Path]:
+    """The result.json of every stored run folder (not of a staging folder, ``runs/.<id>.softprio-stage-*``, which a
+    pathlib glob's ``*`` would match too: a writer killed mid-commit leaves one)."""
+    return sorted(p for p in out.glob("runs/*/result.json") if not p.parent.name.startswith("."))
+
+
 def records(out: Path) -> dict[str, dict[str, Any]]:
     """Every run's result.json, timings left out, by run id."""
     found = {}
-    for result in sorted(out.glob("runs/*/result.json")):
+    for result in result_files(out):
         rec = strict_json(result)
         for key in TIMINGS:
             rec.pop(key)
@@ -265,7 +271,7 @@ def test_killed_with_sigkill_then_resumed_every_run_once_and_bit_identical(tmp_p
     out = tmp_path / "out"
     killed = popen("sweep", str(spec), "--out", str(out), "--workers", "2", "--quiet")
     try:
-        assert wait_for(lambda: len(list(out.glob("runs/*/result.json"))) >= 2, 120), "no run finished"
+        assert wait_for(lambda: len(result_files(out)) >= 2, 120), "no run finished"
     finally:
         os.killpg(killed.pid, signal.SIGKILL)  # the command and its workers, at once
         killed.communicate(timeout=30)
@@ -325,7 +331,7 @@ def test_interrupts_stop_the_sweep_cleanly(tmp_path: Path, how: str) -> None:
     out = tmp_path / "out"
     proc = popen("sweep", str(spec), "--out", str(out), "--workers", "2", "--quiet")
     try:
-        assert wait_for(lambda: len(list(out.glob("runs/*/result.json"))) >= 1, 120), "no run finished"
+        assert wait_for(lambda: len(result_files(out)) >= 1, 120), "no run finished"
         t0 = time.monotonic()
         if how == "SIGTERM":
             proc.send_signal(signal.SIGTERM)

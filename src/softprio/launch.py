@@ -44,26 +44,58 @@ def note_signal(signum: int) -> None:
     _received.append(signum)
 
 
+_deferred: list[int] = []  # signals that came while :func:`_redeliver` ran, sent again when it ends
+
+
 def _raise_terminated(signum: int, frame: FrameType | None) -> None:
     _received.append(signum)
+    if _in_redeliver(frame):
+        _deferred.append(signum)
+        return
     raise Terminated
 
 
 def _raise_interrupt(signum: int, frame: FrameType | None) -> None:
     _received.append(signum)
+    if _in_redeliver(frame):
+        _deferred.append(signum)
+        return
     raise KeyboardInterrupt
+
+
+def _in_redeliver(frame: FrameType | None) -> bool:
+    """Whether the signal came while :func:`_redeliver` (or code it called) ran: an exception raised there would be
+    printed as "Exception ignored in sys.unraisablehook" and lost."""
+    while frame is not None:
+        if frame.f_code is _redeliver.__code__:
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _send_again(signum: int) -> None:
+    """Send ``signum`` to this process from another thread, so that its handler runs in the main thread's next
+    code, not inside the hook that asked for it."""
+    import threading
+
+    threading.Timer(0.005, os.kill, (os.getpid(), signum)).start()
 
 
 def _redeliver(unraisable: Any) -> None:
     """An interrupt raised inside a finalizer or a weakref callback cannot propagate (Python prints it as "Exception
-    ignored" and drops it): send the signal again, to be raised in the code that runs next."""
-    if isinstance(unraisable.exc_value, KeyboardInterrupt) and _received:
-        import threading
-
-        # from another thread, so that the handler runs in the main thread's next code, not inside this hook
-        threading.Timer(0.005, os.kill, (os.getpid(), _received[-1])).start()
-        return
-    _default_unraisable(unraisable)
+    ignored" and drops it): send the signal again, to be raised in the code that runs next. A signal that comes while
+    this hook runs is held back by the handlers (:func:`_in_redeliver`) and sent again as it ends."""
+    sent = False
+    try:
+        if isinstance(unraisable.exc_value, KeyboardInterrupt) and _received:
+            _send_again(_received[-1])
+            sent = True
+        else:
+            _default_unraisable(unraisable)
+    finally:
+        if _deferred and not sent:
+            _send_again(_deferred[-1])
+        _deferred.clear()
 
 
 _default_unraisable = sys.unraisablehook
