@@ -130,3 +130,35 @@ def test_rounds_give_first_round_members_their_minimum_and_no_point_is_rolled_ou
     assert out.evaluations == len(seen) <= 200
     assert len(set(seen)) == len(seen)  # a refinement's members share their start: rolled out once
     assert seen[0] == start.tobytes()
+
+
+def test_the_last_round_polishes_on_the_true_cost_the_others_on_the_smooth_bound(monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    import softprio.scenarios.portfolio as portfolio
+
+    problem = _problem("kuka-balanced-ee-teach", **{"optimizer.method": "portfolio", "optimizer.max_evals": 300,
+                                                     "learning.refine": 0})  # one stage: one search space
+    calls: list[list[tuple[float, float]]] = []  # per member run: (what it minimised, the true cost) at each point
+    original = portfolio.minimize
+
+    def recording(f, x0, sigma0, *, fg, **kw):  # type: ignore[no-untyped-def]
+        seen: list[tuple[float, float]] = []
+        calls.append(seen)
+
+        def wrapped(x):  # type: ignore[no-untyped-def]
+            value, g = fg(x)
+            seen.append((value, float(problem.evaluate(*space.split(x)).cost)))
+            return value, g
+
+        return original(f, x0, sigma0, fg=wrapped, **kw)
+
+    from softprio.scenarios.space import SearchSpace
+
+    space = SearchSpace.of(problem)
+    monkeypatch.setattr(portfolio, "minimize", recording)
+    learn(problem, seed=2, threads=1)
+    sizes = portfolio.plan_rounds(problem.scenario.optimizer.runs, 300)
+    assert len(calls) > sizes[-1] + 1
+    for seen in calls[: -sizes[-1]]:  # the leader and the rounds before the last: the bound, above the max
+        assert seen and all(value >= cost for value, cost in seen) and any(value > cost for value, cost in seen)
+    for seen in calls[-sizes[-1]:]:  # the last round: the true cost itself
+        assert seen and all(value == cost for value, cost in seen)

@@ -104,7 +104,7 @@ class PriorityProfile:
                 f"priority parameters must have shape ({self.n_params},) = n_tasks {self.n_tasks} × "
                 f"n_rbf {self.n_rbf}, got {p.shape}"
             )
-        if not np.all(np.isfinite(p)):
+        if not np.isfinite(p).all():
             raise InputError("priority parameters must be finite")
         return p
 

@@ -96,7 +96,7 @@ def as_sigma0(sigma0: ArrayLike, n: int) -> FloatArray:
 
 def is_feasible(g: FloatArray) -> bool:
     """True iff every constraint value is finite and ≤ 0 (an empty g is feasible)."""
-    return bool(np.all(g <= 0.0) and np.all(np.isfinite(g)))
+    return bool((g <= 0.0).all() and np.isfinite(g).all())
 
 
 @dataclass
@@ -192,6 +192,7 @@ class CMAES11:
             v=np.zeros((n_constraints, n)),
             ancestors=deque([f_parent], maxlen=self.params.n_ancestors),
         )
+        self._measures: tuple[FloatArray, FloatArray, tuple[float, float, float]] | None = None
 
     # ------------------------------------------------------------------ properties
     @property
@@ -342,15 +343,13 @@ class CMAES11:
         """
         st, p = self.state, self.params
         reasons: dict[str, float] = {}
-        row_sq = np.einsum("ij,ij->i", st.A, st.A)  # ‖A[i, :]‖², shape (n,)
-        a_sq = float(row_sq.sum())
+        a_sq, condition, row_ratio = self._factor_measures()
         if st.numerical_failure or not (math.isfinite(st.sigma) and math.isfinite(a_sq)):
             reasons["numerical"] = st.sigma
             return reasons
-        condition = math.sqrt(a_sq * float(np.einsum("ij,ij->", st.A_inv, st.A_inv)))
         if condition > p.tol_condition:
             reasons["tol_condition"] = condition
-        ratio = st.sigma * math.sqrt(float(np.max(row_sq / self._sigma0_sq)))  # largest std / sigma0
+        ratio = st.sigma * row_ratio  # largest std / sigma0
         if ratio < p.tol_sigma:
             reasons["tol_sigma"] = ratio
         if ratio > p.tol_sigma_up:
@@ -362,10 +361,26 @@ class CMAES11:
         return reasons
 
 
+    def _factor_measures(self) -> tuple[float, float, float]:
+        """‖A‖_F², the bound ‖A‖_F ‖A⁻¹‖_F and max_i ‖A[i, :]‖ / sigma0_i, recomputed only when A or A⁻¹ changed
+        (the updates replace the arrays, never write into them; most failures leave both alone)."""
+        st = self.state
+        cached = self._measures
+        if cached is not None and cached[0] is st.A and cached[1] is st.A_inv:
+            return cached[2]
+        row_sq = np.einsum("ij,ij->i", st.A, st.A)  # ‖A[i, :]‖², shape (n,)
+        a_sq = float(row_sq.sum())
+        condition = math.sqrt(a_sq * float(np.einsum("ij,ij->", st.A_inv, st.A_inv))) if math.isfinite(a_sq) \
+            else math.inf
+        measures = (a_sq, condition, math.sqrt(float(np.max(row_sq / self._sigma0_sq))))
+        self._measures = (st.A, st.A_inv, measures)
+        return measures
+
+
 def _as_value(f: Any) -> float:
     """A told objective value as a float; non-finite values become +inf (a failed offspring)."""
     try:
-        value = float(np.asarray(f, dtype=np.float64).reshape(()))
+        value = f if type(f) is float else float(np.asarray(f, dtype=np.float64).reshape(()))
     except (TypeError, ValueError):
         raise OptimizationError(f"the objective must return a single number, got {f!r}") from None
     return value if math.isfinite(value) else math.inf

@@ -36,12 +36,19 @@ class BoxBounds:
     upper_active: NDArray[np.intp]
 
     @property
+    def all_finite(self) -> bool:
+        """Whether every bound is finite."""
+        return self.lower_active.size == self.upper_active.size == self.lower.shape[0]
+
+    @property
     def n_finite(self) -> int:
         """Number of finite bounds, i.e. of constraints the optimiser carries for them."""
         return int(self.lower_active.size + self.upper_active.size)
 
     def values(self, x: FloatArray) -> FloatArray:
         """lower − x and x − upper at the finite bounds, concatenated, shape (n_finite,)."""
+        if self.all_finite:
+            return np.concatenate((self.lower - x, x - self.upper))
         return np.concatenate(
             (self.lower[self.lower_active] - x[self.lower_active], x[self.upper_active] - self.upper[self.upper_active])
         )

@@ -92,7 +92,7 @@ class _Evaluator:
         b = self.bounds.values(x) if self.bounds is not None else np.zeros(0)
         f_value: float | None = None
         if self.fg is not None:
-            if self.m is not None and np.any(b > 0.0):
+            if self.m is not None and (b > 0.0).any():
                 return np.concatenate((np.zeros(self.m), b)), None  # rejected before simulating
             out = self.fg(x)
             if not isinstance(out, tuple | list) or len(out) != 2:
@@ -296,7 +296,7 @@ def minimize(
         iterations += 1
         if m_compact:
             gy, fy = ev.constraints_at(y)
-            if not np.all(gy <= 0.0):
+            if not (gy <= 0.0).all():
                 es.tell(gy)
                 fy = None
             else:

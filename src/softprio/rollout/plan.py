@@ -293,7 +293,8 @@ class RolloutPlan:
         if gains is None:
             return self.gains
         g = np.asarray(gains, dtype=float)
-        if g.shape != self.gains.shape or not np.all(np.isfinite(g)) or np.any(g < 0) or np.any(g * self.dt >= 2.0):
+        # one test: NaN fails g >= 0, ±inf fails one of the two
+        if g.shape != self.gains.shape or not ((g >= 0.0) & (g * self.dt < 2.0)).all():
             raise InputError(f"gains must be {len(self.tasks)} finite numbers in [0, {2.0 / self.dt:g}) 1/s (gain·dt "
                              f"< 2), got {np.array2string(g, precision=4)}")
         return np.ascontiguousarray(g)

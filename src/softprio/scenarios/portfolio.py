@@ -16,7 +16,8 @@ spends most of its budget on ever smaller improvements along the ridge. The port
 
 Members minimise, for a ``balanced`` cost max_i c_i, the smooth upper bound (Σ_i c_i^p)^(1/p) with p =
 :data:`SMOOTH_POWER` (at most 2^(1/p) max_i c_i for two tasks, 9 % above the max for p = 8, and smooth where the
-max has a ridge); every rollout is also scored by the true cost, which alone ranks members and picks the result.
+max has a ridge), except in the last round, which polishes on the true cost (the bound's minimum is not the max's);
+every rollout is also scored by the true cost, which alone ranks members and picks the result.
 
 The runs are independent, each with its own seed drawn from (seed, stage, round, member): they are evaluated on a
 pool of threads (the compiled rollout releases the GIL), and their rollouts are reported in a fixed order (the
@@ -176,15 +177,16 @@ def portfolio_search(
     lock = threading.Lock()  # the progress counter, updated from the member threads
     done: list[Any] = [0, math.inf]
 
-    def run(member: _Member, evals: int, member_seed: int) -> OptimizeResult:
-        """One member's (1+1)-CMA-ES run of ``evals`` rollouts, on from where it got to; its rollouts are kept
-        (in order) for the fixed-order report."""
+    def run(member: _Member, evals: int, member_seed: int, smooth: bool = True) -> OptimizeResult:
+        """One member's (1+1)-CMA-ES run of ``evals`` rollouts, on from where it got to, minimising
+        :func:`search_cost` (``smooth``) or the true cost; its rollouts are kept (in order) for the fixed-order
+        report."""
         def fg(x: Array) -> tuple[float, Array]:
             seen = known.get(x.tobytes())  # a run starts by evaluating its start: rolled out already
             if seen is not None:
                 if _ranks_before(seen, member.best):
                     member.best_x, member.best = x.copy(), seen
-                return search_cost(problem, seen), seen.g
+                return (search_cost(problem, seen) if smooth else float(seen.cost)), seen.g
             ev = evaluate(x)
             member.evaluations.append((x.copy(), ev))
             if progress is not None:
@@ -195,7 +197,7 @@ def portfolio_search(
                     progress(done[0], done[1])
             if _ranks_before(ev, member.best):
                 member.best_x, member.best = x.copy(), ev
-            return search_cost(problem, ev), ev.g
+            return (search_cost(problem, ev) if smooth else float(ev.cost)), ev.g
 
         start_known = member.x.tobytes() in known  # the start's look-up does not count against the run's rollouts
         return minimize(None, member.x, member.sigma, bounds=(lo, hi), max_evals=evals + start_known,
@@ -281,7 +283,9 @@ def portfolio_search(
             evals = [share // size + (i < share % size if last else 0) for i in range(size)]
             if evals[0] < 1:
                 break
-            results = list(pool.map(run, members, evals, [member_seed(r, i) for i in range(size)]))
+            # the last round polishes on the true cost (a balanced cost's smooth bound has its minimum elsewhere)
+            results = list(pool.map(run, members, evals, [member_seed(r, i) for i in range(size)],
+                                    [not last] * size))
             for member, res in zip(members, results, strict=True):  # the fixed order: member by member
                 absorb(member, res, r)
             spent = budget - count[0] < left
