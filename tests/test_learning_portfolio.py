@@ -132,11 +132,15 @@ def test_rounds_give_first_round_members_their_minimum_and_no_point_is_rolled_ou
     assert seen[0] == start.tobytes()
 
 
-def test_the_last_round_polishes_on_the_true_cost_the_others_on_the_smooth_bound(monkeypatch) -> None:  # type: ignore[no-untyped-def]
+@pytest.mark.parametrize("polish", [True, False])
+def test_the_last_round_polishes_on_the_true_cost_the_others_on_the_smooth_bound(monkeypatch, polish: bool) -> None:  # type: ignore[no-untyped-def]
+    """The last round of the last stage minimises the true cost; the rounds before it, and every round of a stage
+    that a finer one refines (``polish=False``), the smooth bound."""
     import softprio.scenarios.portfolio as portfolio
+    from softprio.scenarios.space import SearchSpace
 
-    problem = _problem("kuka-balanced-ee-teach", **{"optimizer.method": "portfolio", "optimizer.max_evals": 300,
-                                                     "learning.refine": 0})  # one stage: one search space
+    problem = _problem("kuka-balanced-ee-teach")
+    space = SearchSpace.of(problem)
     calls: list[list[tuple[float, float]]] = []  # per member run: (what it minimised, the true cost) at each point
     original = portfolio.minimize
 
@@ -151,14 +155,12 @@ def test_the_last_round_polishes_on_the_true_cost_the_others_on_the_smooth_bound
 
         return original(f, x0, sigma0, fg=wrapped, **kw)
 
-    from softprio.scenarios.space import SearchSpace
-
-    space = SearchSpace.of(problem)
     monkeypatch.setattr(portfolio, "minimize", recording)
-    learn(problem, seed=2, threads=1)
-    sizes = portfolio.plan_rounds(problem.scenario.optimizer.runs, 300)
-    assert len(calls) > sizes[-1] + 1
-    for seen in calls[: -sizes[-1]]:  # the leader and the rounds before the last: the bound, above the max
+    start = space.join(np.zeros(space.n_priorities))
+    portfolio.portfolio_search(problem, space, [start], space.sigma0(1.0), 300, 2, 16, 1, polish=polish)
+    last = portfolio.plan_rounds(16, 300 - 60 - 20)[-1] if polish else 0  # 300: a leader of 60, a screen of 20
+    assert len(calls) > last + 1
+    for seen in calls[: len(calls) - last]:  # the smooth bound, at or above the max
         assert seen and all(value >= cost for value, cost in seen) and any(value > cost for value, cost in seen)
-    for seen in calls[-sizes[-1]:]:  # the last round: the true cost itself
+    for seen in calls[len(calls) - last:]:  # the last round: the true cost itself
         assert seen and all(value == cost for value, cost in seen)

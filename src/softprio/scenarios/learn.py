@@ -194,7 +194,8 @@ def learn(
         stage_end = used + share
         if method == "portfolio":
             stage_best, used, restart = _portfolio(problem, space, starts, sigma, used, share, budget, seed, restart,
-                                                   stage, n_threads, history, stops, best, progress, observe)
+                                                   stage, stage == len(stages) - 1, n_threads, history, stops, best,
+                                                   progress, observe)
         else:
             stage_best, used, restart = _search(problem, space, starts, sigma, used, stage_end, budget, seed,
                                                 restart, history, stops, best, progress, observe)
@@ -314,7 +315,7 @@ def _search(problem: Problem, space: Any, starts: list[Array], sigma0: Array, us
 
 
 def _portfolio(problem: Problem, space: Any, starts: list[Array], sigma0: Array, used: int, share: int, budget: int,
-               seed: int, restart: int, stage: int, threads: int, history: list[tuple[int, float]],
+               seed: int, restart: int, stage: int, polish: bool, threads: int, history: list[tuple[int, float]],
                stops: list[dict[str, Any]], best: list[float], progress: Callable[[int, int, float], None] | None,
                observe: Callable[[Evaluation], None] | None) -> tuple[OptimizeResult, int, int]:
     """One stage's :func:`~softprio.scenarios.portfolio.portfolio_search` with ``share`` rollouts (screening the
@@ -329,7 +330,7 @@ def _portfolio(problem: Problem, space: Any, starts: list[Array], sigma0: Array,
             progress(offset + done, budget, best[0])
 
     out = portfolio_search(problem, space, starts, sigma0, share, seed, problem.scenario.optimizer.runs, threads,
-                           stage=stage, screen=stage == 0,
+                           stage=stage, screen=stage == 0, polish=polish,
                            observe=None if observe is None else (lambda _i, _x, ev: observe(ev)), progress=shown)
     for e, f in out.result.history:
         if not history or f < history[-1][1]:

@@ -12,19 +12,22 @@ spends most of its budget on ever smaller improvements along the ridge. The port
    hierarchy's corner) and the best screened points; each round splits its share of the rest of the budget evenly
    over the members, every member runs the constrained (1+1)-CMA-ES (:func:`softprio.optim.minimize`) from where
    it got to, at the step size it ended with, and the better half (by the best rollout each found) goes on to the
-   next round, until :data:`LAST_ROUND` remain; the last round takes what is left of the budget.
+   next round, until :data:`LAST_ROUND` remain; the last round takes what is left of the budget. The first round's
+   other members need neither the leader nor each other: they start as soon as the screen is done, beside the
+   leader, and the leader's own first-round run follows its run on the same thread (the rounds are planned as if
+   the leader spends its whole share; what it leaves goes to the later rounds).
 
 Members minimise, for a ``balanced`` cost max_i c_i, the smooth upper bound (Σ_i c_i^p)^(1/p) with p =
 :data:`SMOOTH_POWER` (at most 2^(1/p) max_i c_i for two tasks, 9 % above the max for p = 8, and smooth where the
-max has a ridge), except in the last round, which polishes on the true cost (the bound's minimum is not the max's);
-every rollout is also scored by the true cost, which alone ranks members and picks the result.
+max has a ridge), except in the last round of the last stage, which polishes on the true cost (the bound's minimum
+is not the max's); every rollout is also scored by the true cost, which alone ranks members and picks the result.
 
 The runs are independent, each with its own seed drawn from (seed, stage, round, member): they are evaluated on a
 pool of threads (the compiled rollout releases the GIL), and their rollouts are reported in a fixed order (the
-leader's, the screen's, then member by member, round by round), so a seeded search returns the same result, bit
-for bit, whatever the number of threads. On the thesis's search space this beat the restarted single run on every
-scenario without A-level constraints (``softprio bench learn``); with constraints one long run, which learns the
-constraints' directions, did better, and ``optimizer.method = "auto"`` uses it there.
+leader's run, the screen, the members' starts, then member by member, round by round), so a seeded search returns
+the same result, bit for bit, whatever the number of threads. On the thesis's search space this beat the restarted
+single run on every scenario without A-level constraints (``softprio bench learn``); with constraints one long run,
+which learns the constraints' directions, did better, and ``optimizer.method = "auto"`` uses it there.
 """
 
 from __future__ import annotations
@@ -32,7 +35,7 @@ from __future__ import annotations
 import math
 import threading
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -68,11 +71,19 @@ class _Member:
     sigma: Array
     best_x: Array | None = None
     best: Evaluation | None = None
-    evaluations: list[tuple[Array, Evaluation]] = field(default_factory=list)
+    own: dict[bytes, Evaluation] = field(default_factory=dict)  # its rollouts of earlier runs, by point
 
     def key(self) -> tuple[bool, float, float]:
         """The member's rank: its best rollout's (:meth:`Evaluation.rank`)."""
         return (True, math.inf, math.inf) if self.best is None else self.best.rank()
+
+
+@dataclass(frozen=True)
+class _Run:
+    """One member run's result and its rollouts, in order."""
+
+    result: OptimizeResult
+    rollouts: list[tuple[Array, Evaluation]]
 
 
 def _ranks_before(a: Evaluation, b: Evaluation | None) -> bool:
@@ -131,6 +142,7 @@ def portfolio_search(
     *,
     stage: int = 0,
     screen: bool = True,
+    polish: bool = True,
     observe: Callable[[int, Array, Evaluation], None] | None = None,
     progress: Callable[[int, float], None] | None = None,
 ) -> PortfolioResult:
@@ -143,6 +155,8 @@ def portfolio_search(
         seed: the search's seed; ``stage`` (the coarse-to-fine stage) enters every member's seed.
         runs: members in the first round (≥ 2).
         threads: threads evaluating members at once (≥ 1); the result does not depend on it.
+        polish: the last round minimises the true cost (a coarse stage that a finer one refines keeps the smooth
+            bound to its end).
         screen: spend :data:`SCREEN_SHARE` of the budget on uniform points first (off when refining a result:
             then the members beyond the starts start from the starts again, with seeds of their own).
         observe: called as ``observe(index, x, evaluation)`` for every rollout, in the fixed order, with index the
@@ -177,18 +191,27 @@ def portfolio_search(
     lock = threading.Lock()  # the progress counter, updated from the member threads
     done: list[Any] = [0, math.inf]
 
-    def run(member: _Member, evals: int, member_seed: int, smooth: bool = True) -> OptimizeResult:
+    def run(member: _Member, evals: int, member_seed: int, smooth: bool = True,
+            lookup: dict[bytes, Evaluation] | None = None) -> _Run:
         """One member's (1+1)-CMA-ES run of ``evals`` rollouts, on from where it got to, minimising
-        :func:`search_cost` (``smooth``) or the true cost; its rollouts are kept (in order) for the fixed-order
-        report."""
+        :func:`search_cost` (``smooth``) or the true cost. Its rollouts are kept (in order) for the fixed-order
+        report; a point rolled out before (in ``lookup``, default every reported rollout, or in the member's own
+        earlier runs) is looked up instead. The member then goes on from the run's last parent (its least-violating
+        point while infeasible) at the run's final step size, with a fresh (isotropic) covariance: on these
+        problems that re-explored better than carrying the run's covariance over."""
+        table = known if lookup is None else lookup
+        earlier = member.own
+        rollouts: list[tuple[Array, Evaluation]] = []
+
         def fg(x: Array) -> tuple[float, Array]:
-            seen = known.get(x.tobytes())  # a run starts by evaluating its start: rolled out already
+            key = x.tobytes()
+            seen = table.get(key) or earlier.get(key)  # a run starts by evaluating its start: rolled out already
             if seen is not None:
                 if _ranks_before(seen, member.best):
                     member.best_x, member.best = x.copy(), seen
                 return (search_cost(problem, seen) if smooth else float(seen.cost)), seen.g
             ev = evaluate(x)
-            member.evaluations.append((x.copy(), ev))
+            rollouts.append((x.copy(), ev))
             if progress is not None:
                 with lock:
                     done[0] += 1
@@ -199,12 +222,17 @@ def portfolio_search(
                 member.best_x, member.best = x.copy(), ev
             return (search_cost(problem, ev) if smooth else float(ev.cost)), ev.g
 
-        start_known = member.x.tobytes() in known  # the start's look-up does not count against the run's rollouts
-        return minimize(None, member.x, member.sigma, bounds=(lo, hi), max_evals=evals + start_known,
-                        seed=member_seed, fg=fg)
+        key0 = member.x.tobytes()
+        start_known = key0 in table or key0 in earlier  # the start's look-up does not count against the rollouts
+        res = minimize(None, member.x, member.sigma, bounds=(lo, hi), max_evals=evals + start_known,
+                       seed=member_seed, fg=fg)
+        member.own = {**earlier, **{x.tobytes(): ev for x, ev in rollouts}}
+        member.x = res.x.copy()
+        member.sigma = sigma0 * max(res.sigma / float(np.max(sigma0)), MIN_SIGMA_FRACTION)
+        return _Run(res, rollouts)
 
     stops: list[dict[str, Any]] = []
-    # every rollout so far by the bytes of its point; written between rounds only (the member threads read it)
+    # every reported rollout by the bytes of its point; written only while no member runs read it
     known: dict[bytes, Evaluation] = {}
 
     def shown(evs: list[Evaluation]) -> None:
@@ -218,25 +246,15 @@ def portfolio_search(
                     done[1] = min(done[1], float(ev.cost))
             progress(done[0], done[1])
 
-    def evaluated(points: list[Array]) -> None:
-        """Roll out ``points`` on the pool and report them, in order."""
-        evs = list(pool.map(evaluate, points))
-        shown(evs)
+    def reported(points: list[Array], evs: list[Evaluation]) -> None:
         for point, ev in zip(points, evs, strict=True):
             consider(point, ev)
             known[point.tobytes()] = ev
 
-    def absorb(member: _Member, res: OptimizeResult, r: int) -> None:
-        """Report a member's rollouts of round r in order; the member goes on from the run's last parent (its
-        least-violating point while infeasible) at the run's final step size, with a fresh (isotropic) covariance:
-        on these problems that re-explored better than carrying the run's covariance over."""
-        for point, ev in member.evaluations:
-            consider(point, ev)
-            known[point.tobytes()] = ev
-        member.evaluations.clear()
-        stops.append({"round": r, **dict(res.stop)})
-        member.x = res.x.copy()
-        member.sigma = sigma0 * max(res.sigma / float(np.max(sigma0)), MIN_SIGMA_FRACTION)
+    def absorb(outcome: _Run, r: int) -> None:
+        """Report a member run of round r: its rollouts in order, then its stop."""
+        reported([x for x, _ in outcome.rollouts], [ev for _, ev in outcome.rollouts])
+        stops.append({"round": r, **dict(outcome.result.stop)})
 
     def member_seed(r: int, i: int) -> int:
         return int(np.random.SeedSequence([seed, stage, r + 1, i]).generate_state(1)[0])
@@ -247,8 +265,10 @@ def portfolio_search(
         leader = _Member(points[0].copy(), sigma0.copy())
         n_lead = int(budget * LEADER_SHARE) if screen else 0
         n_screen = int(budget * SCREEN_SHARE) if screen else 0
-        if n_lead >= 1:  # the first start's run goes first, the screen beside it on the other threads
-            lead = pool.submit(run, leader, n_lead, member_seed(-1, 0))
+        lead: Future[_Run] | None = None
+        if n_lead >= 1:
+            # the first start's run goes first; the screen and the first round's other members beside it
+            lead = pool.submit(run, leader, n_lead, member_seed(-1, 0), True, {})
         candidates: list[Array] = []
         screened: list[Evaluation] = []
         if n_screen >= 1:
@@ -256,22 +276,28 @@ def portfolio_search(
             candidates = [rng.uniform(lo, hi) for _ in range(n_screen)]
             screened = list(pool.map(evaluate, candidates))
             shown(screened)
-        if n_lead >= 1:
-            absorb(leader, lead.result(), -1)
-        for point, ev in zip(candidates, screened, strict=True):
-            consider(point, ev)
-            known[point.tobytes()] = ev
         order = sorted(range(len(candidates)), key=lambda i: (*screened[i].rank(), i))
         points = [leader.x, *points[1:], *(candidates[i] for i in order)]
-        sizes = plan_rounds(runs, budget - count[0])
+        # planned as if the leader spends its share (what it leaves goes to the rounds after the first)
+        planned = (n_lead if lead is not None else 0) + len(candidates)
+        sizes = plan_rounds(runs, budget - planned)
         while len(points) < sizes[0]:  # fewer points than members: the starts again (a refinement's members all
             points.append(points[len(points) % len(starts)])  # start from the coarse result, with seeds of their own)
-        # the members' starts not rolled out yet, once each (else every run of a refinement would roll out the
-        # same start)
-        fresh = {p.tobytes(): p for p in points[: sizes[0]] if p.tobytes() not in known}
-        if fresh and budget - count[0] > len(fresh):
-            evaluated(list(fresh.values()))
-        left = budget - count[0]
+        # the other members' starts not rolled out yet, once each (else every run of a refinement would roll out
+        # the same start); the leader's start is where its run ended
+        first = 1 if lead is not None else 0
+        screened_keys = {c.tobytes() for c in candidates}
+        fresh = {p.tobytes(): p for p in points[first : sizes[0]] if p.tobytes() not in screened_keys}
+        fresh_points: list[Array] = []
+        fresh_evs: list[Evaluation] = []
+        if fresh and budget - planned > len(fresh):
+            fresh_points = list(fresh.values())
+            fresh_evs = list(pool.map(evaluate, fresh_points))
+            shown(fresh_evs)
+        lookup = dict(known)
+        for point, ev in zip([*candidates, *fresh_points], [*screened, *fresh_evs], strict=True):
+            lookup[point.tobytes()] = ev  # what the first round's members may look up (not the leader's rollouts)
+        left = budget - planned - len(fresh_points)
         members = [leader, *(_Member(p.copy(), sigma0.copy()) for p in points[1 : sizes[0]])]
         r = 0
         while left > 0:
@@ -284,16 +310,40 @@ def portfolio_search(
             if evals[0] < 1:
                 break
             # the last round polishes on the true cost (a balanced cost's smooth bound has its minimum elsewhere)
-            results = list(pool.map(run, members, evals, [member_seed(r, i) for i in range(size)],
-                                    [not last] * size))
-            for member, res in zip(members, results, strict=True):  # the fixed order: member by member
-                absorb(member, res, r)
-            spent = budget - count[0] < left
+            smooth = not (last and polish)
+            seeds = [member_seed(r, i) for i in range(size)]
+            if r == 0 and lead is not None:
+                def lead_on(evals0: int = evals[0], seed0: int = seeds[0], smooth0: bool = smooth,
+                            first: Future[_Run] = lead) -> _Run:
+                    first.result()  # the leader's own run first (submitted before: no wait on one thread)
+                    return run(leader, evals0, seed0, smooth0, lookup)
+
+                futures = [pool.submit(lead_on), *(pool.submit(run, m, e, sd, smooth, lookup)
+                                                   for m, e, sd in zip(members[1:], evals[1:], seeds[1:],
+                                                                       strict=True))]
+                lead_run = lead.result()
+                outcomes = [f.result() for f in futures]
+                absorb(lead_run, -1)  # the fixed order: the leader's run, the screen, the fresh starts, the round
+                reported(candidates, screened)
+                reported(fresh_points, fresh_evs)
+            else:
+                if r == 0:
+                    reported(candidates, screened)
+                    reported(fresh_points, fresh_evs)
+                outcomes = list(pool.map(run, members, evals, seeds, [smooth] * size))
+            for outcome in outcomes:  # member by member
+                absorb(outcome, r)
+            spent = any(outcome.rollouts for outcome in outcomes)
             left = budget - count[0]
             members.sort(key=_Member.key)  # stable: ties keep the member order
             r += 1
             if last and not spent:
                 break
+        if r == 0:  # no round ran: report what there is, in the same order
+            if lead is not None:
+                absorb(lead.result(), -1)
+            reported(candidates, screened)
+            reported(fresh_points, fresh_evs)
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
     assert best is not None and best_x is not None

@@ -13,6 +13,8 @@ feature points, compiles the rollout and fixes how a rollout is scored:
 
 from __future__ import annotations
 
+import functools
+import math
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -73,20 +75,24 @@ class Evaluation:
     g: Array
     angles: Array | None = None
 
-    @property
+    @functools.cached_property
     def feasible(self) -> bool:
         """All A-level constraints hold and the rollout was numerically sound (finite cost)."""
-        return bool(np.all(self.g <= 0.0) and np.isfinite(self.cost))
+        return bool((self.g <= 0.0).all() and math.isfinite(self.cost))
 
-    @property
+    @functools.cached_property
     def violation(self) -> float:
         """The total violation of the A-level constraints, Σ_j max(g_j, 0)."""
-        return float(np.sum(np.maximum(self.g, 0.0)))
+        return float(np.maximum(self.g, 0.0).sum())
 
     def rank(self) -> tuple[bool, float, float]:
         """A sort key, smaller is better: feasible first, then the lower cost; infeasible by total violation."""
+        return self._rank
+
+    @functools.cached_property
+    def _rank(self) -> tuple[bool, float, float]:
         feasible = self.feasible
-        return not feasible, self.cost if feasible else np.inf, self.violation
+        return not feasible, self.cost if feasible else math.inf, self.violation
 
 
 @dataclass
