@@ -96,6 +96,7 @@ def test_auto_picks_restarts_with_constraints_and_the_portfolio_without() -> Non
     ("optimizer.runs", 1, r"optimizer\.runs: Input should be greater than or equal to 2"),
     ("optimizer.runs", 1000, r"optimizer\.runs: Input should be less than or equal to 256"),
     ("optimizer.threads", -1, r"optimizer\.threads: Input should be greater than or equal to 0"),
+    ("optimizer.constants", "fast", r"optimizer\.constants: Input should be 'tuned' or 'paper'"),
 ])
 def test_bad_method_settings_get_one_line(key: str, value: object, message: str) -> None:
     with pytest.raises(ConfigError, match=message) as info:
@@ -164,3 +165,36 @@ def test_the_last_round_polishes_on_the_true_cost_the_others_on_the_smooth_bound
         assert seen and all(value >= cost for value, cost in seen) and any(value > cost for value, cost in seen)
     for seen in calls[len(calls) - last:]:  # the last round: the true cost itself
         assert seen and all(value == cost for value, cost in seen)
+
+
+@pytest.mark.parametrize("method", ["restarts", "portfolio"])
+def test_the_tuned_constants_reach_every_run_and_the_thesis_keeps_the_papers(monkeypatch, method: str) -> None:  # type: ignore[no-untyped-def]
+    import sys
+
+    from softprio.scenarios.learn import TUNED_CONSTANTS, strategy_options
+
+    learn_module = sys.modules["softprio.scenarios.learn"]
+    portfolio_module = sys.modules["softprio.scenarios.portfolio"]
+    seen: list[tuple[int, dict[str, float]]] = []
+    original = learn_module.minimize
+
+    def recording(f, x0, sigma0, **kw):  # type: ignore[no-untyped-def]
+        seen.append((len(x0), dict(kw.get("options") or {})))
+        return original(f, x0, sigma0, **kw)
+
+    monkeypatch.setattr(learn_module, "minimize", recording)
+    monkeypatch.setattr(portfolio_module, "minimize", recording)
+    base = load_scenario("kuka-constrained-ee")
+    assert base.optimizer.constants == "tuned" and thesis_setting(base).optimizer.constants == "paper"
+    for constants in ("tuned", "paper"):
+        seen.clear()
+        problem = _problem("kuka-constrained-ee", **{"optimizer.method": method, "optimizer.max_evals": 60,
+                                                     "optimizer.constants": constants})
+        learn(problem, seed=1, threads=1)
+        assert seen
+        for n, options in seen:  # every run of every stage
+            if constants == "paper":
+                assert options == {} == strategy_options(problem, n)
+            else:
+                assert options == {"beta": TUNED_CONSTANTS["beta_factor"] * 0.1 / (n + 2),
+                                   "p_thresh": TUNED_CONSTANTS["p_thresh"]}

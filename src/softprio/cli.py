@@ -238,8 +238,9 @@ def run(
                                 "costs; a few seconds): the best joint trajectory found with no controller"),
     thesis: bool = typer.Option(False, "--thesis", help="learn as the thesis does: the priorities alone, at the tasks' "
                                 "own gains, one resolution, no fallback to a strict hierarchy, by the restarted "
-                                "(1+1)-CMA-ES (learning.gains = false, learning.refine = 0, learning.strict_fallback "
-                                "= false, optimizer.method = restarts)"),
+                                "(1+1)-CMA-ES with the papers' constants (learning.gains = false, learning.refine = 0, "
+                                "learning.strict_fallback = false, optimizer.method = restarts, optimizer.constants = "
+                                "paper)"),
 ) -> None:
     """Learn the priorities of one scenario; write result.json, trajectory.npz, run.log, figures and report.html.
 

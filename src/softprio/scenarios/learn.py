@@ -227,6 +227,21 @@ def learn(
                        n_rbf=plan.profile.n_rbf)
 
 
+#: ``optimizer.constants = "tuned"``: the constraint update's strength β as a multiple of Arnold & Hansen's
+#: 0.1/(n + 2), and the p_thresh rule of Suttorp, Hansen & Igel (2009) (no search-path update while the success
+#: rate is above it). Chosen on ``softprio bench learn``: the paper's β shrinks the distribution along an A-level
+#: constraint too slowly for these problems.
+TUNED_CONSTANTS: dict[str, float] = {"beta_factor": 3.0, "p_thresh": 0.44}
+
+
+def strategy_options(problem: Problem, n: int) -> dict[str, float]:
+    """The :class:`~softprio.optim.CMAES11Options` of ``problem``'s ``optimizer.constants`` for dimension n (empty:
+    the papers' defaults)."""
+    if problem.scenario.optimizer.constants == "paper":
+        return {}
+    return {"beta": TUNED_CONSTANTS["beta_factor"] * 0.1 / (n + 2), "p_thresh": TUNED_CONSTANTS["p_thresh"]}
+
+
 #: A refinement stage's initial step size, as a fraction of ``optimizer.sigma0``: it starts from a good point.
 REFINE_SIGMA = 1.0 / 3.0
 #: The most basis functions a refinement goes to (the schema's limit on ``priorities.n_rbf``).
@@ -282,6 +297,7 @@ def _search(problem: Problem, space: Any, starts: list[Array], sigma0: Array, us
 
     lo, hi = space.bounds
     rng = np.random.default_rng([seed, len(starts), space.n])
+    options = strategy_options(problem, space.n)
     best_res: OptimizeResult | None = None
     k = 0
     while used < stage_end:
@@ -296,7 +312,7 @@ def _search(problem: Problem, space: Any, starts: list[Array], sigma0: Array, us
 
         res: OptimizeResult = minimize(
             None, start_x, sigma0, bounds=(lo, hi), max_evals=stage_end - used, seed=seed + restart,
-            callback=callback, fg=fg,
+            callback=callback, fg=fg, options=options,
         )  # fmt: skip
         used += int(res.evaluations)
         stops.append(dict(res.stop))
@@ -331,6 +347,7 @@ def _portfolio(problem: Problem, space: Any, starts: list[Array], sigma0: Array,
 
     out = portfolio_search(problem, space, starts, sigma0, share, seed, problem.scenario.optimizer.runs, threads,
                            stage=stage, screen=stage == 0, polish=polish,
+                           options=strategy_options(problem, space.n),
                            observe=None if observe is None else (lambda _i, _x, ev: observe(ev)), progress=shown)
     for e, f in out.result.history:
         if not history or f < history[-1][1]:

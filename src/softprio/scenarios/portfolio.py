@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import math
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
@@ -143,6 +143,7 @@ def portfolio_search(
     stage: int = 0,
     screen: bool = True,
     polish: bool = True,
+    options: Mapping[str, Any] | None = None,
     observe: Callable[[int, Array, Evaluation], None] | None = None,
     progress: Callable[[int, float], None] | None = None,
 ) -> PortfolioResult:
@@ -155,6 +156,7 @@ def portfolio_search(
         seed: the search's seed; ``stage`` (the coarse-to-fine stage) enters every member's seed.
         runs: members in the first round (≥ 2).
         threads: threads evaluating members at once (≥ 1); the result does not depend on it.
+        options: the members' :class:`~softprio.optim.CMAES11Options` (default the papers' constants).
         polish: the last round minimises the true cost (a coarse stage that a finer one refines keeps the smooth
             bound to its end).
         screen: spend :data:`SCREEN_SHARE` of the budget on uniform points first (off when refining a result:
@@ -225,7 +227,7 @@ def portfolio_search(
         key0 = member.x.tobytes()
         start_known = key0 in table or key0 in earlier  # the start's look-up does not count against the rollouts
         res = minimize(None, member.x, member.sigma, bounds=(lo, hi), max_evals=evals + start_known,
-                       seed=member_seed, fg=fg)
+                       seed=member_seed, fg=fg, options=options)
         member.own = {**earlier, **{x.tobytes(): ev for x, ev in rollouts}}
         member.x = res.x.copy()
         member.sigma = sigma0 * max(res.sigma / float(np.max(sigma0)), MIN_SIGMA_FRACTION)

@@ -438,7 +438,10 @@ class OptimizerSpec(_Strict):
     (1+1)-CMA-ES run, restarted from the strict-hierarchy corners and random points when it stops early; ``"auto"``
     — the portfolio without A-level constraints, restarts with them (on ``softprio bench learn`` each is the better
     of the two there). ``runs``: the portfolio's members in its first round. ``threads``: threads evaluating
-    rollouts at once, 0 for one per core; a seeded result does not depend on it."""
+    rollouts at once, 0 for one per core; a seeded result does not depend on it. ``constants``: the (1+1)-CMA-ES's
+    strategy constants, ``"paper"`` — Arnold & Hansen's (2010, 2012) as the thesis used them — or ``"tuned"``
+    (:data:`softprio.scenarios.learn.TUNED_CONSTANTS`: a stronger constraint update and the p_thresh rule, better on
+    ``softprio bench learn``)."""
 
     max_evals: Annotated[int, Field(ge=1, le=MAX_EVALS)] = 1500
     sigma0: PositiveFloat = 3.0
@@ -446,6 +449,7 @@ class OptimizerSpec(_Strict):
     method: Literal["auto", "portfolio", "restarts"] = "auto"
     runs: Annotated[int, Field(ge=2, le=MAX_RUNS)] = 16
     threads: Annotated[int, Field(ge=0, le=MAX_THREADS)] = 0
+    constants: Literal["tuned", "paper"] = "tuned"
 
 
 class LearningSpec(_Strict):
