@@ -171,7 +171,7 @@ def test_the_last_round_polishes_on_the_true_cost_the_others_on_the_smooth_bound
 def test_the_tuned_constants_reach_every_run_and_the_thesis_keeps_the_papers(monkeypatch, method: str) -> None:  # type: ignore[no-untyped-def]
     import sys
 
-    from softprio.scenarios.learn import TUNED_CONSTANTS, strategy_options
+    from softprio.scenarios.learn import TUNED_CONSTANTS, paper_beta, strategy_options
 
     learn_module = sys.modules["softprio.scenarios.learn"]
     portfolio_module = sys.modules["softprio.scenarios.portfolio"]
@@ -196,5 +196,6 @@ def test_the_tuned_constants_reach_every_run_and_the_thesis_keeps_the_papers(mon
             if constants == "paper":
                 assert options == {} == strategy_options(problem, n)
             else:
-                assert options == {"beta": TUNED_CONSTANTS["beta_factor"] * 0.1 / (n + 2),
+                assert paper_beta(n) == 0.1 / (n + 2)
+                assert options == {"beta": TUNED_CONSTANTS["beta_factor"] * paper_beta(n), "beta_box": paper_beta(n),
                                    "p_thresh": TUNED_CONSTANTS["p_thresh"]}

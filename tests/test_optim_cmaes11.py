@@ -320,3 +320,36 @@ def test_adapts_to_an_ill_conditioned_ellipsoid() -> None:
     result = minimize(ellipsoid, np.ones(n), 1.0, seed=0, max_evals=30_000, f_target=1e-10)
     assert result.stop == {"f_target": result.f}
     assert result.evaluations < 15_000
+
+
+def test_a_constraint_update_with_one_beta_per_row() -> None:
+    rng = np.random.default_rng(5)
+    n = 6
+    A = np.eye(n) + 0.1 * rng.standard_normal((n, n))
+    A_inv = np.linalg.inv(A)
+    v = rng.standard_normal((3, n))
+    same, _ = constraint_update(A, A_inv, 0.2, v)
+    rows, rows_inv = constraint_update(A, A_inv, np.array([0.2, 0.2, 0.2]), v)
+    assert np.allclose(rows, same, rtol=0, atol=1e-14) and np.allclose(rows_inv @ rows, np.eye(n), atol=1e-10)
+    mixed, _ = constraint_update(A, A_inv, np.array([0.3, 0.0, 0.0]), v)
+    one, _ = constraint_update(A, A_inv, 0.1, v[:1])  # 0.3 / 3 on the first row alone
+    assert np.allclose(mixed, one, atol=1e-14)
+
+
+def test_the_box_faces_take_beta_box() -> None:
+    """CMAES11 with n_box: a violated face of the box updates A with beta_box, a user constraint with beta."""
+    n, m_user, n_box = 3, 1, 6
+    options = {"beta": 0.3, "beta_box": 0.0}
+    for violated, changes in ((0, True), (m_user + 2, False)):
+        es = CMAES11(np.zeros(n), 0.5, 1.0, n_constraints=m_user + n_box, n_box=n_box, options=options, seed=1)
+        A = es.state.A.copy()
+        es.ask()
+        g = -np.ones(m_user + n_box)
+        g[violated] = 1.0
+        assert es.tell(g) == "infeasible"
+        assert (not np.array_equal(es.state.A, A)) is changes, violated
+    assert CMAES11Options(beta=0.3).resolve(n).beta_box == 0.3  # default: the same as beta
+    with pytest.raises(OptimizationError, match="beta_box"):
+        CMAES11Options(beta_box=1.5)
+    with pytest.raises(OptimizationError, match="n_box"):
+        CMAES11(np.zeros(n), 0.5, 1.0, n_constraints=2, n_box=3)

@@ -8,7 +8,8 @@ constraint (start 0) and the f-values of the last five accepted parents. One ite
 1. z ~ N(0, I), y = x + σ A z                                                     (:meth:`CMAES11.ask`)
 2. g(y) ∈ ℝᵐ is told; y is infeasible if some g_j(y) > 0 or is not finite.      (:meth:`CMAES11.tell`)
 3. Infeasible: for every violated j, v_j ← (1 − c_c) v_j + c_c A z, w_j = A⁻¹ v_j, then
-   A ← A − β/k Σ_violated v_j w_jᵀ / (w_jᵀ w_j)   (k = number violated). Nothing else changes; f is not needed.
+   A ← A − 1/k Σ_violated β_j v_j w_jᵀ / (w_jᵀ w_j)   (k = number violated; β_j = β, or ``beta_box`` for a face
+   of the box). Nothing else changes; f is not needed.
 4. Feasible: f(y) is told; success ⇔ f(y) ≤ f(x). P_succ ← (1 − c_p) P_succ + c_p [success],
    σ ← σ exp((P_succ − P_target) / (d (1 − P_target))).
 5. Success: x ← y, s ← (1 − c) s + sqrt(c (2 − c)) A z, w = A⁻¹ s,
@@ -164,6 +165,7 @@ class CMAES11:
         f0: float,
         *,
         n_constraints: int = 0,
+        n_box: int = 0,
         options: CMAES11Options | Mapping[str, Any] | None = None,
         seed: int | np.random.Generator | None = None,
     ) -> None:
@@ -172,10 +174,13 @@ class CMAES11:
         self.sigma0: FloatArray = as_sigma0(sigma0, n)
         if isinstance(n_constraints, bool) or not isinstance(n_constraints, int) or n_constraints < 0:
             raise OptimizationError(f"n_constraints must be an integer >= 0, got {n_constraints!r}")
+        if isinstance(n_box, bool) or not isinstance(n_box, int) or not 0 <= n_box <= n_constraints:
+            raise OptimizationError(f"n_box must be an integer in [0, n_constraints], got {n_box!r}")
         self.options: CMAES11Options = as_options(options)
         self.params: StrategyParameters = self.options.resolve(n)
         self.n = n
         self.m = n_constraints
+        self.n_box = n_box  # the last n_box constraints are the box's faces (their update strength: beta_box)
         self.rng = seed if isinstance(seed, np.random.Generator) else make_rng(seed, error=OptimizationError)
         sigma = float(np.max(self.sigma0))
         f_parent = _as_value(f0)
@@ -264,9 +269,12 @@ class CMAES11:
         st.infeasible_streak += 1
         violated = ~((gy <= 0.0) & np.isfinite(gy))
         st.v[violated] = (1.0 - p.c_c) * st.v[violated] + p.c_c * pending["Az"]
-        if p.beta > 0.0:
+        beta: float | FloatArray = p.beta
+        if p.beta_box != p.beta and self.n_box and violated[self.m - self.n_box:].any():
+            beta = np.where(np.arange(self.m) >= self.m - self.n_box, p.beta_box, p.beta)[violated]
+        if np.any(np.asarray(beta) > 0.0):
             try:
-                A_new, A_inv_new = constraint_update(st.A, st.A_inv, p.beta, st.v[violated])
+                A_new, A_inv_new = constraint_update(st.A, st.A_inv, beta, st.v[violated])
             except np.linalg.LinAlgError:
                 st.numerical_failure = True  # A numerically singular: keep A, stop() reports "numerical"
                 return

@@ -49,9 +49,10 @@ def rank_one_update(
 
 
 def constraint_update(
-    A: FloatArray, A_inv: FloatArray, beta: float, v_violated: FloatArray
+    A: FloatArray, A_inv: FloatArray, beta: float | FloatArray, v_violated: FloatArray
 ) -> tuple[FloatArray, FloatArray]:
-    """A' = A − (β/k) Σ_j v_j w_jᵀ/(w_jᵀ w_j) and its inverse, for the k rows v_j of ``v_violated`` (k, n).
+    """A' = A − (1/k) Σ_j β_j v_j w_jᵀ/(w_jᵀ w_j) and its inverse, for the k rows v_j of ``v_violated`` (k, n);
+    ``beta`` is one β for every row or one per row, shape (k,).
 
     Each term shrinks the distribution along the constraint vector v_j: A' A⁻¹ v_j = (1 − β) v_j for k = 1.
     """
@@ -59,9 +60,13 @@ def constraint_update(
     W = v_violated @ A_inv.T  # rows w_j = A⁻¹ v_j, shape (k, n)
     w_sq = np.einsum("ij,ij->i", W, W)
     if k == 1:
+        b = float(np.asarray(beta).reshape(-1)[0])
         v, w, ws = v_violated[0], W[0], float(w_sq[0])
-        A_new = A - (beta / ws) * np.outer(v, w)
-        A_inv_new = A_inv + (beta / ((1.0 - beta) * ws)) * np.outer(w, w @ A_inv)
+        A_new = A - (b / ws) * np.outer(v, w)
+        A_inv_new = A_inv + (b / ((1.0 - b) * ws)) * np.outer(w, w @ A_inv)
         return A_new, A_inv_new
-    A_new = A - (beta / k) * (v_violated.T @ (W / w_sq[:, None]))
+    if np.ndim(beta) == 0:
+        A_new = A - (float(beta) / k) * (v_violated.T @ (W / w_sq[:, None]))
+    else:
+        A_new = A - (1.0 / k) * (v_violated.T @ (W * (np.asarray(beta) / w_sq)[:, None]))
     return A_new, np.asarray(np.linalg.inv(A_new), dtype=np.float64)

@@ -276,7 +276,8 @@ def minimize(
     # ---------------------------------------------------------------- optimisation phase
     f_parent = ev.objective_at(x_feasible, f_cached)
     m_compact = ev.m_compact if constrained else 0
-    es = CMAES11(x_feasible, sigma_init, f_parent, n_constraints=m_compact, options=opts, seed=rng)
+    es = CMAES11(x_feasible, sigma_init, f_parent, n_constraints=m_compact,
+                 n_box=box.n_finite if box is not None and m_compact else 0, options=opts, seed=rng)
     if carried is not None:
         es.state.sigma = carried.state.sigma
         es.state.A = carried.state.A.copy()

@@ -54,6 +54,7 @@ class StrategyParameters:
     c_cov_minus: float
     c_c: float
     beta: float
+    beta_box: float
     active: bool
     n_ancestors: int
     p_thresh: float | None
@@ -98,6 +99,11 @@ class CMAES11Options:
         As in Arnold & Hansen (2012). Ranges: d > 0; c, c_p, c_c in (0, 1]; p_target in (0, 1);
         c_cov_plus in [0, 1); c_cov_minus >= 0; beta in [0, 1).
 
+    beta_box
+        The strength of the constraint update for the box's faces (``minimize``'s ``bounds``); None (default): the
+        same as ``beta``. A problem whose A-level constraints want a fast update while its box is often touched
+        (e.g. at a saturated gain) can keep the box's at the paper's value.
+
     Switches:
 
     active
@@ -141,6 +147,7 @@ class CMAES11Options:
     c_cov_minus: float | None = None
     c_c: float | None = None
     beta: float | None = None
+    beta_box: float | None = None
     active: bool = True
     n_ancestors: int = 5
     p_thresh: float | None = None
@@ -176,6 +183,8 @@ class CMAES11Options:
             value = getattr(opt, name)
             if value is not None:
                 check(name, real(value) and rule(value), f"None or {expected}")
+        if opt.beta_box is not None:
+            check("beta_box", real(opt.beta_box) and 0 <= opt.beta_box < 1, "None or a number in [0, 1)")
         check("active", isinstance(opt.active, bool), "True or False")
         check("n_ancestors", integer(opt.n_ancestors) and opt.n_ancestors >= 1, "an integer >= 1")
         if opt.p_thresh is not None:
@@ -214,6 +223,7 @@ class CMAES11Options:
         return StrategyParameters(
             n=n,
             **strategy,
+            beta_box=strategy["beta"] if self.beta_box is None else float(self.beta_box),
             active=self.active,
             n_ancestors=self.n_ancestors,
             p_thresh=None if self.p_thresh is None else float(self.p_thresh),

@@ -227,11 +227,17 @@ def learn(
                        n_rbf=plan.profile.n_rbf)
 
 
-#: ``optimizer.constants = "tuned"``: the constraint update's strength β as a multiple of Arnold & Hansen's
-#: 0.1/(n + 2), and the p_thresh rule of Suttorp, Hansen & Igel (2009) (no search-path update while the success
-#: rate is above it). Chosen on ``softprio bench learn``: the paper's β shrinks the distribution along an A-level
-#: constraint too slowly for these problems.
+#: ``optimizer.constants = "tuned"``: the constraint update's strength β for the A-level constraints as a multiple
+#: of Arnold & Hansen's 0.1/(n + 2) (the box's faces keep the paper's), and the p_thresh rule of Suttorp, Hansen &
+#: Igel (2009) (no search-path update while the success rate is above it). Chosen on ``softprio bench learn``: the
+#: paper's β shrinks the distribution along an A-level constraint too slowly for these problems, while a stronger
+#: update at the box (a saturated gain) made the searches with learned gains worse.
 TUNED_CONSTANTS: dict[str, float] = {"beta_factor": 3.0, "p_thresh": 0.44}
+
+
+def paper_beta(n: int) -> float:
+    """Arnold & Hansen's constraint-update strength β = 0.1/(n + 2)."""
+    return 0.1 / (n + 2)
 
 
 def strategy_options(problem: Problem, n: int) -> dict[str, float]:
@@ -239,7 +245,8 @@ def strategy_options(problem: Problem, n: int) -> dict[str, float]:
     the papers' defaults)."""
     if problem.scenario.optimizer.constants == "paper":
         return {}
-    return {"beta": TUNED_CONSTANTS["beta_factor"] * 0.1 / (n + 2), "p_thresh": TUNED_CONSTANTS["p_thresh"]}
+    return {"beta": TUNED_CONSTANTS["beta_factor"] * paper_beta(n), "beta_box": paper_beta(n),
+            "p_thresh": TUNED_CONSTANTS["p_thresh"]}
 
 
 #: A refinement stage's initial step size, as a fraction of ``optimizer.sigma0``: it starts from a good point.
