@@ -320,9 +320,11 @@ def portfolio_search(
                     first.result()  # the leader's own run first (submitted before: no wait on one thread)
                     return run(leader, evals0, seed0, smooth0, lookup)
 
-                futures = [pool.submit(lead_on), *(pool.submit(run, m, e, sd, smooth, lookup)
-                                                   for m, e, sd in zip(members[1:], evals[1:], seeds[1:],
-                                                                       strict=True))]
+                # the other members first, so that the threads beside the leader's run take them; the leader's
+                # first-round run last (a thread that reaches it before the leader's run ends waits for it)
+                others = [pool.submit(run, m, e, sd, smooth, lookup)
+                          for m, e, sd in zip(members[1:], evals[1:], seeds[1:], strict=True)]
+                futures = [pool.submit(lead_on), *others]
                 lead_run = lead.result()
                 outcomes = [f.result() for f in futures]
                 absorb(lead_run, -1)  # the fixed order: the leader's run, the screen, the fresh starts, the round
