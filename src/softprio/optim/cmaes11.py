@@ -181,6 +181,11 @@ class CMAES11:
         self.n = n
         self.m = n_constraints
         self.n_box = n_box  # the last n_box constraints are the box's faces (their update strength: beta_box)
+        p = self.params
+        # each constraint's update strength, when the box's differs from beta
+        self._betas: FloatArray | None = None
+        if n_box and p.beta_box != p.beta:
+            self._betas = np.where(np.arange(n_constraints) >= n_constraints - n_box, p.beta_box, p.beta)
         self.rng = seed if isinstance(seed, np.random.Generator) else make_rng(seed, error=OptimizationError)
         sigma = float(np.max(self.sigma0))
         f_parent = _as_value(f0)
@@ -270,8 +275,8 @@ class CMAES11:
         violated = ~((gy <= 0.0) & np.isfinite(gy))
         st.v[violated] = (1.0 - p.c_c) * st.v[violated] + p.c_c * pending["Az"]
         beta: float | FloatArray = p.beta
-        if p.beta_box != p.beta and self.n_box and violated[self.m - self.n_box:].any():
-            beta = np.where(np.arange(self.m) >= self.m - self.n_box, p.beta_box, p.beta)[violated]
+        if self._betas is not None and violated[self.m - self.n_box:].any():
+            beta = self._betas[violated]
         if np.any(np.asarray(beta) > 0.0):
             try:
                 A_new, A_inv_new = constraint_update(st.A, st.A_inv, beta, st.v[violated])
@@ -367,7 +372,6 @@ class CMAES11:
         if st.infeasible_streak >= p.max_infeasible_streak:
             reasons["infeasible_streak"] = float(st.infeasible_streak)
         return reasons
-
 
     def _factor_measures(self) -> tuple[float, float, float]:
         """‖A‖_F², the bound ‖A‖_F ‖A⁻¹‖_F and max_i ‖A[i, :]‖ / sigma0_i, recomputed only when A or A⁻¹ changed

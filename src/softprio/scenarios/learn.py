@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from softprio.control import StrictHierarchy
-from softprio.optim import OptimizeResult, Progress, minimize
+from softprio.optim import OptimizeResult, Progress, default_parameters, minimize
 from softprio.rollout import RolloutPlan, RolloutResult
 from softprio.scenarios.problem import Evaluation, Problem
 
@@ -237,7 +237,7 @@ TUNED_CONSTANTS: dict[str, float] = {"beta_factor": 3.0, "p_thresh": 0.44}
 
 def paper_beta(n: int) -> float:
     """Arnold & Hansen's constraint-update strength β = 0.1/(n + 2)."""
-    return 0.1 / (n + 2)
+    return default_parameters(n)["beta"]
 
 
 def strategy_options(problem: Problem, n: int) -> dict[str, float]:

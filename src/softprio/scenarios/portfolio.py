@@ -296,9 +296,16 @@ def portfolio_search(
             fresh_points = list(fresh.values())
             fresh_evs = list(pool.map(evaluate, fresh_points))
             shown(fresh_evs)
-        lookup = dict(known)
-        for point, ev in zip([*candidates, *fresh_points], [*screened, *fresh_evs], strict=True):
-            lookup[point.tobytes()] = ev  # what the first round's members may look up (not the leader's rollouts)
+        # what the first round's members may look up (not the leader's rollouts: its run is still going)
+        lookup = {p.tobytes(): ev for p, ev in zip([*candidates, *fresh_points], [*screened, *fresh_evs],
+                                                   strict=True)}
+
+        def report_start() -> None:
+            """The fixed order's beginning: the leader's run, the screen, the fresh starts."""
+            if lead is not None:
+                absorb(lead.result(), -1)
+            reported(candidates, screened)
+            reported(fresh_points, fresh_evs)
         left = budget - planned - len(fresh_points)
         members = [leader, *(_Member(p.copy(), sigma0.copy()) for p in points[1 : sizes[0]])]
         r = 0
@@ -325,16 +332,12 @@ def portfolio_search(
                 others = [pool.submit(run, m, e, sd, smooth, lookup)
                           for m, e, sd in zip(members[1:], evals[1:], seeds[1:], strict=True)]
                 futures = [pool.submit(lead_on), *others]
-                lead_run = lead.result()
                 outcomes = [f.result() for f in futures]
-                absorb(lead_run, -1)  # the fixed order: the leader's run, the screen, the fresh starts, the round
-                reported(candidates, screened)
-                reported(fresh_points, fresh_evs)
             else:
-                if r == 0:
-                    reported(candidates, screened)
-                    reported(fresh_points, fresh_evs)
-                outcomes = list(pool.map(run, members, evals, seeds, [smooth] * size))
+                outcomes = list(pool.map(run, members, evals, seeds, [smooth] * size,
+                                         [lookup if r == 0 else None] * size))
+            if r == 0:
+                report_start()
             for outcome in outcomes:  # member by member
                 absorb(outcome, r)
             spent = any(outcome.rollouts for outcome in outcomes)
@@ -344,10 +347,7 @@ def portfolio_search(
             if last and not spent:
                 break
         if r == 0:  # no round ran: report what there is, in the same order
-            if lead is not None:
-                absorb(lead.result(), -1)
-            reported(candidates, screened)
-            reported(fresh_points, fresh_evs)
+            report_start()
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
     assert best is not None and best_x is not None
