@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from softprio.errors import OptimizationError
 from softprio.optim import CMAES11, CMAES11Options, default_parameters, is_feasible, minimize
+from softprio.optim.compiled import CompiledCMAES11
 from softprio.optim.linalg import constraint_update, rank_one_update
 from softprio.optim.problems import PROBLEMS
 
@@ -283,12 +284,15 @@ def test_seeded_runs_repeat_bit_for_bit() -> None:
     assert a.x.tobytes() != c.x.tobytes()  # type: ignore[attr-defined]
 
 
-def test_ask_tell_equals_minimize() -> None:
+@pytest.mark.parametrize("engine", ["reference", "compiled"])
+def test_ask_tell_equals_minimize(engine: str) -> None:
     p = PROBLEMS["HB"]
     budget = 800
-    result = minimize(p.f, p.x0, p.sigma0, constraints=p.g, bounds=p.bounds, max_evals=budget, seed=11)
+    result = minimize(p.f, p.x0, p.sigma0, constraints=p.g, bounds=p.bounds, max_evals=budget, seed=11,
+                      engine=engine)
 
-    es = CMAES11(p.x0, p.sigma0, p.f(p.x0), n_constraints=p.m + 2 * p.n, seed=11)
+    strategy = CMAES11 if engine == "reference" else CompiledCMAES11
+    es = strategy(p.x0, p.sigma0, p.f(p.x0), n_constraints=p.m + 2 * p.n, seed=11)
     evaluations = 1
     while evaluations < budget and not es.stop():
         y = es.ask()

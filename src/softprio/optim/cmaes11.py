@@ -53,11 +53,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from softprio.errors import OptimizationError
+from softprio.optim.constraints import BoxBounds
 from softprio.optim.linalg import constraint_update, rank_one_update
 from softprio.optim.options import CMAES11Options, StrategyParameters, as_options
 from softprio.seeding import make_rng
 
-__all__ = ["CMAES11", "CMAES11State", "Outcome", "as_sigma0", "as_vector", "is_feasible"]
+__all__ = ["CMAES11", "CMAES11State", "Outcome", "as_constraint_values", "as_sigma0", "as_vector", "is_feasible"]
 
 FloatArray = NDArray[np.float64]
 Outcome = Literal["infeasible", "success", "failure"]
@@ -93,6 +94,20 @@ def as_sigma0(sigma0: ArrayLike, n: int) -> FloatArray:
     if not np.all(np.isfinite(arr)) or not np.all(arr > 0):
         raise OptimizationError(f"sigma0 must be finite and > 0 in every coordinate, got {arr.tolist()}")
     return arr
+
+
+def as_constraint_values(g: ArrayLike | None, m: int) -> FloatArray:
+    """Told constraint values as a float array of shape (m,) (None only when m = 0), else OptimizationError."""
+    if g is None:
+        if m:
+            raise OptimizationError(f"tell() needs the {m} constraint values g(y), got None")
+        return np.zeros(0)
+    gy = np.asarray(g, dtype=np.float64)
+    if gy.ndim == 0 and m == 1:
+        gy = gy.reshape(1)
+    if gy.shape != (m,):
+        raise OptimizationError(f"constraint values must have shape ({m},), got shape {gy.shape}")
+    return gy
 
 
 def is_feasible(g: FloatArray) -> bool:
@@ -225,6 +240,12 @@ class CMAES11:
         """Standard deviation of the offspring distribution per coordinate, σ‖A[i, :]‖, shape (n,)."""
         return self.state.sigma * np.sqrt(np.einsum("ij,ij->i", self.state.A, self.state.A))
 
+    def adopt(self, sigma: float, A: FloatArray, A_inv: FloatArray) -> None:
+        """Take over a step size and a factor of the covariance with its inverse (e.g. a feasibility phase's)."""
+        self.state.sigma = float(sigma)
+        self.state.A = np.array(A, dtype=np.float64)
+        self.state.A_inv = np.array(A_inv, dtype=np.float64)
+
     # ------------------------------------------------------------------ ask / tell
     def ask(self) -> FloatArray:
         """Sample the offspring y = x + σ A z, shape (n,). A second ``ask`` before ``tell`` replaces the first."""
@@ -235,6 +256,28 @@ class CMAES11:
         st.pending = {"z": z, "Az": Az, "y": y}
         return y.copy()
 
+    def ask_inside(self, box: BoxBounds, limit: int) -> tuple[FloatArray | None, int]:
+        """Sample until the offspring lies in ``box``, telling each one outside it infeasible with the constraint
+        values [0 (the m − n_box user constraints), box.values(y)] (``n_box`` must be ``box.n_finite``).
+
+        Returns (y, told): y the pending offspring inside the box, or None when ``limit`` offspring were told or
+        :meth:`stop` has a reason; told the offspring told infeasible on the way.
+        """
+        if box.n_finite != self.n_box:
+            raise OptimizationError(f"ask_inside: the box has {box.n_finite} finite bounds, the search carries "
+                                    f"{self.n_box} box constraints")
+        user = np.zeros(self.m - self.n_box)
+        told = 0
+        while True:
+            y = self.ask()
+            b = box.values(y)
+            if not (b > 0.0).any():
+                return y, told
+            self.tell(np.concatenate((user, b)))
+            told += 1
+            if told >= limit or self.stop():
+                return None, told
+
     def tell(self, g: ArrayLike | None = None, f: float | None = None) -> Outcome:
         """Tell the constraint values g(y), shape (m,), and, if y is feasible, the objective value f(y).
 
@@ -244,7 +287,7 @@ class CMAES11:
         st = self.state
         if st.pending is None:
             raise OptimizationError("tell() called without a pending offspring: call ask() first")
-        gy = self._as_constraints(g)
+        gy = as_constraint_values(g, self.m)
         feasible = is_feasible(gy)
         if feasible and f is None:
             raise OptimizationError("the offspring is feasible: tell its objective value f as well")
@@ -255,18 +298,6 @@ class CMAES11:
             return "infeasible"
         assert f is not None
         return self._tell_feasible(_as_value(f), pending)
-
-    def _as_constraints(self, g: ArrayLike | None) -> FloatArray:
-        if g is None:
-            if self.m:
-                raise OptimizationError(f"tell() needs the {self.m} constraint values g(y), got None")
-            return np.zeros(0)
-        gy = np.asarray(g, dtype=np.float64)
-        if gy.ndim == 0 and self.m == 1:
-            gy = gy.reshape(1)
-        if gy.shape != (self.m,):
-            raise OptimizationError(f"constraint values must have shape ({self.m},), got shape {gy.shape}")
-        return gy
 
     def _tell_infeasible(self, gy: FloatArray, pending: dict[str, FloatArray]) -> None:
         st, p = self.state, self.params

@@ -40,6 +40,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from softprio.errors import OptimizationError
 from softprio.optim.cmaes11 import CMAES11, _as_value, as_sigma0, as_vector
+from softprio.optim.compiled import CompiledCMAES11, NormalStream
 from softprio.optim.constraints import (
     BoxBounds,
     as_bounds,
@@ -54,6 +55,17 @@ __all__ = ["minimize"]
 
 FloatArray = NDArray[np.float64]
 Callback = Callable[[Progress], Any]
+
+#: The implementations of the (1+1)-CMA-ES ``minimize`` runs (its ``engine``).
+ENGINES = ("compiled", "reference")
+
+
+def _strategy(x: FloatArray, sigma0: FloatArray, f0: float, draws: np.random.Generator | NormalStream,
+              n_constraints: int, n_box: int, options: CMAES11Options) -> CMAES11 | CompiledCMAES11:
+    """A (1+1)-CMA-ES: the compiled one drawing from a shared :class:`NormalStream`, else the reference."""
+    if isinstance(draws, NormalStream):
+        return CompiledCMAES11(x, sigma0, f0, n_constraints=n_constraints, n_box=n_box, options=options, seed=draws)
+    return CMAES11(x, sigma0, f0, n_constraints=n_constraints, n_box=n_box, options=options, seed=draws)
 
 
 class _Evaluator:
@@ -159,6 +171,7 @@ def minimize(
     f_target: float | None = None,
     max_constraint_evals: int | None = None,
     options: CMAES11Options | Mapping[str, Any] | None = None,
+    engine: str = "compiled",
 ) -> OptimizeResult:
     """Minimise f(x) subject to g(x) ≤ 0 and lower ≤ x ≤ upper with the constrained (1+1)-CMA-ES.
 
@@ -179,6 +192,9 @@ def minimize(
     f_target: stop (reason ``"f_target"``) once a feasible x with f(x) ≤ f_target is found.
     max_constraint_evals: optional cap on ``constraint_evaluations`` (reason ``"max_constraint_evals"``).
     options: :class:`CMAES11Options` or a mapping of option names (unknown names raise).
+    engine: ``"compiled"`` (:class:`~softprio.optim.compiled.CompiledCMAES11`, the default) or ``"reference"``
+        (:class:`CMAES11`, the readable Python); a seed samples the same offspring with either, and the results
+        agree up to round-off.
 
     Returns
     -------
@@ -207,7 +223,11 @@ def minimize(
     if f_target is not None and not (isinstance(f_target, int | float) and not math.isnan(f_target)):
         raise OptimizationError(f"f_target must be None or a number, got {f_target!r}")
     opts = as_options(options)
+    if not isinstance(engine, str) or engine not in ENGINES:
+        raise OptimizationError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
     rng = make_rng(seed, error=OptimizationError) if seed is not None else np.random.default_rng()
+    # the phases share the random stream (the compiled engine draws its normals ahead, in order)
+    draws: np.random.Generator | NormalStream = NormalStream(rng) if engine == "compiled" else rng
     ev = _Evaluator(f, constraints, fg, box)
     constrained = constraints is not None or fg is not None or box is not None
 
@@ -229,12 +249,12 @@ def minimize(
     stop: dict[str, float] = {}
     iterations = 0
     x_feasible = x_start
-    carried: CMAES11 | None = None
+    carried: CMAES11 | CompiledCMAES11 | None = None
 
     # ---------------------------------------------------------------- feasibility phase
     if h_start > 0.0:
         ev.in_feasibility_phase = True
-        feas = CMAES11(x_start, sigma_init, h_start, n_constraints=0, options=opts, seed=rng)
+        feas = _strategy(x_start, sigma_init, h_start, draws, 0, 0, opts)
         g_best = g_parent
         found: tuple[FloatArray, FloatArray, float | None] | None = None
         # in f/g mode, keep one evaluation for f at the first feasible point
@@ -276,12 +296,15 @@ def minimize(
     # ---------------------------------------------------------------- optimisation phase
     f_parent = ev.objective_at(x_feasible, f_cached)
     m_compact = ev.m_compact if constrained else 0
-    es = CMAES11(x_feasible, sigma_init, f_parent, n_constraints=m_compact,
-                 n_box=box.n_finite if box is not None and m_compact else 0, options=opts, seed=rng)
+    es = _strategy(x_feasible, sigma_init, f_parent, draws, m_compact,
+                   box.n_finite if box is not None and m_compact else 0, opts)
     if carried is not None:
-        es.state.sigma = carried.state.sigma
-        es.state.A = carried.state.A.copy()
-        es.state.A_inv = carried.state.A_inv.copy()
+        st = carried.state
+        es.adopt(st.sigma, st.A, st.A_inv)
+    # offspring outside the box are told infeasible without a call (as in constraints_at) in one compiled loop,
+    # unless a user g must be called there too; with a callback, one at a time (it sees every offspring)
+    inside = box is not None and m_compact > 0 and (fg is not None or constraints is None)
+    limit = 1 if callback is not None else budget * 10**6
     history: list[tuple[int, float]] = [(ev.evaluations, es.f)] if math.isfinite(es.f) else []
     while True:
         if f_target is not None and es.f <= f_target:
@@ -293,7 +316,21 @@ def minimize(
         stop.update(es.stop())
         if stop:
             break
-        y = es.ask()
+        if inside:
+            assert box is not None
+            y_in, told = es.ask_inside(box, limit)
+            iterations += told
+            if y_in is None:  # told infeasible (a limit of 1 with a callback), or a stopping rule holds
+                if callback is not None and callback(
+                    Progress("optimization", es.x, es.f, es.sigma, ev.evaluations,
+                             ev.constraint_evaluations, ev.feasibility_evaluations)
+                ):
+                    stop["callback"] = 1.0
+                    break
+                continue
+            y = y_in
+        else:
+            y = es.ask()
         iterations += 1
         if m_compact:
             gy, fy = ev.constraints_at(y)
