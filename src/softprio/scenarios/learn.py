@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from softprio.control import StrictHierarchy
-from softprio.optim import OptimizeResult, Progress, default_parameters, minimize
+from softprio.optim import OptimizeResult, default_parameters, minimize
 from softprio.rollout import RolloutPlan, RolloutResult
 from softprio.scenarios.problem import Evaluation, Problem
 
@@ -295,11 +295,18 @@ def _search(problem: Problem, space: Any, starts: list[Array], sigma0: Array, us
     box. Returns (the best run, rollouts used so far, restarts so far); ``history``, ``stops`` and ``best`` (the best
     cost seen, for ``progress``) are updated in place."""
 
+    done = [used]  # rollouts so far, for ``progress``
+
     def fg(x: Array) -> tuple[float, Array]:
         params, gains = space.split(x)
         ev = problem.evaluate(params, gains)
         if observe is not None:
             observe(ev)
+        if ev.feasible:  # a run's parent is its best feasible rollout: the best cost seen is the best parent's
+            best[0] = min(best[0], float(ev.cost))
+        done[0] += 1
+        if progress is not None:
+            progress(done[0], budget, best[0])
         return ev.cost, ev.g
 
     lo, hi = space.bounds
@@ -310,16 +317,10 @@ def _search(problem: Problem, space: Any, starts: list[Array], sigma0: Array, us
     while used < stage_end:
         start_x = starts[k] if k < len(starts) else rng.uniform(lo, hi)
         offset = used
-
-        def callback(p: Progress, offset: int = offset) -> None:
-            if p.phase == "optimization":
-                best[0] = min(best[0], p.value)
-            if progress is not None:
-                progress(offset + p.evaluations, budget, best[0])
-
+        # no callback: the offspring outside the box are then told in one compiled loop (fg reports progress)
         res: OptimizeResult = minimize(
-            None, start_x, sigma0, bounds=(lo, hi), max_evals=stage_end - used, seed=seed + restart,
-            callback=callback, fg=fg, options=options,
+            None, start_x, sigma0, bounds=(lo, hi), max_evals=stage_end - used, seed=seed + restart, fg=fg,
+            options=options,
         )  # fmt: skip
         used += int(res.evaluations)
         stops.append(dict(res.stop))
