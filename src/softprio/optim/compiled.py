@@ -3,11 +3,12 @@
 The algorithm, its constants and its stopping rules are those of :mod:`softprio.optim.cmaes11` (the reference,
 whose docstring has the maths); here every update of the search state is one call of a numba function over arrays,
 and :meth:`CompiledCMAES11.ask_inside` samples until the offspring lies in the box, telling every offspring outside
-it infeasible, in one call. The reference spends about 75 µs of Python per iteration on a dozen-dimensional search;
-the compiled twin a few µs, and it holds no lock while it runs (``nogil``), so member runs on several threads
-overlap. Both draw their normals from the same ``numpy.random.Generator`` in the same order (numba draws a
-Generator's standard normals as NumPy does), so for a seed they sample the same offspring; the arithmetic is the
-same up to the order of a few sums, and the tests hold the two to agree.
+it infeasible, in one call. Measured on a 12-dimensional search in a box with one more constraint (3000
+offspring inside the box, 4589 outside; ask_inside, tell and stop called from Python): 124 µs per offspring for the
+reference, 12 µs for the compiled twin, which holds no lock while it runs (``nogil``), so member runs on several
+threads overlap. Both draw their normals from the same ``numpy.random.Generator`` in the same order
+(:class:`NormalStream`), so for a seed they sample the same offspring; the arithmetic is the same up to the order
+of a few sums (and a Gauss–Jordan inverse where the reference calls LAPACK), and the tests hold the two to agree.
 
 State layout (one object's arrays, updated in place): x, s, z, Az, y: (n,); A, A⁻¹: (n, n); v: (m, n); the
 ancestors' values in a ring of ``n_ancestors``; the scalars f, σ, P_succ in ``fs`` (slots ``_F``…), the counters

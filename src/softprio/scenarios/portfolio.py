@@ -96,8 +96,10 @@ def search_cost(problem: Problem, ev: Evaluation, power: int = SMOOTH_POWER) -> 
     smooth upper bound max_i c_i · (Σ_i (c_i / max_i c_i)^p)^(1/p)."""
     if problem.scenario.cost.aggregate != "balanced" or not math.isfinite(ev.cost) or ev.cost <= 0.0:
         return float(ev.cost)
-    c = problem.cost_weights * ev.metrics[problem.cost_index]
-    return float(ev.cost * np.sum((c / ev.cost) ** power) ** (1.0 / power))
+    c = (problem.cost_weights * ev.metrics[problem.cost_index]).tolist()
+    if len(c) < 8:  # in floats: the same sum as numpy's below 8 terms (one after the other), in a fifth of the time
+        return float(ev.cost * sum((ci / ev.cost) ** power for ci in c) ** (1.0 / power))
+    return float(ev.cost * np.sum((np.asarray(c) / ev.cost) ** power) ** (1.0 / power))
 
 
 def plan_rounds(runs: int, budget: int) -> list[int]:
