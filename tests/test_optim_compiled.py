@@ -169,3 +169,18 @@ def test_adopt_and_state_snapshot() -> None:
     assert es.state.A[0, 0] == 2.0
     with pytest.raises(OptimizationError, match="without a pending offspring"):
         es.tell(None, 1.0)
+
+
+def test_warm_up_loads_every_compiled_part() -> None:
+    """In a fresh interpreter, warm_up leaves no part of the optimiser to compile (or load) during a timed search
+    (every function called from Python has its signature; the ones they call are compiled into them)."""
+    import subprocess
+    import sys
+
+    code = ("import softprio.optim.compiled as c\n"
+            "c.warm_up()\n"
+            "parts = [c._sample, c._tell_infeasible, c._tell_feasible, c._measures, c._must_stop, c._ask_inside]\n"
+            "print(sum(1 for p in parts if p.signatures), len(parts))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=600)
+    loaded, total = map(int, out.stdout.split())
+    assert loaded == total

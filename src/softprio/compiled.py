@@ -1,10 +1,10 @@
 """The compiled code (numba) built ahead of time: what ``softprio compile`` runs.
 
 softprio's numeric core is compiled by numba on first use and cached on disk (``__pycache__`` beside the modules,
-or ``NUMBA_CACHE_DIR``). The first run after installing therefore compiles for about half a minute (position tasks:
-the rollout kernel, the bound, the oracle and the online step, about 35 s on a 2-core machine) and a quarter minute
-more for the first orientation, pose or posture task (the general kernel, about 15 s); later runs load the cache in
-well under a second.
+or ``NUMBA_CACHE_DIR``). The first run after installing therefore compiles for most of a minute (position tasks:
+the rollout kernel, the optimiser, the bound, the oracle and the online step, 45 s measured on a 2-core machine)
+and about as long again for the first orientation, pose or posture task (the general kernel, 47 s); later runs load
+the cache in well under a second.
 :func:`build_cache` runs each compiled part once on a tiny problem, so that a robot PC image or a CI job pays the
 compile once, at install time, and the first real run starts at once.
 """

@@ -547,3 +547,19 @@ class CompiledCMAES11:
         if c[_STREAK] >= p.max_infeasible_streak:
             reasons["infeasible_streak"] = float(c[_STREAK])
         return reasons
+
+
+def warm_up() -> None:
+    """Load (on the first call after installing: compile, about 15 s) every compiled part of the optimiser: a few
+    iterations of a 2-dimensional search in a box, with offspring outside it, feasible and infeasible ones (one
+    and two violated constraints), so that a caller can keep the one-off cost out of a timed search."""
+    box = BoxBounds(np.zeros(2), np.ones(2), np.arange(2), np.arange(2))
+    es = CompiledCMAES11(np.full(2, 0.5), 2.0, 1.0, n_constraints=6, n_box=4, seed=0)
+    for k in range(12):
+        y, _ = es.ask_inside(box, 3)
+        if y is None:
+            es.ask()
+        g = np.concatenate((np.full(2, 1.0 if k % 3 == 0 else -1.0) * (1 + (k % 2)), box.values(es.state.x)))
+        es.tell(g, float(k % 4))
+        es.stop()
+    _measures(es._A, es._A_inv, es._sigma0_sq)  # what stop() calls once a stopping rule holds

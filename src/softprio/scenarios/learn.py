@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 
 from softprio.control import StrictHierarchy
 from softprio.optim import OptimizeResult, default_parameters, minimize
+from softprio.optim.compiled import warm_up
 from softprio.rollout import RolloutPlan, RolloutResult
 from softprio.scenarios.problem import Evaluation, Problem
 
@@ -141,9 +142,10 @@ def learn(
     method = search_method(problem)
     plan = problem.plan
     space = SearchSpace.of(problem)
-    # Load (or, on the first run after installing, compile) the rollout kernel before the clock starts, so that
-    # ``seconds`` is the learning alone.
+    # Load (or, on the first run after installing, compile) the rollout kernel and the optimiser before the clock
+    # starts, so that ``seconds`` is the learning alone.
     plan.run(None if plan.n_params == 0 else np.zeros(plan.n_params))
+    warm_up()
     start = time.perf_counter()
     if space.n == 0:  # a strict hierarchy with fixed gains: nothing to learn
         rollout = plan.run()

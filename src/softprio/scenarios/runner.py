@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from softprio.optim.compiled import warm_up
 from softprio.outputs import json_text, prepare_container, prepare_output, remove_leftovers, staged, verify
 from softprio.scenarios.bounds import lower_bound
 from softprio.scenarios.learn import Baseline, LearnResult, deployed_problem, learn, ttc_baseline
@@ -47,7 +48,7 @@ from softprio.scenarios.schema import Scenario
 
 Progress = Callable[[int, int, float], None]
 #: The phase that loads the compiled rollout (compiles it, on the first run after installing: see softprio compile).
-COMPILE_PHASE = ("compiled code (compiling on the first run after installing: half a minute or so; see "
+COMPILE_PHASE = ("compiled code (compiling on the first run after installing: a minute or so; see "
                  "'softprio compile')")
 #: Called with the name of each phase as it starts ("teaching and setup", "learning", "TTC baseline", ...).
 Phase = Callable[[str], None]
@@ -200,6 +201,7 @@ def _run(
     problem = build_problem(scenario, taught)
     say(COMPILE_PHASE)
     problem.plan.run(None if problem.plan.n_params == 0 else np.zeros(problem.plan.n_params))
+    warm_up()
     say("learning")
     result = learn(problem, seed=seed, max_evals=max_evals, progress=progress, threads=threads)
     say("TTC baseline")
