@@ -3,6 +3,7 @@ threads, within its budget; the method setting and its bad values."""
 
 from __future__ import annotations
 
+import math
 import warnings
 
 import numpy as np
@@ -199,3 +200,30 @@ def test_the_tuned_constants_reach_every_run_and_the_thesis_keeps_the_papers(mon
                 assert paper_beta(n) == 0.1 / (n + 2)
                 assert options == {"beta": TUNED_CONSTANTS["beta_factor"] * paper_beta(n), "beta_box": paper_beta(n),
                                    "p_thresh": TUNED_CONSTANTS["p_thresh"]}
+
+
+@pytest.mark.parametrize("n_constraints", [0, 1, 3, 7, 8, 12])
+def test_evaluation_scores_at_creation_match_their_definition(n_constraints: int) -> None:
+    """feasible, violation and rank are set when an Evaluation is made (floats below eight constraints, numpy
+    from eight on): the same numbers, bit for bit, as Σ max(g, 0) and all(g ≤ 0) in numpy; equality ignores them."""
+    import dataclasses
+
+    from softprio.scenarios.problem import Evaluation
+
+    rng = np.random.default_rng(n_constraints)
+    for trial in range(300):
+        g = rng.standard_normal(n_constraints) * 10.0 ** rng.integers(-6, 3)
+        if n_constraints and trial % 7 == 0:
+            g[trial % n_constraints] = np.inf
+        cost = float(rng.uniform(0, 2)) if trial % 11 else math.inf
+        ev = Evaluation(np.zeros(2), np.zeros(2), cost, g)
+        violation = float(np.maximum(g, 0.0).sum())
+        feasible = bool((g <= 0.0).all() and math.isfinite(cost))
+        assert ev.feasible is feasible
+        assert ev.violation == violation and math.copysign(1.0, ev.violation) == math.copysign(1.0, violation)
+        assert ev.rank() == (not feasible, cost if feasible else math.inf, violation)
+    other = dataclasses.replace(ev, cost=0.0, g=np.full(n_constraints, -1.0))
+    assert other.feasible and other.violation == 0.0 and other.rank() == (False, 0.0, 0.0)
+    e, m = np.zeros(1), np.zeros(1)
+    assert Evaluation(e, m, 1.0, g) == Evaluation(e, m, 1.0, g)  # the same fields: equal (the scores take no part)
+    assert "_scores" not in repr(other)

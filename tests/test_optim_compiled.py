@@ -135,6 +135,7 @@ def test_simulation_mode_box_loop_agrees_and_callback_sees_every_offspring() -> 
     seen: list[int] = []
     watched = minimize(None, np.zeros(n), 0.8, callback=lambda pr: seen.append(1), **kw)  # type: ignore[arg-type]
     assert ref.iterations > 1.3 * ref.evaluations  # the box rejected many offspring
+    assert ref.violations.shape == (1 + 2 * n,) and np.all(ref.violations == 0.0)  # user g, then the box's rows
     for r in (fast, watched):
         assert (r.evaluations, r.iterations) == (ref.evaluations, ref.iterations)
         _close(r.x, ref.x)
@@ -179,7 +180,8 @@ def test_warm_up_loads_every_compiled_part() -> None:
 
     code = ("import softprio.optim.compiled as c\n"
             "c.warm_up()\n"
-            "parts = [c._sample, c._tell_infeasible, c._tell_feasible, c._measures, c._must_stop, c._ask_inside]\n"
+            "parts = [c._sample, c._feasible, c._tell_infeasible, c._tell_feasible, c._measures, c._must_stop,\n"
+            "         c._ask_inside]\n"
             "print(sum(1 for p in parts if p.signatures), len(parts))\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=600)
     loaded, total = map(int, out.stdout.split())

@@ -291,6 +291,15 @@ def _tell_feasible(fy: float, z: FloatArray, Az: FloatArray, y: FloatArray, x: F
 
 
 @jit
+def _feasible(g: FloatArray) -> bool:
+    """Every g_j finite and ≤ 0."""
+    for j in range(g.shape[0]):
+        if not (g[j] <= 0.0 and math.isfinite(g[j])):
+            return False
+    return True
+
+
+@jit
 def _measures(A: FloatArray, A_inv: FloatArray, sigma0_sq: FloatArray) -> tuple[float, float, float]:
     """‖A‖_F², the bound ‖A‖_F ‖A⁻¹‖_F and max_i ‖A[i, :]‖ / sigma0_i."""
     n = A.shape[0]
@@ -512,7 +521,7 @@ class CompiledCMAES11:
         if not self._counts[_PENDING]:
             raise OptimizationError("tell() called without a pending offspring: call ask() first")
         gy = as_constraint_values(g, self.m)
-        feasible = bool((gy <= 0.0).all() and np.isfinite(gy).all())
+        feasible = _feasible(gy)
         if feasible and f is None:
             raise OptimizationError("the offspring is feasible: tell its objective value f as well")
         self._counts[_PENDING] = 0

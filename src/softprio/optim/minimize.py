@@ -125,6 +125,19 @@ class _Evaluator:
             self.m = user.shape[0]
         return np.concatenate((user, b)), f_value
 
+    def simulate_inside(self, x: FloatArray) -> tuple[FloatArray, float]:
+        """fg at an x known to lie in the box: the compact constraint values (the box's rows 0: satisfied, and
+        reported as no violation as their values would be) and f(x)."""
+        assert self.fg is not None and self.m is not None
+        out = self.fg(x)
+        if not isinstance(out, tuple | list) or len(out) != 2:
+            raise OptimizationError(f"fg must return a pair (f, g), got {type(out).__name__}")
+        self.evaluations += 1
+        self.constraint_evaluations += 1
+        user = check_constraint_values(out[1], self.m)
+        n_box = self.bounds.n_finite if self.bounds is not None else 0
+        return (np.concatenate((user, np.zeros(n_box))) if n_box else user), _as_value(out[0])
+
     def objective_at(self, x: FloatArray, f_cached: float | None) -> float:
         """f(x), from the fg call at x if there was one."""
         if self.fg is not None:
@@ -332,7 +345,15 @@ def minimize(
         else:
             y = es.ask()
         iterations += 1
-        if m_compact:
+        if inside and fg is not None:
+            gy, fy = ev.simulate_inside(y)
+            if not (gy <= 0.0).all():
+                es.tell(gy)
+            elif es.tell(gy, fy) == "success":
+                g_parent = gy
+                if not history or es.f < history[-1][1]:
+                    history.append((ev.evaluations, es.f))
+        elif m_compact:
             gy, fy = ev.constraints_at(y)
             if not (gy <= 0.0).all():
                 es.tell(gy)

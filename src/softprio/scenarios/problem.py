@@ -13,7 +13,6 @@ feature points, compiles the rollout and fixes how a rollout is scored:
 
 from __future__ import annotations
 
-import functools
 import math
 import warnings
 from dataclasses import dataclass, field
@@ -74,25 +73,35 @@ class Evaluation:
     cost: float
     g: Array
     angles: Array | None = None
+    # (feasible, violation, rank), set at creation
+    _scores: tuple[bool, float, tuple[bool, float, float]] = field(init=False, repr=False, compare=False)
 
-    @functools.cached_property
+    def __post_init__(self) -> None:
+        # feasibility, violation and rank once, at creation (a search asks for them at every rollout; computed in
+        # floats for a few constraints: the same numbers as numpy's below eight terms, in a fraction of the time)
+        if self.g.size < 8:
+            g = self.g.tolist()
+            feasible = all(v <= 0.0 for v in g) and math.isfinite(self.cost)
+            violation = float(sum(max(v, 0.0) for v in g))
+        else:
+            feasible = bool((self.g <= 0.0).all() and math.isfinite(self.cost))
+            violation = float(np.maximum(self.g, 0.0).sum())
+        rank = (not feasible, self.cost if feasible else math.inf, violation)
+        object.__setattr__(self, "_scores", (feasible, violation, rank))
+
+    @property
     def feasible(self) -> bool:
         """All A-level constraints hold and the rollout was numerically sound (finite cost)."""
-        return bool((self.g <= 0.0).all() and math.isfinite(self.cost))
+        return self._scores[0]
 
-    @functools.cached_property
+    @property
     def violation(self) -> float:
         """The total violation of the A-level constraints, Σ_j max(g_j, 0)."""
-        return float(np.maximum(self.g, 0.0).sum())
+        return self._scores[1]
 
     def rank(self) -> tuple[bool, float, float]:
         """A sort key, smaller is better: feasible first, then the lower cost; infeasible by total violation."""
-        return self._rank
-
-    @functools.cached_property
-    def _rank(self) -> tuple[bool, float, float]:
-        feasible = self.feasible
-        return not feasible, self.cost if feasible else math.inf, self.violation
+        return self._scores[2]
 
 
 @dataclass
