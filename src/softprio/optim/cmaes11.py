@@ -1,4 +1,5 @@
-"""The constrained (1+1)-CMA-ES as an ask/tell object.
+"""The constrained (1+1)-CMA-ES as an ask/tell object: the readable reference (its compiled twin,
+:class:`~softprio.optim.compiled.CompiledCMAES11`, is what :func:`~softprio.optim.minimize` runs by default).
 
 Algorithm (Igel, Suttorp & Hansen 2006; Arnold & Hansen 2010 and 2012). State: a feasible parent x ∈ ℝⁿ with
 f(x), the step size σ > 0, a factor A ∈ ℝⁿˣⁿ of the covariance C = A Aᵀ (kept together with A⁻¹), the search path
