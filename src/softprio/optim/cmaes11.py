@@ -59,7 +59,8 @@ from softprio.optim.linalg import constraint_update, rank_one_update
 from softprio.optim.options import CMAES11Options, StrategyParameters, as_options
 from softprio.seeding import make_rng
 
-__all__ = ["CMAES11", "CMAES11State", "Outcome", "as_constraint_values", "as_sigma0", "as_vector", "is_feasible"]
+__all__ = ["CMAES11", "CMAES11State", "Outcome", "as_constraint_values", "as_sigma0", "as_vector", "check_box",
+           "check_counts", "is_feasible", "stop_reasons"]
 
 FloatArray = NDArray[np.float64]
 Outcome = Literal["infeasible", "success", "failure"]
@@ -109,6 +110,44 @@ def as_constraint_values(g: ArrayLike | None, m: int) -> FloatArray:
     if gy.shape != (m,):
         raise OptimizationError(f"constraint values must have shape ({m},), got shape {gy.shape}")
     return gy
+
+
+def check_counts(n_constraints: Any, n_box: Any) -> None:
+    """The constraint counts of a search: m ≥ 0 and 0 ≤ n_box ≤ m, integers, else OptimizationError."""
+    if isinstance(n_constraints, bool) or not isinstance(n_constraints, int) or n_constraints < 0:
+        raise OptimizationError(f"n_constraints must be an integer >= 0, got {n_constraints!r}")
+    if isinstance(n_box, bool) or not isinstance(n_box, int) or not 0 <= n_box <= n_constraints:
+        raise OptimizationError(f"n_box must be an integer in [0, n_constraints], got {n_box!r}")
+
+
+def check_box(box: BoxBounds, n_box: int) -> None:
+    """``ask_inside``'s box must be the one whose finite faces the search carries as its last n_box constraints."""
+    if box.n_finite != n_box:
+        raise OptimizationError(f"ask_inside: the box has {box.n_finite} finite bounds, the search carries "
+                                f"{n_box} box constraints")
+
+
+def stop_reasons(p: StrategyParameters, sigma: float, measures: tuple[float, float, float], numerical: bool,
+                 stalled: int, streak: int) -> dict[str, float]:
+    """The stopping rules of :meth:`CMAES11.stop` from σ, the factor's ``measures`` (‖A‖_F², the bound
+    ‖A‖_F ‖A⁻¹‖_F, max_i ‖A[i, :]‖ / sigma0_i), a numerical failure, the tells without improvement and the
+    infeasible streak."""
+    a_sq, condition, row_ratio = measures
+    if numerical or not (math.isfinite(sigma) and math.isfinite(a_sq)):
+        return {"numerical": sigma}
+    reasons: dict[str, float] = {}
+    if condition > p.tol_condition:
+        reasons["tol_condition"] = condition
+    ratio = sigma * row_ratio  # largest std / sigma0
+    if ratio < p.tol_sigma:
+        reasons["tol_sigma"] = ratio
+    if ratio > p.tol_sigma_up:
+        reasons["tol_sigma_up"] = ratio
+    if stalled >= p.stagnation_evals:
+        reasons["stagnation"] = float(stalled)
+    if streak >= p.max_infeasible_streak:
+        reasons["infeasible_streak"] = float(streak)
+    return reasons
 
 
 def is_feasible(g: FloatArray) -> bool:
@@ -188,10 +227,7 @@ class CMAES11:
         x = as_vector(x0, "x0")
         n = x.shape[0]
         self.sigma0: FloatArray = as_sigma0(sigma0, n)
-        if isinstance(n_constraints, bool) or not isinstance(n_constraints, int) or n_constraints < 0:
-            raise OptimizationError(f"n_constraints must be an integer >= 0, got {n_constraints!r}")
-        if isinstance(n_box, bool) or not isinstance(n_box, int) or not 0 <= n_box <= n_constraints:
-            raise OptimizationError(f"n_box must be an integer in [0, n_constraints], got {n_box!r}")
+        check_counts(n_constraints, n_box)
         self.options: CMAES11Options = as_options(options)
         self.params: StrategyParameters = self.options.resolve(n)
         self.n = n
@@ -264,9 +300,7 @@ class CMAES11:
         Returns (y, told): y the pending offspring inside the box, or None when ``limit`` offspring were told or
         :meth:`stop` has a reason; told the offspring told infeasible on the way.
         """
-        if box.n_finite != self.n_box:
-            raise OptimizationError(f"ask_inside: the box has {box.n_finite} finite bounds, the search carries "
-                                    f"{self.n_box} box constraints")
+        check_box(box, self.n_box)
         user = np.zeros(self.m - self.n_box)
         told = 0
         while True:
@@ -386,24 +420,9 @@ class CMAES11:
         ``tol_condition`` (the bound ‖A‖_F ‖A⁻¹‖_F ≥ cond(A) exceeds the option), ``numerical`` (A or σ not
         finite, or A numerically singular).
         """
-        st, p = self.state, self.params
-        reasons: dict[str, float] = {}
-        a_sq, condition, row_ratio = self._factor_measures()
-        if st.numerical_failure or not (math.isfinite(st.sigma) and math.isfinite(a_sq)):
-            reasons["numerical"] = st.sigma
-            return reasons
-        if condition > p.tol_condition:
-            reasons["tol_condition"] = condition
-        ratio = st.sigma * row_ratio  # largest std / sigma0
-        if ratio < p.tol_sigma:
-            reasons["tol_sigma"] = ratio
-        if ratio > p.tol_sigma_up:
-            reasons["tol_sigma_up"] = ratio
-        if st.tells_since_improvement >= p.stagnation_evals:
-            reasons["stagnation"] = float(st.tells_since_improvement)
-        if st.infeasible_streak >= p.max_infeasible_streak:
-            reasons["infeasible_streak"] = float(st.infeasible_streak)
-        return reasons
+        st = self.state
+        return stop_reasons(self.params, st.sigma, self._factor_measures(), st.numerical_failure,
+                            st.tells_since_improvement, st.infeasible_streak)
 
     def _factor_measures(self) -> tuple[float, float, float]:
         """‖A‖_F², the bound ‖A‖_F ‖A⁻¹‖_F and max_i ‖A[i, :]‖ / sigma0_i, recomputed only when A or A⁻¹ changed

@@ -34,6 +34,9 @@ from softprio.optim.cmaes11 import (
     as_constraint_values,
     as_sigma0,
     as_vector,
+    check_box,
+    check_counts,
+    stop_reasons,
 )
 from softprio.optim.constraints import BoxBounds
 from softprio.optim.options import CMAES11Options, StrategyParameters, as_options
@@ -411,10 +414,7 @@ class CompiledCMAES11:
         x = as_vector(x0, "x0")
         n = x.shape[0]
         self.sigma0: FloatArray = as_sigma0(sigma0, n)
-        if isinstance(n_constraints, bool) or not isinstance(n_constraints, int) or n_constraints < 0:
-            raise OptimizationError(f"n_constraints must be an integer >= 0, got {n_constraints!r}")
-        if isinstance(n_box, bool) or not isinstance(n_box, int) or not 0 <= n_box <= n_constraints:
-            raise OptimizationError(f"n_box must be an integer in [0, n_constraints], got {n_box!r}")
+        check_counts(n_constraints, n_box)
         self.options: CMAES11Options = as_options(options)
         self.params: StrategyParameters = self.options.resolve(n)
         self.n, self.m, self.n_box = n, n_constraints, n_box
@@ -441,7 +441,6 @@ class CompiledCMAES11:
         self._fs = np.array([f_parent, sigma, p.p_target])
         self._counts = np.zeros(11, dtype=np.int64)
         self._counts[_N_ANC] = 1
-        self._box: tuple[Any, ...] | None = None
 
     # ------------------------------------------------------------------ properties
     @property
@@ -500,9 +499,7 @@ class CompiledCMAES11:
         Returns (y, told): y the pending offspring inside the box, or None when ``limit`` offspring were told or
         :meth:`stop` has a reason; told the offspring told infeasible on the way.
         """
-        if box.n_finite != self.n_box:
-            raise OptimizationError(f"ask_inside: the box has {box.n_finite} finite bounds, the search carries "
-                                    f"{self.n_box} box constraints")
+        check_box(box, self.n_box)
         stream, m_user, told = self.stream, self.m - self.n_box, 0
         while True:
             stream.ensure(self.n)
@@ -536,26 +533,12 @@ class CompiledCMAES11:
     # ------------------------------------------------------------------ stopping
     def stop(self) -> dict[str, float]:
         """The reasons to stop now (as :meth:`CMAES11.stop`; empty: go on)."""
-        c, fs, p = self._counts, self._fs, self.params
-        if not _must_stop(self._A, self._A_inv, self._sigma0_sq, fs, c, self._consts):
+        c = self._counts
+        if not _must_stop(self._A, self._A_inv, self._sigma0_sq, self._fs, c, self._consts):
             return {}
         a_sq, condition, row_ratio = _measures(self._A, self._A_inv, self._sigma0_sq)
-        sigma = float(fs[_SIGMA])
-        if c[_NUMERICAL] or not (math.isfinite(sigma) and math.isfinite(a_sq)):
-            return {"numerical": sigma}
-        reasons: dict[str, float] = {}
-        if condition > p.tol_condition:
-            reasons["tol_condition"] = float(condition)
-        ratio = sigma * row_ratio
-        if ratio < p.tol_sigma:
-            reasons["tol_sigma"] = float(ratio)
-        if ratio > p.tol_sigma_up:
-            reasons["tol_sigma_up"] = float(ratio)
-        if c[_STALL] >= p.stagnation_evals:
-            reasons["stagnation"] = float(c[_STALL])
-        if c[_STREAK] >= p.max_infeasible_streak:
-            reasons["infeasible_streak"] = float(c[_STREAK])
-        return reasons
+        return stop_reasons(self.params, self.sigma, (float(a_sq), float(condition), float(row_ratio)),
+                            bool(c[_NUMERICAL]), int(c[_STALL]), int(c[_STREAK]))
 
 
 def warm_up() -> None:

@@ -99,6 +99,16 @@ class _Evaluator:
         assert self.m is not None
         return self.m + (self.bounds.n_finite if self.bounds is not None else 0)
 
+    def _call_fg(self, x: FloatArray) -> tuple[Any, Any]:
+        """One call of fg, counted; its pair (f, g) unchecked otherwise."""
+        assert self.fg is not None
+        out = self.fg(x)
+        if not isinstance(out, tuple | list) or len(out) != 2:
+            raise OptimizationError(f"fg must return a pair (f, g), got {type(out).__name__}")
+        self.evaluations += 1
+        self.constraint_evaluations += 1
+        return out[0], out[1]
+
     def constraints_at(self, x: FloatArray) -> tuple[FloatArray, float | None]:
         """Compact constraint values at x and, in fg mode, f(x) (None if not computed)."""
         b = self.bounds.values(x) if self.bounds is not None else np.zeros(0)
@@ -106,14 +116,10 @@ class _Evaluator:
         if self.fg is not None:
             if self.m is not None and (b > 0.0).any():
                 return np.concatenate((np.zeros(self.m), b)), None  # rejected before simulating
-            out = self.fg(x)
-            if not isinstance(out, tuple | list) or len(out) != 2:
-                raise OptimizationError(f"fg must return a pair (f, g), got {type(out).__name__}")
-            self.evaluations += 1
-            self.constraint_evaluations += 1
+            f_out, g_out = self._call_fg(x)
             self.feasibility_evaluations += self.in_feasibility_phase
-            f_value = _as_value(out[0])
-            user = check_constraint_values(out[1], self.m)
+            f_value = _as_value(f_out)
+            user = check_constraint_values(g_out, self.m)
         elif self.g is not None:
             user = check_constraint_values(self.g(x), self.m)
             self.constraint_evaluations += 1
@@ -128,15 +134,11 @@ class _Evaluator:
     def simulate_inside(self, x: FloatArray) -> tuple[FloatArray, float]:
         """fg at an x known to lie in the box: the compact constraint values (the box's rows 0: satisfied, and
         reported as no violation as their values would be) and f(x)."""
-        assert self.fg is not None and self.m is not None
-        out = self.fg(x)
-        if not isinstance(out, tuple | list) or len(out) != 2:
-            raise OptimizationError(f"fg must return a pair (f, g), got {type(out).__name__}")
-        self.evaluations += 1
-        self.constraint_evaluations += 1
-        user = check_constraint_values(out[1], self.m)
+        assert self.m is not None
+        f_out, g_out = self._call_fg(x)
+        user = check_constraint_values(g_out, self.m)
         n_box = self.bounds.n_finite if self.bounds is not None else 0
-        return (np.concatenate((user, np.zeros(n_box))) if n_box else user), _as_value(out[0])
+        return (np.concatenate((user, np.zeros(n_box))) if n_box else user), _as_value(f_out)
 
     def objective_at(self, x: FloatArray, f_cached: float | None) -> float:
         """f(x), from the fg call at x if there was one."""
@@ -144,13 +146,9 @@ class _Evaluator:
             if f_cached is not None:
                 return f_cached
             # reached when no constraint is carried (fg returns an empty g and no bound is finite)
-            out = self.fg(x)
-            if not isinstance(out, tuple | list) or len(out) != 2:
-                raise OptimizationError(f"fg must return a pair (f, g), got {type(out).__name__}")
-            check_constraint_values(out[1], self.m)
-            self.evaluations += 1
-            self.constraint_evaluations += 1
-            return _as_value(out[0])
+            f_out, g_out = self._call_fg(x)
+            check_constraint_values(g_out, self.m)
+            return _as_value(f_out)
         assert self.f is not None
         self.evaluations += 1
         return _as_value(self.f(x))
@@ -345,16 +343,8 @@ def minimize(
         else:
             y = es.ask()
         iterations += 1
-        if inside and fg is not None:
-            gy, fy = ev.simulate_inside(y)
-            if not (gy <= 0.0).all():
-                es.tell(gy)
-            elif es.tell(gy, fy) == "success":
-                g_parent = gy
-                if not history or es.f < history[-1][1]:
-                    history.append((ev.evaluations, es.f))
-        elif m_compact:
-            gy, fy = ev.constraints_at(y)
+        if m_compact:
+            gy, fy = ev.simulate_inside(y) if inside and fg is not None else ev.constraints_at(y)
             if not (gy <= 0.0).all():
                 es.tell(gy)
                 fy = None
