@@ -82,9 +82,11 @@ def test_search_cost_is_a_smooth_upper_bound_of_a_balanced_cost() -> None:
     assert search_cost(summed, ev2) == ev2.cost
 
 
-def test_auto_picks_restarts_with_constraints_and_the_portfolio_without() -> None:
+def test_auto_picks_restarts_with_constraints_the_population_for_a_max_and_the_portfolio_for_a_sum() -> None:
     assert search_method(_problem("kuka-constrained-ee")) == "restarts"
-    assert search_method(_problem("kuka-balanced-ee-teach")) == "portfolio"
+    assert search_method(_problem("kuka-balanced-ee-teach")) == "population"
+    assert search_method(_problem("kuka-ttc-ee")) == "portfolio"
+    assert search_method(_problem("kuka-balanced-ee-teach", **{"optimizer.method": "portfolio"})) == "portfolio"
     assert search_method(_problem("kuka-constrained-ee", **{"optimizer.method": "portfolio"})) == "portfolio"
     assert THESIS_SETTING["optimizer.method"] == "restarts"
     assert thesis_setting(load_scenario("kuka-ttc-ee")).optimizer.method == "restarts"
@@ -93,7 +95,8 @@ def test_auto_picks_restarts_with_constraints_and_the_portfolio_without() -> Non
 
 
 @pytest.mark.parametrize(("key", "value", "message"), [
-    ("optimizer.method", "cmaes", r"optimizer\.method: Input should be 'auto', 'portfolio' or 'restarts'"),
+    ("optimizer.method", "cmaes",
+     r"optimizer\.method: Input should be 'auto', 'portfolio', 'population' or 'restarts'"),
     ("optimizer.runs", 1, r"optimizer\.runs: Input should be greater than or equal to 2"),
     ("optimizer.runs", 1000, r"optimizer\.runs: Input should be less than or equal to 256"),
     ("optimizer.threads", -1, r"optimizer\.threads: Input should be greater than or equal to 0"),

@@ -7,8 +7,9 @@ optimisers then search the same priority parameters π (n_tasks × n_rbf) of tha
 :class:`~softprio.scenarios.problem.Problem`:
 
 - **softprio**: :func:`softprio.scenarios.learn.learn` with the scenario's search method (``optimizer.method``,
-  default ``"auto"``: the portfolio of :mod:`softprio.scenarios.portfolio` without A-level constraints, the
-  restarted (1+1)-CMA-ES with them; ``--method`` picks one for every scenario), seed s, budget ``max_evals``, on
+  default ``"auto"``: the population search of :mod:`softprio.scenarios.population` for a balanced cost, the
+  portfolio of :mod:`softprio.scenarios.portfolio` for another cost without A-level constraints, the restarted
+  (1+1)-CMA-ES with them; ``--method`` picks one for every scenario), seed s, budget ``max_evals``, on
   one thread per core (``--threads``); its rollouts are counted in the search's fixed order, the same for any
   number of threads;
 - **pycma**: ``cma.fmin_con2`` (its default (μ/μ_w, λ)-CMA-ES with augmented-Lagrangian constraints, no restarts)
@@ -339,7 +340,8 @@ def run_learn_benchmark(
         for label, function, traces, seconds in runs:
             row = _row(scenario.name, label, function, traces, target, reaching, budget, seconds)
             method_used = search_method(problem) if label == "softprio" else function
-            row["threads"] = n_threads if method_used == "portfolio" else 1  # the restarted run is sequential
+            # the restarted run is sequential; the portfolio's members and a population's candidates run at once
+            row["threads"] = n_threads if method_used in ("portfolio", "population") else 1
             row["method"] = method_used
             rows.append(row)
             if progress is not None:

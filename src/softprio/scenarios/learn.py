@@ -119,7 +119,8 @@ def learn(
             number of threads), e.g. to trace a benchmark.
 
     ``optimizer.method`` picks the search (:func:`search_method`): ``"portfolio"``
-    (:func:`~softprio.scenarios.portfolio.portfolio_search`) or ``"restarts"`` (the thesis's (1+1)-CMA-ES, restarted
+    (:func:`~softprio.scenarios.portfolio.portfolio_search`), ``"population"``
+    (:func:`~softprio.scenarios.population.population_search`) or ``"restarts"`` (the thesis's (1+1)-CMA-ES, restarted
     when a run stops early).
 
     With ``[learning] strict_fallback`` the result is then compared with every strict hierarchy (each task order,
@@ -194,7 +195,7 @@ def learn(
             starts = _first_starts(space, x0, plan)
             sigma = space.sigma0(sc.optimizer.sigma0)
         stage_end = used + share
-        if method == "portfolio":
+        if method in ("portfolio", "population"):
             stage_best, used, restart = _portfolio(problem, space, starts, sigma, used, share, budget, seed, restart,
                                                    stage, stage == len(stages) - 1, n_threads, history, stops, best,
                                                    progress, observe)
@@ -344,8 +345,10 @@ def _portfolio(problem: Problem, space: Any, starts: list[Array], sigma0: Array,
                seed: int, restart: int, stage: int, polish: bool, threads: int, history: list[tuple[int, float]],
                stops: list[dict[str, Any]], best: list[float], progress: Callable[[int, int, float], None] | None,
                observe: Callable[[Evaluation], None] | None) -> tuple[OptimizeResult, int, int]:
-    """One stage's :func:`~softprio.scenarios.portfolio.portfolio_search` with ``share`` rollouts (screening the
-    box in the first stage only), its history, stops and progress in the whole run's terms."""
+    """One stage's :func:`~softprio.scenarios.portfolio.portfolio_search` (screening the box in the first stage
+    only) or :func:`~softprio.scenarios.population.population_search` from the stage's first start, with ``share``
+    rollouts; its history, stops and progress in the whole run's terms."""
+    from softprio.scenarios.population import population_search
     from softprio.scenarios.portfolio import portfolio_search
 
     offset = used
@@ -355,10 +358,14 @@ def _portfolio(problem: Problem, space: Any, starts: list[Array], sigma0: Array,
         if progress is not None:
             progress(offset + done, budget, best[0])
 
-    out = portfolio_search(problem, space, starts, sigma0, share, seed, problem.scenario.optimizer.runs, threads,
-                           stage=stage, screen=stage == 0, polish=polish,
-                           options=strategy_options(problem, space.n),
-                           observe=None if observe is None else (lambda _i, _x, ev: observe(ev)), progress=shown)
+    observed = None if observe is None else (lambda _i, _x, ev: observe(ev))
+    if search_method(problem) == "population":
+        out = population_search(problem, space, starts[0], sigma0, share, seed, threads, stage=stage, polish=polish,
+                                observe=observed, progress=shown)
+    else:
+        out = portfolio_search(problem, space, starts, sigma0, share, seed, problem.scenario.optimizer.runs,
+                               threads, stage=stage, screen=stage == 0, polish=polish,
+                               options=strategy_options(problem, space.n), observe=observed, progress=shown)
     for e, f in out.result.history:
         if not history or f < history[-1][1]:
             history.append((offset + int(e), float(f)))
@@ -367,12 +374,15 @@ def _portfolio(problem: Problem, space: Any, starts: list[Array], sigma0: Array,
 
 
 def search_method(problem: Problem) -> str:
-    """The scenario's ``optimizer.method``, ``"auto"`` resolved: the portfolio for a problem without A-level
-    constraints, the restarted (1+1)-CMA-ES with them (there its one long run, which learns the constraints'
-    directions, beat every portfolio tried on ``softprio bench learn``)."""
+    """The scenario's ``optimizer.method``, ``"auto"`` resolved: the restarted (1+1)-CMA-ES for a problem with
+    A-level constraints (its one long run, which learns the constraints' directions, beat every portfolio tried on
+    ``softprio bench learn``), else the population search for a balanced cost (its ridge stalls the portfolio's
+    (1+1) runs) and the portfolio for a sum."""
     method = problem.scenario.optimizer.method
     if method == "auto":
-        return "restarts" if problem.n_constraints else "portfolio"
+        if problem.n_constraints:
+            return "restarts"
+        return "population" if problem.scenario.cost.aggregate == "balanced" else "portfolio"
     return str(method)
 
 

@@ -434,19 +434,21 @@ class CostSpec(_Strict):
 
 class OptimizerSpec(_Strict):
     """The learner (:mod:`softprio.scenarios.learn`). ``method``: ``"portfolio"`` — many short (1+1)-CMA-ES runs,
-    halved by merit, on every core (:mod:`softprio.scenarios.portfolio`); ``"restarts"`` — the thesis's one
-    (1+1)-CMA-ES run, restarted from the strict-hierarchy corners and random points when it stops early; ``"auto"``
-    — the portfolio without A-level constraints, restarts with them (on ``softprio bench learn`` each is the better
-    of the two there). ``runs``: the portfolio's members in its first round. ``threads``: threads evaluating
-    rollouts at once, 0 for one per core; a seeded result does not depend on it. ``constants``: the (1+1)-CMA-ES's
-    strategy constants, ``"paper"`` — Arnold & Hansen's (2010, 2012) as the thesis used them — or ``"tuned"``
-    (:data:`softprio.scenarios.learn.TUNED_CONSTANTS`: a stronger constraint update and the p_thresh rule, better on
-    ``softprio bench learn``)."""
+    halved by merit, on every core (:mod:`softprio.scenarios.portfolio`); ``"population"`` — a (μ/μ_w, λ)-CMA-ES
+    (pycma's) on the smooth bound of a balanced cost, its candidates on every core
+    (:mod:`softprio.scenarios.population`); ``"restarts"`` — the thesis's one (1+1)-CMA-ES run, restarted from the
+    strict-hierarchy corners and random points when it stops early; ``"auto"`` — restarts with A-level
+    constraints, else the population for a balanced cost and the portfolio for a sum (on ``softprio bench learn``
+    each was the best of the three there). ``runs``: the portfolio's members in its first round. ``threads``:
+    threads evaluating rollouts at once, 0 for one per core; a seeded result does not depend on it. ``constants``:
+    the (1+1)-CMA-ES's strategy constants, ``"paper"`` — Arnold & Hansen's (2010, 2012) as the thesis used them —
+    or ``"tuned"`` (:data:`softprio.scenarios.learn.TUNED_CONSTANTS`: a stronger constraint update and the p_thresh
+    rule, better on ``softprio bench learn``)."""
 
     max_evals: Annotated[int, Field(ge=1, le=MAX_EVALS)] = 1500
     sigma0: PositiveFloat = 3.0
     x0: list[FiniteFloat] | None = None
-    method: Literal["auto", "portfolio", "restarts"] = "auto"
+    method: Literal["auto", "portfolio", "population", "restarts"] = "auto"
     runs: Annotated[int, Field(ge=2, le=MAX_RUNS)] = 16
     threads: Annotated[int, Field(ge=0, le=MAX_THREADS)] = 0
     constants: Literal["tuned", "paper"] = "tuned"

@@ -1,0 +1,157 @@
+"""The population search: a (μ/μ_w, λ)-CMA-ES on the smooth bound of a balanced cost, λ rollouts at a time.
+
+A balanced cost max_i c_i has a ridge where the errors are equal, and a single-sample strategy's step size
+collapses on it. A population strategy samples λ candidates around its mean, recombines the best μ and adapts a
+full covariance from them: on the balanced scenarios it went further than the (1+1)-CMA-ES runs of the portfolio.
+It minimises
+
+- the smooth upper bound (Σ_i c_i^p)^(1/p) of the max (:func:`~softprio.scenarios.portfolio.search_cost`) with
+  p = :data:`~softprio.scenarios.portfolio.SMOOTH_POWER` for the first :data:`SMOOTH_SHARE` of the budget,
+- then with p growing, doubled :data:`DOUBLINGS` times over the rest of the budget (:func:`search_power`), so that
+  the search ends on a bound within 0.2 % of the max (the bound's minimum is not the max's).
+
+Every rollout is also scored by the true cost, which alone picks the result. When the strategy stops before the
+budget is spent (its step size or its progress ran out), it restarts from the best point found, at the initial
+step size, with twice the population (IPOP).
+
+The strategy is pycma's ``CMAEvolutionStrategy``, with its defaults but the population, λ = :data:`POPSIZE_FACTOR`
+· (4 + ⌊3 ln n⌋): weighted recombination, active covariance update, the box through its bound transformation. The
+λ candidates of a generation need no one else: they are rolled out on a pool of threads (the compiled rollout
+releases the GIL) and reported in the order pycma asked for them, so a seeded search returns the same result, bit
+for bit, whatever the number of threads.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from softprio.optim import OptimizeResult
+from softprio.scenarios.portfolio import SMOOTH_POWER, PortfolioResult, search_cost
+from softprio.scenarios.problem import Evaluation, Problem
+
+Array = NDArray[np.float64]
+
+#: Share of the budget on the smooth bound at p = SMOOTH_POWER, before p grows.
+SMOOTH_SHARE = 0.5
+#: The population λ as a multiple of pycma's default 4 + ⌊3 ln n⌋ (a wider first look at the box: on ``softprio
+#: bench learn`` twice the default found the better basins more often on the KUKA scenarios).
+POPSIZE_FACTOR = 2
+#: Doublings of p over the rest of the budget.
+DOUBLINGS = 6
+
+
+def search_power(done: int, budget: int, polish: bool = True) -> int:
+    """The power p of the smooth bound for the rollout after ``done`` of ``budget``.
+
+    p = SMOOTH_POWER for the first SMOOTH_SHARE of the budget, then p = SMOOTH_POWER · 2^(DOUBLINGS (k − s)/(1 − s))
+    (k = done/budget, s = SMOOTH_SHARE, rounded down): doubled DOUBLINGS times by the end, where the bound is within
+    2^(1/p) − 1 < 0.2 % of the max for two tasks. Without ``polish`` p stays at SMOOTH_POWER."""
+    k = done / max(budget, 1)
+    if k <= SMOOTH_SHARE or not polish:
+        return SMOOTH_POWER
+    return int(SMOOTH_POWER * 2.0 ** (DOUBLINGS * (k - SMOOTH_SHARE) / (1.0 - SMOOTH_SHARE)))
+
+
+def population_search(
+    problem: Problem,
+    space: Any,
+    start: Array,
+    sigma0: Array,
+    budget: int,
+    seed: int,
+    threads: int,
+    *,
+    stage: int = 0,
+    polish: bool = True,
+    observe: Callable[[int, Array, Evaluation], None] | None = None,
+    progress: Callable[[int, float], None] | None = None,
+) -> PortfolioResult:
+    """Search ``space`` (a :class:`~softprio.scenarios.space.SearchSpace` of ``problem``) from ``start`` (n,) with
+    at most ``budget`` rollouts, as the module docstring describes.
+
+    Args:
+        sigma0: initial step sizes, (n,) (pycma: the largest as its σ0, the ratios as ``CMA_stds``).
+        seed: the search's seed; ``stage`` (the coarse-to-fine stage) and the restart enter pycma's seed.
+        threads: threads rolling out a generation at once (≥ 1); the result does not depend on it.
+        polish: the last share of the budget minimises the true cost (a coarse stage that a finer one refines
+            keeps the smooth bound).
+        observe: called as ``observe(index, x, evaluation)`` for every rollout in order, index 1-based.
+        progress: called as ``progress(rollouts, best_cost)`` after every generation.
+    """
+    import cma
+
+    lo, hi = space.bounds
+    sigma_max = float(np.max(sigma0))
+    count = 0
+    best_x: Array | None = None
+    best: Evaluation | None = None
+    history: list[tuple[int, float]] = []
+    stops: list[dict[str, Any]] = []
+
+    def evaluate(x: Array) -> Evaluation:
+        params, gains = space.split(x)
+        return problem.evaluate(params, gains)
+
+    x_start = np.asarray(start, dtype=np.float64).copy()
+    popsize = POPSIZE_FACTOR * (4 + int(3 * math.log(max(space.n, 1))))
+    restart = 0
+    with ThreadPoolExecutor(max_workers=max(1, int(threads)), thread_name_prefix="softprio-learn") as pool:
+        while count < budget:
+            run_seed = int(np.random.SeedSequence([seed, stage, 0xC3A, restart]).generate_state(1)[0]) % (2**31 - 2) + 1
+            options: dict[str, Any] = {
+                "seed": run_seed, "bounds": [lo.tolist(), hi.tolist()], "popsize": popsize,
+                "CMA_stds": (np.asarray(sigma0) / sigma_max).tolist(), "verbose": -9, "verb_log": 0,
+                "verb_disp": 0, "maxfevals": budget - count,
+            }
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                es = cma.CMAEvolutionStrategy(x_start.tolist(), sigma_max, options)
+            told = 0
+            while count < budget:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    if es.stop():
+                        break
+                    asked = es.ask()
+                points = [np.clip(np.asarray(x, dtype=np.float64), lo, hi) for x in asked][: budget - count]
+                evs = list(pool.map(evaluate, points))
+                values = []
+                for x, ev in zip(points, evs, strict=True):
+                    count += 1
+                    if observe is not None:
+                        observe(count, x, ev)
+                    if best is None or ev.rank() < best.rank():
+                        best_x, best = x.copy(), ev
+                        if ev.feasible and (not history or ev.cost < history[-1][1]):
+                            history.append((count, float(ev.cost)))
+                    values.append(search_cost(problem, ev, search_power(count - 1, budget, polish)))
+                if progress is not None and best is not None:
+                    progress(count, float(best.cost) if best.feasible else math.inf)
+                if len(values) < len(asked):  # the budget ended inside the generation
+                    break
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    es.tell(asked, [v if math.isfinite(v) else 1e300 for v in values])
+                told += 1
+            stops.append({"restart": restart, "generations": told, "popsize": popsize,
+                          **{str(k): float(v) if isinstance(v, int | float) else str(v)
+                             for k, v in dict(es.stop()).items()}})
+            if count >= budget or told == 0:
+                break
+            assert best_x is not None
+            x_start, popsize, restart = best_x.copy(), 2 * popsize, restart + 1
+    assert best is not None and best_x is not None
+    result = OptimizeResult(
+        x=best_x, f=float(best.cost) if best.feasible else math.inf, feasible=best.feasible,
+        evaluations=count, constraint_evaluations=count, feasibility_evaluations=0,
+        violations=np.maximum(best.g, 0.0), stop={"population": float(len(stops))}, history=tuple(history),
+        sigma=sigma_max, iterations=count,
+    )
+    return PortfolioResult(result, count, stops)
