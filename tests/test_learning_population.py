@@ -10,8 +10,9 @@ import pytest
 
 from softprio.scenarios import build_problem, learn, load_scenario
 from softprio.scenarios.overrides import apply_overrides, thesis_space
-from softprio.scenarios.population import DOUBLINGS, SMOOTH_SHARE, search_power
+from softprio.scenarios.population import DOUBLINGS, SMOOTH_SHARE, ranked_values, search_power
 from softprio.scenarios.portfolio import SMOOTH_POWER, search_cost
+from softprio.scenarios.problem import Evaluation
 
 
 def _problem(name: str, **overrides: object):  # type: ignore[no-untyped-def]
@@ -31,7 +32,7 @@ def test_search_power_holds_then_doubles_to_the_end() -> None:
 
 
 def test_the_population_search_is_the_same_on_one_and_two_threads_and_keeps_its_budget_and_box() -> None:
-    problem = _problem("kuka-balanced-ee-teach", **{"optimizer.max_evals": 90})
+    problem = _problem("kuka-balanced-ee-teach", **{"optimizer.method": "population", "optimizer.max_evals": 90})
     lo, hi = -problem.plan.profile.bound, problem.plan.profile.bound
     runs = {}
     for threads in (1, 2):
@@ -60,7 +61,7 @@ def test_the_population_minimises_the_smooth_bound_then_a_sharper_one(monkeypatc
         return original(self, solutions, values, *args, **kwargs)
 
     monkeypatch.setattr(cma.CMAEvolutionStrategy, "tell", recording)
-    problem = _problem("kuka-balanced-ee-teach", **{"optimizer.max_evals": 200})
+    problem = _problem("kuka-balanced-ee-teach", **{"optimizer.method": "population", "optimizer.max_evals": 200})
     costs: list[object] = []
     learn(problem, seed=1, threads=1, observe=costs.append)
     flat = [v for generation in told for v in generation]
@@ -79,3 +80,25 @@ def test_a_sum_cost_can_use_the_population_and_a_bad_budget_fails(tmp_path) -> N
 
     with pytest.raises(ConfigError, match="max_evals"):
         learn(problem, seed=2, max_evals=0)
+
+
+def _ev(cost: float, *g: float) -> Evaluation:
+    return Evaluation(np.zeros(1), np.zeros(1), cost, np.array(g, dtype=float))
+
+
+def test_infeasible_candidates_rank_after_the_feasible_the_less_violating_first() -> None:
+    evs = [_ev(2.0, -1.0), _ev(0.5, 0.3), _ev(3.0, -0.1), _ev(0.1, 0.1), _ev(float("inf"), -1.0)]
+    told = ranked_values([ev.cost for ev in evs], evs)
+    assert told[0] == 2.0 and told[2] == 3.0  # feasible: their own values
+    assert told[3] < told[1] and min(told[1], told[3], told[4]) > 3.0  # infeasible after, by violation
+    assert told[4] < 1e300 and told[3] > told[4] - 1.0  # a failed rollout (no violation) ranks with them
+    only_bad = [_ev(1.0, 0.2), _ev(1.0, 0.05)]
+    assert ranked_values([1.0, 1.0], only_bad) == [1.2, 1.05]  # none feasible: by violation alone
+
+
+def test_the_population_on_a_constrained_problem_ends_feasible() -> None:
+    """kuka-constrained-elbow starts infeasible (its feature point missed); ranking by violation gets it there."""
+    problem = _problem("kuka-constrained-elbow", **{"optimizer.method": "population", "optimizer.max_evals": 400})
+    assert not problem.evaluate(np.zeros(problem.plan.n_params)).feasible
+    result = learn(problem, seed=1, threads=2)
+    assert result.stop["method"] == "population" and result.feasible

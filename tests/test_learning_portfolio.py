@@ -84,7 +84,11 @@ def test_search_cost_is_a_smooth_upper_bound_of_a_balanced_cost() -> None:
 
 def test_auto_picks_restarts_with_constraints_the_population_for_a_max_and_the_portfolio_for_a_sum() -> None:
     assert search_method(_problem("kuka-constrained-ee")) == "restarts"
-    assert search_method(_problem("kuka-balanced-ee-teach")) == "population"
+    # a balanced cost: the population on the thesis's search space (1500 rollouts for 10 parameters), the portfolio
+    # where gains are learned and the profile refined (1500 rollouts over 3 stages, 12 parameters in the first)
+    assert search_method(build_problem(thesis_space(load_scenario("kuka-balanced-ee-teach")))) == "population"
+    assert search_method(build_problem(thesis_space(load_scenario("kuka-balanced-ee-teach"))), 999) == "portfolio"
+    assert search_method(_problem("kuka-balanced-ee-teach")) == "portfolio"
     assert search_method(_problem("kuka-ttc-ee")) == "portfolio"
     assert search_method(_problem("kuka-balanced-ee-teach", **{"optimizer.method": "portfolio"})) == "portfolio"
     assert search_method(_problem("kuka-constrained-ee", **{"optimizer.method": "portfolio"})) == "portfolio"

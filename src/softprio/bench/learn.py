@@ -339,7 +339,7 @@ def run_learn_benchmark(
         target = learn_target(min(t.best_cost for _, _, traces, _ in runs for t in traces), reaching)
         for label, function, traces, seconds in runs:
             row = _row(scenario.name, label, function, traces, target, reaching, budget, seconds)
-            method_used = search_method(problem) if label == "softprio" else function
+            method_used = search_method(problem, budget) if label == "softprio" else function
             # the restarted run is sequential; the portfolio's members and a population's candidates run at once
             row["threads"] = n_threads if method_used in ("portfolio", "population") else 1
             row["method"] = method_used

@@ -140,7 +140,7 @@ def learn(
         max_evals = as_int(max_evals, "max_evals", ConfigError, low=1, high=MAX_EVALS)
     budget = sc.optimizer.max_evals if max_evals is None else max_evals
     n_threads = resolve_threads(sc.optimizer.threads if threads is None else threads)
-    method = search_method(problem)
+    method = search_method(problem, budget)
     plan = problem.plan
     space = SearchSpace.of(problem)
     # Load (or, on the first run after installing, compile) the rollout kernel and the optimiser before the clock
@@ -198,7 +198,7 @@ def learn(
         if method in ("portfolio", "population"):
             stage_best, used, restart = _portfolio(problem, space, starts, sigma, used, share, budget, seed, restart,
                                                    stage, stage == len(stages) - 1, n_threads, history, stops, best,
-                                                   progress, observe)
+                                                   progress, observe, method)
         else:
             stage_best, used, restart = _search(problem, space, starts, sigma, used, stage_end, budget, seed,
                                                 restart, history, stops, best, progress, observe)
@@ -344,7 +344,7 @@ def _search(problem: Problem, space: Any, starts: list[Array], sigma0: Array, us
 def _portfolio(problem: Problem, space: Any, starts: list[Array], sigma0: Array, used: int, share: int, budget: int,
                seed: int, restart: int, stage: int, polish: bool, threads: int, history: list[tuple[int, float]],
                stops: list[dict[str, Any]], best: list[float], progress: Callable[[int, int, float], None] | None,
-               observe: Callable[[Evaluation], None] | None) -> tuple[OptimizeResult, int, int]:
+               observe: Callable[[Evaluation], None] | None, method: str) -> tuple[OptimizeResult, int, int]:
     """One stage's :func:`~softprio.scenarios.portfolio.portfolio_search` (screening the box in the first stage
     only) or :func:`~softprio.scenarios.population.population_search` from the stage's first start, with ``share``
     rollouts; its history, stops and progress in the whole run's terms."""
@@ -359,7 +359,7 @@ def _portfolio(problem: Problem, space: Any, starts: list[Array], sigma0: Array,
             progress(offset + done, budget, best[0])
 
     observed = None if observe is None else (lambda _i, _x, ev: observe(ev))
-    if search_method(problem) == "population":
+    if method == "population":
         out = population_search(problem, space, starts[0], sigma0, share, seed, threads, stage=stage, polish=polish,
                                 observe=observed, progress=shown)
     else:
@@ -373,17 +373,33 @@ def _portfolio(problem: Problem, space: Any, starts: list[Array], sigma0: Array,
     return out.result, used + out.evaluations, restart + len(out.stops)
 
 
-def search_method(problem: Problem) -> str:
-    """The scenario's ``optimizer.method``, ``"auto"`` resolved: the restarted (1+1)-CMA-ES for a problem with
-    A-level constraints (its one long run, which learns the constraints' directions, beat every portfolio tried on
-    ``softprio bench learn``), else the population search for a balanced cost (its ridge stalls the portfolio's
-    (1+1) runs) and the portfolio for a sum."""
-    method = problem.scenario.optimizer.method
-    if method == "auto":
-        if problem.n_constraints:
-            return "restarts"
-        return "population" if problem.scenario.cost.aggregate == "balanced" else "portfolio"
-    return str(method)
+#: ``optimizer.method = "auto"`` picks the population search for a balanced cost only when each stage of the
+#: search gets at least this many rollouts per parameter: a population needs them to learn its covariance, and with
+#: fewer (learned gains, a profile refined coarse to fine) the portfolio's short runs learned better.
+POPULATION_EVALS_PER_PARAM = 100
+
+
+def search_method(problem: Problem, budget: int | None = None) -> str:
+    """The scenario's ``optimizer.method``, ``"auto"`` resolved for ``budget`` rollouts (default the scenario's
+    ``optimizer.max_evals``): the restarted (1+1)-CMA-ES for a problem with A-level constraints (its one long run,
+    which learns the constraints' directions, beat every portfolio and population tried on ``softprio bench
+    learn``); for a balanced cost the population search when every stage gets at least
+    :data:`POPULATION_EVALS_PER_PARAM` rollouts per parameter (on the thesis's search space: its ridge stalls the
+    portfolio's (1+1) runs), else the portfolio."""
+    from softprio.scenarios.space import SearchSpace
+
+    sc = problem.scenario
+    method = sc.optimizer.method
+    if method != "auto":
+        return str(method)
+    if problem.n_constraints:
+        return "restarts"
+    if sc.cost.aggregate != "balanced":
+        return "portfolio"
+    n = SearchSpace.of(problem).n
+    n_stages = len(resolution_stages(sc.priorities.n_rbf, sc.learning.refine)) if problem.plan.n_params else 1
+    per_param = (sc.optimizer.max_evals if budget is None else budget) / max(n_stages, 1) / max(n, 1)
+    return "population" if per_param >= POPULATION_EVALS_PER_PARAM else "portfolio"
 
 
 def resolve_threads(threads: int) -> int:

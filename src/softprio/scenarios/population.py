@@ -18,7 +18,8 @@ The strategy is pycma's ``CMAEvolutionStrategy``, with its defaults but the popu
 · (4 + ⌊3 ln n⌋): weighted recombination, active covariance update, the box through its bound transformation. The
 λ candidates of a generation need no one else: they are rolled out on a pool of threads (the compiled rollout
 releases the GIL) and reported in the order pycma asked for them, so a seeded search returns the same result, bit
-for bit, whatever the number of threads.
+for bit, whatever the number of threads. A-level constraints, when the method is chosen for a problem with them,
+enter through the ranks (:func:`ranked_values`).
 """
 
 from __future__ import annotations
@@ -57,6 +58,23 @@ def search_power(done: int, budget: int, polish: bool = True) -> int:
     if k <= SMOOTH_SHARE or not polish:
         return SMOOTH_POWER
     return int(SMOOTH_POWER * 2.0 ** (DOUBLINGS * (k - SMOOTH_SHARE) / (1.0 - SMOOTH_SHARE)))
+
+
+def ranked_values(values: list[float], evs: list[Evaluation]) -> list[float]:
+    """What the strategy is told for a generation: a feasible candidate's value, and for an infeasible one (an
+    A-level constraint violated, or a failed rollout) the generation's worst feasible value plus its total
+    violation, so that every infeasible candidate ranks after every feasible one and the less violating first (the
+    strategy uses ranks only)."""
+    feasible = [v for v, ev in zip(values, evs, strict=True) if ev.feasible and math.isfinite(v)]
+    worst = max(feasible, default=0.0)
+    out = []
+    for v, ev in zip(values, evs, strict=True):
+        if ev.feasible and math.isfinite(v):
+            out.append(v)
+        else:
+            violation = ev.violation if math.isfinite(ev.violation) else 1e300
+            out.append(min(worst + abs(worst) + 1.0 + violation, 1e300))
+    return out
 
 
 def population_search(
@@ -120,9 +138,10 @@ def population_search(
                     if es.stop():
                         break
                     asked = es.ask()
+                # inside the box already (pycma's bound transformation); clipped against its round-off
                 points = [np.clip(np.asarray(x, dtype=np.float64), lo, hi) for x in asked][: budget - count]
                 evs = list(pool.map(evaluate, points))
-                values = []
+                values: list[float] = []
                 for x, ev in zip(points, evs, strict=True):
                     count += 1
                     if observe is not None:
@@ -138,7 +157,7 @@ def population_search(
                     break
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
-                    es.tell(asked, [v if math.isfinite(v) else 1e300 for v in values])
+                    es.tell(asked, ranked_values(values, evs))
                 told += 1
             stops.append({"restart": restart, "generations": told, "popsize": popsize,
                           **{str(k): float(v) if isinstance(v, int | float) else str(v)

@@ -438,8 +438,9 @@ class OptimizerSpec(_Strict):
     (pycma's) on the smooth bound of a balanced cost, its candidates on every core
     (:mod:`softprio.scenarios.population`); ``"restarts"`` — the thesis's one (1+1)-CMA-ES run, restarted from the
     strict-hierarchy corners and random points when it stops early; ``"auto"`` — restarts with A-level
-    constraints, else the population for a balanced cost and the portfolio for a sum (on ``softprio bench learn``
-    each was the best of the three there). ``runs``: the portfolio's members in its first round. ``threads``:
+    constraints, else the population for a balanced cost given enough rollouts per parameter and the portfolio
+    otherwise (:func:`softprio.scenarios.learn.search_method`; on ``softprio bench learn`` each was the best of
+    the three there). ``runs``: the portfolio's members in its first round. ``threads``:
     threads evaluating rollouts at once, 0 for one per core; a seeded result does not depend on it. ``constants``:
     the (1+1)-CMA-ES's strategy constants, ``"paper"`` — Arnold & Hansen's (2010, 2012) as the thesis used them —
     or ``"tuned"`` (:data:`softprio.scenarios.learn.TUNED_CONSTANTS`: a stronger constraint update and the p_thresh
