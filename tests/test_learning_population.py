@@ -25,9 +25,10 @@ def test_search_power_holds_then_doubles_to_the_end() -> None:
     budget = 1200
     half = int(SMOOTH_SHARE * budget)
     assert all(search_power(d, budget) == SMOOTH_POWER for d in range(half + 1))
-    powers = [search_power(d, budget) for d in range(half, budget + 1)]
-    assert powers == sorted(powers)  # never decreases
-    assert powers[-1] == SMOOTH_POWER * 2**DOUBLINGS and 2 ** (1 / powers[-2]) - 1 < 0.003
+    powers = [search_power(d, budget) for d in range(half, budget)]  # the rollouts after 0 … budget − 1
+    assert powers == sorted(powers) and powers[-1] > powers[0]  # grows, never decreases
+    assert SMOOTH_POWER * 2 ** (DOUBLINGS - 1) < powers[-1] <= SMOOTH_POWER * 2**DOUBLINGS
+    assert 2 ** (1 / powers[-1]) - 1 < 0.002  # the last bound within 0.2 % of a two-task max
     assert all(search_power(d, budget, polish=False) == SMOOTH_POWER for d in range(budget + 1))
 
 
@@ -64,11 +65,13 @@ def test_the_population_minimises_the_smooth_bound_then_a_sharper_one(monkeypatc
     problem = _problem("kuka-balanced-ee-teach", **{"optimizer.method": "population", "optimizer.max_evals": 200})
     costs: list[object] = []
     learn(problem, seed=1, threads=1, observe=costs.append)
-    flat = [v for generation in told for v in generation]
-    assert len(flat) == len(costs) == 200  # 200 = 10 generations of 20: every rollout told
-    for k, (value, ev) in enumerate(zip(flat, costs, strict=True)):
-        assert value == search_cost(problem, ev, population.search_power(k, 200))  # type: ignore[arg-type]
-        assert value >= ev.cost  # type: ignore[attr-defined]
+    assert [len(g) for g in told] == [20] * 10 and len(costs) == 200  # 10 generations of 20: every rollout told
+    for g, generation in enumerate(told):  # one bound per generation, from the rollouts before it
+        power = population.search_power(20 * g, 200)
+        for value, ev in zip(generation, costs[20 * g : 20 * (g + 1)], strict=True):
+            assert value == search_cost(problem, ev, power)  # type: ignore[arg-type]
+            assert value >= ev.cost  # type: ignore[attr-defined]
+    assert population.search_power(180, 200) > population.search_power(0, 200)
 
 
 def test_a_sum_cost_can_use_the_population_and_a_bad_budget_fails(tmp_path) -> None:  # type: ignore[no-untyped-def]
@@ -88,12 +91,13 @@ def _ev(cost: float, *g: float) -> Evaluation:
 
 def test_infeasible_candidates_rank_after_the_feasible_the_less_violating_first() -> None:
     evs = [_ev(2.0, -1.0), _ev(0.5, 0.3), _ev(3.0, -0.1), _ev(0.1, 0.1), _ev(float("inf"), -1.0)]
-    told = ranked_values([ev.cost for ev in evs], evs)
-    assert told[0] == 2.0 and told[2] == 3.0  # feasible: their own values
-    assert told[3] < told[1] and min(told[1], told[3], told[4]) > 3.0  # infeasible after, by violation
-    assert told[4] < 1e300 and told[3] > told[4] - 1.0  # a failed rollout (no violation) ranks with them
-    only_bad = [_ev(1.0, 0.2), _ev(1.0, 0.05)]
-    assert ranked_values([1.0, 1.0], only_bad) == [1.2, 1.05]  # none feasible: by violation alone
+    # feasible by value (2 < 3), then the failed rollout (no violation), then the infeasible by violation
+    assert ranked_values([ev.cost for ev in evs], evs) == [0.0, 4.0, 1.0, 3.0, 2.0]
+    assert ranked_values([1.0, 1.0], [_ev(1.0, 0.2), _ev(1.0, 0.05)]) == [1.0, 0.0]  # none feasible: by violation
+    feasible = [_ev(0.3, -1.0), _ev(-2.0, -1.0)]
+    assert ranked_values([0.3, -2.0], feasible) == [0.3, -2.0]  # all feasible: the values themselves
+    huge = [_ev(1e308, -1.0), _ev(1e17, 0.5), _ev(1e17, 0.25), _ev(-1e308, -1.0)]
+    assert ranked_values([ev.cost for ev in huge], huge) == [1.0, 3.0, 2.0, 0.0]  # no overflow, no lost violation
 
 
 def test_the_population_on_a_constrained_problem_ends_feasible() -> None:
@@ -102,3 +106,22 @@ def test_the_population_on_a_constrained_problem_ends_feasible() -> None:
     assert not problem.evaluate(np.zeros(problem.plan.n_params)).feasible
     result = learn(problem, seed=1, threads=2)
     assert result.stop["method"] == "population" and result.feasible
+
+
+def test_one_parameter_is_not_for_the_population(monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """A population needs two parameters: auto falls back to the portfolio, an explicit choice gets one line."""
+    from types import SimpleNamespace
+
+    from softprio.errors import ConfigError
+    from softprio.scenarios.learn import search_method
+    from softprio.scenarios.population import population_search
+    from softprio.scenarios.space import SearchSpace
+
+    problem = _problem("kuka-balanced-ee-teach")
+    one = SimpleNamespace(n=1, bounds=(np.array([-1.0]), np.array([1.0])))
+    assert search_method(problem) == "population"
+    monkeypatch.setattr(SearchSpace, "of", classmethod(lambda cls, _problem: one))
+    assert search_method(problem) == "portfolio"
+    with pytest.raises(ConfigError, match="needs at least 2 parameters") as info:
+        population_search(problem, one, np.zeros(1), np.ones(1), 100, 1, 1)
+    assert "\n" not in str(info.value)

@@ -7,11 +7,11 @@ optimisers then search the same priority parameters π (n_tasks × n_rbf) of tha
 :class:`~softprio.scenarios.problem.Problem`:
 
 - **softprio**: :func:`softprio.scenarios.learn.learn` with the scenario's search method (``optimizer.method``,
-  default ``"auto"``: the population search of :mod:`softprio.scenarios.population` for a balanced cost, the
-  portfolio of :mod:`softprio.scenarios.portfolio` for another cost without A-level constraints, the restarted
-  (1+1)-CMA-ES with them; ``--method`` picks one for every scenario), seed s, budget ``max_evals``, on
-  one thread per core (``--threads``); its rollouts are counted in the search's fixed order, the same for any
-  number of threads;
+  default ``"auto"``, :func:`~softprio.scenarios.learn.search_method`: on this search space the population search
+  of :mod:`softprio.scenarios.population` for a balanced cost, the portfolio of :mod:`softprio.scenarios.portfolio`
+  for another cost without A-level constraints, the restarted (1+1)-CMA-ES with them; ``--method`` picks one for
+  every scenario), seed s, budget ``max_evals``, on one thread per core (``--threads``); its rollouts are counted in the
+  search's fixed order, the same for any number of threads;
 - **pycma**: ``cma.fmin_con2`` (its default (μ/μ_w, λ)-CMA-ES with augmented-Lagrangian constraints, no restarts)
   where the scenario has A-level constraints, ``cma.fmin2`` where it has none; seed s, pycma's defaults otherwise.
 

@@ -373,9 +373,10 @@ def _portfolio(problem: Problem, space: Any, starts: list[Array], sigma0: Array,
     return out.result, used + out.evaluations, restart + len(out.stops)
 
 
-#: ``optimizer.method = "auto"`` picks the population search for a balanced cost only when each stage of the
-#: search gets at least this many rollouts per parameter: a population needs them to learn its covariance, and with
-#: fewer (learned gains, a profile refined coarse to fine) the portfolio's short runs learned better.
+#: ``optimizer.method = "auto"`` picks the population search for a balanced cost only when each stage's share of
+#: the budget is at least this many rollouts per parameter (of the first stage): a population needs them to learn
+#: its covariance, and with fewer (learned gains, a profile refined coarse to fine) the portfolio's short runs
+#: learned better.
 POPULATION_EVALS_PER_PARAM = 100
 
 
@@ -383,9 +384,9 @@ def search_method(problem: Problem, budget: int | None = None) -> str:
     """The scenario's ``optimizer.method``, ``"auto"`` resolved for ``budget`` rollouts (default the scenario's
     ``optimizer.max_evals``): the restarted (1+1)-CMA-ES for a problem with A-level constraints (its one long run,
     which learns the constraints' directions, beat every portfolio and population tried on ``softprio bench
-    learn``); for a balanced cost the population search when every stage gets at least
-    :data:`POPULATION_EVALS_PER_PARAM` rollouts per parameter (on the thesis's search space: its ridge stalls the
-    portfolio's (1+1) runs), else the portfolio."""
+    learn``); for a balanced cost the population search when each stage's share of the budget gives at least
+    :data:`POPULATION_EVALS_PER_PARAM` rollouts per parameter of the first stage and there are at least two
+    parameters (on the thesis's search space: its ridge stalls the portfolio's (1+1) runs), else the portfolio."""
     from softprio.scenarios.space import SearchSpace
 
     sc = problem.scenario
@@ -399,7 +400,7 @@ def search_method(problem: Problem, budget: int | None = None) -> str:
     n = SearchSpace.of(problem).n
     n_stages = len(resolution_stages(sc.priorities.n_rbf, sc.learning.refine)) if problem.plan.n_params else 1
     per_param = (sc.optimizer.max_evals if budget is None else budget) / max(n_stages, 1) / max(n, 1)
-    return "population" if per_param >= POPULATION_EVALS_PER_PARAM else "portfolio"
+    return "population" if n >= 2 and per_param >= POPULATION_EVALS_PER_PARAM else "portfolio"
 
 
 def resolve_threads(threads: int) -> int:

@@ -7,8 +7,9 @@ It minimises
 
 - the smooth upper bound (Σ_i c_i^p)^(1/p) of the max (:func:`~softprio.scenarios.portfolio.search_cost`) with
   p = :data:`~softprio.scenarios.portfolio.SMOOTH_POWER` for the first :data:`SMOOTH_SHARE` of the budget,
-- then with p growing, doubled :data:`DOUBLINGS` times over the rest of the budget (:func:`search_power`), so that
-  the search ends on a bound within 0.2 % of the max (the bound's minimum is not the max's).
+- then with p growing, doubled :data:`DOUBLINGS` times over the rest of the budget (:func:`search_power`, one p
+  per generation), so that the search ends on a bound close to the max (for two tasks within 2^(1/p) − 1, about
+  0.2 % at the end of a budget of a thousand rollouts or more; the bound's minimum is not the max's).
 
 Every rollout is also scored by the true cost, which alone picks the result. When the strategy stops before the
 budget is spent (its step size or its progress ran out), it restarts from the best point found, at the initial
@@ -61,20 +62,18 @@ def search_power(done: int, budget: int, polish: bool = True) -> int:
 
 
 def ranked_values(values: list[float], evs: list[Evaluation]) -> list[float]:
-    """What the strategy is told for a generation: a feasible candidate's value, and for an infeasible one (an
-    A-level constraint violated, or a failed rollout) the generation's worst feasible value plus its total
-    violation, so that every infeasible candidate ranks after every feasible one and the less violating first (the
-    strategy uses ranks only)."""
-    feasible = [v for v, ev in zip(values, evs, strict=True) if ev.feasible and math.isfinite(v)]
-    worst = max(feasible, default=0.0)
-    out = []
-    for v, ev in zip(values, evs, strict=True):
-        if ev.feasible and math.isfinite(v):
-            out.append(v)
-        else:
-            violation = ev.violation if math.isfinite(ev.violation) else 1e300
-            out.append(min(worst + abs(worst) + 1.0 + violation, 1e300))
-    return out
+    """What the strategy is told for a generation: the candidates' values when every one is feasible; else their
+    ranks 0, 1, …, λ − 1 (the strategy uses ranks only): the feasible by value, then the infeasible (an A-level
+    constraint violated, or a failed rollout) by total violation, as :meth:`Evaluation.rank` orders them."""
+    if all(ev.feasible and math.isfinite(v) for v, ev in zip(values, evs, strict=True)):
+        return [float(v) for v in values]
+    keys = [(0, v, 0.0) if ev.feasible and math.isfinite(v) else (1, 0.0, ev.violation)
+            for v, ev in zip(values, evs, strict=True)]
+    order = sorted(range(len(keys)), key=lambda i: (*keys[i], i))
+    ranks = [0.0] * len(keys)
+    for r, i in enumerate(order):
+        ranks[i] = float(r)
+    return ranks
 
 
 def population_search(
@@ -98,13 +97,18 @@ def population_search(
         sigma0: initial step sizes, (n,) (pycma: the largest as its σ0, the ratios as ``CMA_stds``).
         seed: the search's seed; ``stage`` (the coarse-to-fine stage) and the restart enter pycma's seed.
         threads: threads rolling out a generation at once (≥ 1); the result does not depend on it.
-        polish: the last share of the budget minimises the true cost (a coarse stage that a finer one refines
-            keeps the smooth bound).
+        polish: sharpen the bound over the second part of the budget (:func:`search_power`; a coarse stage that a
+            finer one refines keeps p = SMOOTH_POWER).
         observe: called as ``observe(index, x, evaluation)`` for every rollout in order, index 1-based.
         progress: called as ``progress(rollouts, best_cost)`` after every generation.
     """
     import cma
 
+    if space.n < 2:
+        from softprio.errors import ConfigError
+
+        raise ConfigError(f"optimizer.method 'population' needs at least 2 parameters to search, this problem has "
+                          f"{space.n}; use 'portfolio' or 'restarts'")
     lo, hi = space.bounds
     sigma_max = float(np.max(sigma0))
     count = 0
@@ -141,6 +145,7 @@ def population_search(
                 # inside the box already (pycma's bound transformation); clipped against its round-off
                 points = [np.clip(np.asarray(x, dtype=np.float64), lo, hi) for x in asked][: budget - count]
                 evs = list(pool.map(evaluate, points))
+                power = search_power(count, budget, polish)  # one bound for the whole generation
                 values: list[float] = []
                 for x, ev in zip(points, evs, strict=True):
                     count += 1
@@ -150,7 +155,7 @@ def population_search(
                         best_x, best = x.copy(), ev
                         if ev.feasible and (not history or ev.cost < history[-1][1]):
                             history.append((count, float(ev.cost)))
-                    values.append(search_cost(problem, ev, search_power(count - 1, budget, polish)))
+                    values.append(search_cost(problem, ev, power))
                 if progress is not None and best is not None:
                     progress(count, float(best.cost) if best.feasible else math.inf)
                 if len(values) < len(asked):  # the budget ended inside the generation

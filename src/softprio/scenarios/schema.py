@@ -439,12 +439,11 @@ class OptimizerSpec(_Strict):
     (:mod:`softprio.scenarios.population`); ``"restarts"`` — the thesis's one (1+1)-CMA-ES run, restarted from the
     strict-hierarchy corners and random points when it stops early; ``"auto"`` — restarts with A-level
     constraints, else the population for a balanced cost given enough rollouts per parameter and the portfolio
-    otherwise (:func:`softprio.scenarios.learn.search_method`; on ``softprio bench learn`` each was the best of
-    the three there). ``runs``: the portfolio's members in its first round. ``threads``:
-    threads evaluating rollouts at once, 0 for one per core; a seeded result does not depend on it. ``constants``:
-    the (1+1)-CMA-ES's strategy constants, ``"paper"`` — Arnold & Hansen's (2010, 2012) as the thesis used them —
-    or ``"tuned"`` (:data:`softprio.scenarios.learn.TUNED_CONSTANTS`: a stronger constraint update and the p_thresh
-    rule, better on ``softprio bench learn``)."""
+    otherwise (:func:`softprio.scenarios.learn.search_method`; chosen on ``softprio bench learn``). ``runs``: the
+    portfolio's members in its first round. ``threads``: threads evaluating rollouts at once, 0 for one per core; a
+    seeded result does not depend on it. ``constants``: the (1+1)-CMA-ES's strategy constants, ``"paper"`` — Arnold &
+    Hansen's (2010, 2012) as the thesis used them — or ``"tuned"`` (:data:`softprio.scenarios.learn.TUNED_CONSTANTS`: a
+    stronger constraint update and the p_thresh rule, better on ``softprio bench learn``)."""
 
     max_evals: Annotated[int, Field(ge=1, le=MAX_EVALS)] = 1500
     sigma0: PositiveFloat = 3.0
