@@ -196,9 +196,9 @@ def learn(
             sigma = space.sigma0(sc.optimizer.sigma0)
         stage_end = used + share
         if method in ("portfolio", "population"):
-            stage_best, used, restart = _portfolio(problem, space, starts, sigma, used, share, budget, seed, restart,
-                                                   stage, stage == len(stages) - 1, n_threads, history, stops, best,
-                                                   progress, observe, method)
+            stage_best, used, restart = _parallel_search(problem, space, starts, sigma, used, share, budget, seed,
+                                                         restart, stage, stage == len(stages) - 1, n_threads,
+                                                         history, stops, best, progress, observe, method)
         else:
             stage_best, used, restart = _search(problem, space, starts, sigma, used, stage_end, budget, seed,
                                                 restart, history, stops, best, progress, observe)
@@ -341,10 +341,11 @@ def _search(problem: Problem, space: Any, starts: list[Array], sigma0: Array, us
     return best_res, used, restart
 
 
-def _portfolio(problem: Problem, space: Any, starts: list[Array], sigma0: Array, used: int, share: int, budget: int,
-               seed: int, restart: int, stage: int, polish: bool, threads: int, history: list[tuple[int, float]],
-               stops: list[dict[str, Any]], best: list[float], progress: Callable[[int, int, float], None] | None,
-               observe: Callable[[Evaluation], None] | None, method: str) -> tuple[OptimizeResult, int, int]:
+def _parallel_search(problem: Problem, space: Any, starts: list[Array], sigma0: Array, used: int, share: int,
+                     budget: int, seed: int, restart: int, stage: int, polish: bool, threads: int,
+                     history: list[tuple[int, float]], stops: list[dict[str, Any]], best: list[float],
+                     progress: Callable[[int, int, float], None] | None,
+                     observe: Callable[[Evaluation], None] | None, method: str) -> tuple[OptimizeResult, int, int]:
     """One stage's :func:`~softprio.scenarios.portfolio.portfolio_search` (screening the box in the first stage
     only) or :func:`~softprio.scenarios.population.population_search` from the stage's first start, with ``share``
     rollouts; its history, stops and progress in the whole run's terms."""
@@ -382,11 +383,12 @@ POPULATION_EVALS_PER_PARAM = 100
 
 def search_method(problem: Problem, budget: int | None = None) -> str:
     """The scenario's ``optimizer.method``, ``"auto"`` resolved for ``budget`` rollouts (default the scenario's
-    ``optimizer.max_evals``): the restarted (1+1)-CMA-ES for a problem with A-level constraints (its one long run,
-    which learns the constraints' directions, beat every portfolio and population tried on ``softprio bench
-    learn``); for a balanced cost the population search when each stage's share of the budget gives at least
-    :data:`POPULATION_EVALS_PER_PARAM` rollouts per parameter of the first stage and there are at least two
-    parameters (on the thesis's search space: its ridge stalls the portfolio's (1+1) runs), else the portfolio."""
+    ``optimizer.max_evals``): the restarted (1+1)-CMA-ES for a problem with A-level constraints (its one long run, which
+    learns the constraints' directions, beat every portfolio tried on ``softprio bench learn``, and the population on
+    three of its five constrained scenarios); for a balanced cost the population search when each stage's share of the
+    budget gives at least :data:`POPULATION_EVALS_PER_PARAM` rollouts per parameter of the first stage and there are at
+    least two parameters (on the thesis's search space: its ridge stalls the portfolio's (1+1) runs), else the
+    portfolio."""
     from softprio.scenarios.space import SearchSpace
 
     sc = problem.scenario

@@ -34,8 +34,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from softprio.optim import OptimizeResult
-from softprio.scenarios.portfolio import SMOOTH_POWER, PortfolioResult, search_cost
+from softprio.scenarios.portfolio import SMOOTH_POWER, BestSeen, PortfolioResult, search_cost
 from softprio.scenarios.problem import Evaluation, Problem
 
 Array = NDArray[np.float64]
@@ -65,10 +64,9 @@ def ranked_values(values: list[float], evs: list[Evaluation]) -> list[float]:
     """What the strategy is told for a generation: the candidates' values when every one is feasible; else their
     ranks 0, 1, …, λ − 1 (the strategy uses ranks only): the feasible by value, then the infeasible (an A-level
     constraint violated, or a failed rollout) by total violation, as :meth:`Evaluation.rank` orders them."""
-    if all(ev.feasible and math.isfinite(v) for v, ev in zip(values, evs, strict=True)):
+    if all(ev.feasible for ev in evs):
         return [float(v) for v in values]
-    keys = [(0, v, 0.0) if ev.feasible and math.isfinite(v) else (1, 0.0, ev.violation)
-            for v, ev in zip(values, evs, strict=True)]
+    keys = [(not ev.feasible, v if ev.feasible else math.inf, ev.violation) for v, ev in zip(values, evs, strict=True)]
     order = sorted(range(len(keys)), key=lambda i: (*keys[i], i))
     ranks = [0.0] * len(keys)
     for r, i in enumerate(order):
@@ -112,9 +110,7 @@ def population_search(
     lo, hi = space.bounds
     sigma_max = float(np.max(sigma0))
     count = 0
-    best_x: Array | None = None
-    best: Evaluation | None = None
-    history: list[tuple[int, float]] = []
+    seen = BestSeen()
     stops: list[dict[str, Any]] = []
 
     def evaluate(x: Array) -> Evaluation:
@@ -122,7 +118,7 @@ def population_search(
         return problem.evaluate(params, gains)
 
     x_start = np.asarray(start, dtype=np.float64).copy()
-    popsize = POPSIZE_FACTOR * (4 + int(3 * math.log(max(space.n, 1))))
+    popsize = POPSIZE_FACTOR * (4 + int(3 * math.log(space.n)))
     restart = 0
     with ThreadPoolExecutor(max_workers=max(1, int(threads)), thread_name_prefix="softprio-learn") as pool:
         while count < budget:
@@ -151,13 +147,10 @@ def population_search(
                     count += 1
                     if observe is not None:
                         observe(count, x, ev)
-                    if best is None or ev.rank() < best.rank():
-                        best_x, best = x.copy(), ev
-                        if ev.feasible and (not history or ev.cost < history[-1][1]):
-                            history.append((count, float(ev.cost)))
+                    seen.add(count, x, ev)
                     values.append(search_cost(problem, ev, power))
-                if progress is not None and best is not None:
-                    progress(count, float(best.cost) if best.feasible else math.inf)
+                if progress is not None and seen.evaluation is not None:
+                    progress(count, float(seen.evaluation.cost) if seen.evaluation.feasible else math.inf)
                 if len(values) < len(asked):  # the budget ended inside the generation
                     break
                 with warnings.catch_warnings():
@@ -169,13 +162,6 @@ def population_search(
                              for k, v in dict(es.stop()).items()}})
             if count >= budget or told == 0:
                 break
-            assert best_x is not None
-            x_start, popsize, restart = best_x.copy(), 2 * popsize, restart + 1
-    assert best is not None and best_x is not None
-    result = OptimizeResult(
-        x=best_x, f=float(best.cost) if best.feasible else math.inf, feasible=best.feasible,
-        evaluations=count, constraint_evaluations=count, feasibility_evaluations=0,
-        violations=np.maximum(best.g, 0.0), stop={"population": float(len(stops))}, history=tuple(history),
-        sigma=sigma_max, iterations=count,
-    )
-    return PortfolioResult(result, count, stops)
+            assert seen.x is not None
+            x_start, popsize, restart = seen.x.copy(), 2 * popsize, restart + 1
+    return PortfolioResult(seen.result(count, {"population": float(len(stops))}, sigma_max), count, stops)

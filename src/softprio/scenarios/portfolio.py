@@ -78,6 +78,34 @@ class _Member:
         return (True, math.inf, math.inf) if self.best is None else self.best.rank()
 
 
+@dataclass
+class BestSeen:
+    """The best rollout of a search so far (feasible first, then the lower cost, :meth:`Evaluation.rank`), its
+    point, and the (rollout index, cost) history of the best feasible cost."""
+
+    x: Array | None = None
+    evaluation: Evaluation | None = None
+    history: list[tuple[int, float]] = field(default_factory=list)
+
+    def add(self, index: int, x: Array, ev: Evaluation) -> None:
+        """Take rollout number ``index`` (1-based) at ``x`` into account."""
+        if _ranks_before(ev, self.evaluation):
+            self.x, self.evaluation = x.copy(), ev
+            if ev.feasible and (not self.history or ev.cost < self.history[-1][1]):
+                self.history.append((index, float(ev.cost)))
+
+    def result(self, evaluations: int, stop: dict[str, float], sigma: float) -> OptimizeResult:
+        """An :class:`OptimizeResult` of the true cost at the best rollout, after ``evaluations`` rollouts."""
+        best, x = self.evaluation, self.x
+        assert best is not None and x is not None
+        return OptimizeResult(
+            x=x, f=float(best.cost) if best.feasible else math.inf, feasible=best.feasible,
+            evaluations=evaluations, constraint_evaluations=evaluations, feasibility_evaluations=0,
+            violations=np.maximum(best.g, 0.0), stop=stop, history=tuple(self.history), sigma=sigma,
+            iterations=evaluations,
+        )
+
+
 @dataclass(frozen=True)
 class _Run:
     """One member run's result and its rollouts, in order."""
@@ -180,17 +208,11 @@ def portfolio_search(
         params, gains = space.split(x)
         return problem.evaluate(params, gains)
 
-    best_x: Array | None = None
-    best: Evaluation | None = None
-    history: list[tuple[int, float]] = []
+    seen = BestSeen()
 
     def consider(x: Array, ev: Evaluation) -> None:
-        nonlocal best_x, best
         report(x, ev)
-        if _ranks_before(ev, best):
-            best_x, best = x.copy(), ev
-            if ev.feasible and (not history or ev.cost < history[-1][1]):
-                history.append((count[0], float(ev.cost)))
+        seen.add(count[0], x, ev)
 
     lock = threading.Lock()  # the progress counter, updated from the member threads
     done: list[Any] = [0, math.inf]
@@ -352,11 +374,5 @@ def portfolio_search(
             report_start()
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
-    assert best is not None and best_x is not None
-    result = OptimizeResult(
-        x=best_x, f=float(best.cost) if best.feasible else math.inf, feasible=best.feasible,
-        evaluations=count[0], constraint_evaluations=count[0], feasibility_evaluations=0,
-        violations=np.maximum(best.g, 0.0), stop={"portfolio": float(len(stops))}, history=tuple(history),
-        sigma=float(np.max(sigma0)), iterations=count[0],
-    )
+    result = seen.result(count[0], {"portfolio": float(len(stops))}, float(np.max(sigma0)))
     return PortfolioResult(result, count[0], stops)
