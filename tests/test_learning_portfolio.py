@@ -150,29 +150,22 @@ def test_the_last_round_polishes_on_the_true_cost_the_others_on_the_smooth_bound
 
     problem = _problem("kuka-balanced-ee-teach")
     space = SearchSpace.of(problem)
-    calls: list[list[tuple[float, float]]] = []  # per member run: (what it minimised, the true cost) at each point
-    original = portfolio.minimize
+    calls: list[tuple[float, float, float]] = []  # per member run: (its power, its start's value, the true cost)
+    original = portfolio.run_member
 
-    def recording(f, x0, sigma0, *, fg, **kw):  # type: ignore[no-untyped-def]
-        seen: list[tuple[float, float]] = []
-        calls.append(seen)
+    def recording(score, x0, f0, sigma0, bounds, max_evals, seed, power, *args):  # type: ignore[no-untyped-def]
+        calls.append((power, f0, float(problem.evaluate(*space.split(x0)).cost)))
+        return original(score, x0, f0, sigma0, bounds, max_evals, seed, power, *args)
 
-        def wrapped(x):  # type: ignore[no-untyped-def]
-            value, g = fg(x)
-            seen.append((value, float(problem.evaluate(*space.split(x)).cost)))
-            return value, g
-
-        return original(f, x0, sigma0, fg=wrapped, **kw)
-
-    monkeypatch.setattr(portfolio, "minimize", recording)
+    monkeypatch.setattr(portfolio, "run_member", recording)
     start = space.join(np.zeros(space.n_priorities))
     portfolio.portfolio_search(problem, space, [start], space.sigma0(1.0), 300, 2, 16, 1, polish=polish)
     last = portfolio.plan_rounds(16, 300 - 60 - 20)[-1] if polish else 0  # 300: a leader of 60, a screen of 20
     assert len(calls) > last + 1
-    for seen in calls[: len(calls) - last]:  # the smooth bound, at or above the max
-        assert seen and all(value >= cost for value, cost in seen) and any(value > cost for value, cost in seen)
-    for seen in calls[len(calls) - last:]:  # the last round: the true cost itself
-        assert seen and all(value == cost for value, cost in seen)
+    for power, value, cost in calls[: len(calls) - last]:  # the smooth bound, above the max
+        assert power == SMOOTH_POWER and value > cost
+    for power, value, cost in calls[len(calls) - last:]:  # the last round: the true cost itself
+        assert power == 0.0 and value == cost
 
 
 @pytest.mark.parametrize("method", ["restarts", "portfolio"])

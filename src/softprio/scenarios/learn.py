@@ -23,7 +23,9 @@ from softprio.control import StrictHierarchy
 from softprio.optim import OptimizeResult, default_parameters, minimize
 from softprio.optim.compiled import warm_up
 from softprio.rollout import RolloutPlan, RolloutResult
+from softprio.scenarios.member import warm_up as warm_up_scoring
 from softprio.scenarios.problem import Evaluation, Problem
+from softprio.scenarios.scoring import Scorer
 
 Array = NDArray[np.float64]
 
@@ -147,6 +149,7 @@ def learn(
     # starts, so that ``seconds`` is the learning alone.
     plan.run(None if plan.n_params == 0 else np.zeros(plan.n_params))
     warm_up()
+    warm_up_scoring(problem, space)
     start = time.perf_counter()
     if space.n == 0:  # a strict hierarchy with fixed gains: nothing to learn
         rollout = plan.run()
@@ -300,9 +303,10 @@ def _search(problem: Problem, space: Any, starts: list[Array], sigma0: Array, us
 
     done = [used]  # rollouts so far, for ``progress``
 
+    evaluate = Scorer.of(problem, space)
+
     def fg(x: Array) -> tuple[float, Array]:
-        params, gains = space.split(x)
-        ev = problem.evaluate(params, gains)
+        ev = evaluate(x)
         if observe is not None:
             observe(ev)
         if ev.feasible:  # a run's parent is its best feasible rollout: the best cost seen is the best parent's

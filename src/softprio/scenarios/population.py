@@ -36,6 +36,7 @@ from numpy.typing import NDArray
 
 from softprio.scenarios.portfolio import SMOOTH_POWER, BestSeen, PortfolioResult, search_cost
 from softprio.scenarios.problem import Evaluation, Problem
+from softprio.scenarios.scoring import Scorer
 
 Array = NDArray[np.float64]
 
@@ -113,10 +114,7 @@ def population_search(
     seen = BestSeen()
     stops: list[dict[str, Any]] = []
 
-    def evaluate(x: Array) -> Evaluation:
-        params, gains = space.split(x)
-        return problem.evaluate(params, gains)
-
+    evaluate = Scorer.of(problem, space)
     x_start = np.asarray(start, dtype=np.float64).copy()
     popsize = POPSIZE_FACTOR * (4 + int(3 * math.log(space.n)))
     restart = 0

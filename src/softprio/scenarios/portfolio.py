@@ -43,7 +43,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from softprio.optim import OptimizeResult, minimize
+from softprio.scenarios.member import run_member
 from softprio.scenarios.problem import Evaluation, Problem
+from softprio.scenarios.scoring import Scorer
 
 Array = NDArray[np.float64]
 
@@ -204,9 +206,9 @@ def portfolio_search(
         if observe is not None:
             observe(count[0], x, ev)
 
-    def evaluate(x: Array) -> Evaluation:
-        params, gains = space.split(x)
-        return problem.evaluate(params, gains)
+    evaluate = Scorer.of(problem, space)
+    # a member's whole run compiled, for what it covers without constraints (else minimize with a Python fg)
+    fast = evaluate.compiled if evaluate.compiled is not None and not evaluate.compiled.n_constraints else None
 
     seen = BestSeen()
 
@@ -250,19 +252,36 @@ def portfolio_search(
 
         key0 = member.x.tobytes()
         start_known = key0 in table or key0 in earlier  # the start's look-up does not count against the rollouts
-        res = minimize(None, member.x, member.sigma, bounds=(lo, hi), max_evals=evals + start_known,
-                       seed=member_seed, fg=fg, options=options)
+        if fast is not None and not ((member.x < lo) | (member.x > hi)).any():
+            f0, _ = fg(member.x)  # looked up, or rolled out (and kept) as minimize would first
+            res = compiled_run(member, evals + start_known, member_seed, smooth, f0, rollouts)
+        else:
+            res = minimize(None, member.x, member.sigma, bounds=(lo, hi), max_evals=evals + start_known,
+                           seed=member_seed, fg=fg, options=options)
         member.own = {**earlier, **{x.tobytes(): ev for x, ev in rollouts}}
         member.x = res.x.copy()
         member.sigma = sigma0 * max(res.sigma / float(np.max(sigma0)), MIN_SIGMA_FRACTION)
         return _Run(res, rollouts)
+
+    def compiled_run(member: _Member, max_evals: int, member_seed: int, smooth: bool, f0: float,
+                     rollouts: list[tuple[Array, Evaluation]]) -> OptimizeResult:
+        """``run``'s minimize, compiled (:func:`~softprio.scenarios.member.run_member`): the same result."""
+        assert fast is not None
+        out = run_member(fast, member.x, f0, member.sigma, (lo, hi), max_evals, member_seed,
+                         SMOOTH_POWER if smooth else 0.0, options, shown)
+        for x, ev in out.rollouts:
+            rollouts.append((x, ev))
+            if _ranks_before(ev, member.best):
+                member.best_x, member.best = x, ev
+        return out.result
 
     stops: list[dict[str, Any]] = []
     # every reported rollout by the bytes of its point; written only while no member runs read it
     known: dict[bytes, Evaluation] = {}
 
     def shown(evs: list[Evaluation]) -> None:
-        """Rollouts made in the main thread, for the progress display."""
+        """Rollouts made outside a Python member run (the screen, the starts, a compiled run's chunks), for the
+        progress display."""
         if progress is None:
             return
         with lock:
