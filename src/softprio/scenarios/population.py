@@ -17,10 +17,10 @@ step size, with twice the population (IPOP).
 
 The strategy is pycma's ``CMAEvolutionStrategy``, with its defaults but the population, λ = :data:`POPSIZE_FACTOR`
 · (4 + ⌊3 ln n⌋): weighted recombination, active covariance update, the box through its bound transformation. The
-λ candidates of a generation need no one else: they are rolled out on a pool of threads (the compiled rollout
-releases the GIL) and reported in the order pycma asked for them, so a seeded search returns the same result, bit
-for bit, whatever the number of threads. A-level constraints, when the method is chosen for a problem with them,
-enter through the ranks (:func:`ranked_values`).
+λ candidates of a generation need no one else: they are rolled out and scored on a pool of threads (the compiled
+score, :class:`~softprio.scenarios.scoring.Scorer`, holds no lock) and reported in the order pycma asked for them,
+so a seeded search returns the same result, bit for bit, whatever the number of threads. A-level constraints, when
+the method is chosen for a problem with them, enter through the ranks (:func:`ranked_values`).
 """
 
 from __future__ import annotations

@@ -23,7 +23,9 @@ max has a ridge), except in the last round of the last stage, which polishes on 
 is not the max's); every rollout is also scored by the true cost, which alone ranks members and picks the result.
 
 The runs are independent, each with its own seed drawn from (seed, stage, round, member): they are evaluated on a
-pool of threads (the compiled rollout releases the GIL), and their rollouts are reported in a fixed order (the
+pool of threads — a member's whole run compiled where the problem has no A-level constraints and position tasks
+only (:func:`~softprio.scenarios.member.run_member`, which holds no lock), else ``minimize`` with the compiled score
+(:class:`~softprio.scenarios.scoring.Scorer`) — and their rollouts are reported in a fixed order (the
 leader's run, the screen, the members' starts, then member by member, round by round), so a seeded search returns
 the same result, bit for bit, whatever the number of threads. On the thesis's search space this beat the restarted
 single run on every scenario without A-level constraints (``softprio bench learn``); with constraints one long run,
