@@ -183,8 +183,11 @@ def test_ctrl_c_stops_reproduce_workers_and_writes_a_partial_summary(tmp_path: P
          "--no-figures", "--quiet"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, start_new_session=True,
     )  # fmt: skip
-    assert _wait_for(lambda: len(list(out.glob("*/result.json"))) >= 1, 240), "no scenario finished"
-    finished_before = {p.parent.name for p in out.glob("*/result.json")}
+    def finished() -> set[str]:  # committed folders (pathlib's "*" also matches the hidden staging folders)
+        return {p.parent.name for p in out.glob("*/result.json") if not p.parent.name.startswith(".")}
+
+    assert _wait_for(lambda: len(finished()) >= 1, 240), "no scenario finished"
+    finished_before = finished()
     t0 = time.monotonic()
     os.killpg(proc.pid, signal.SIGINT)  # what a terminal does on Ctrl-C: the whole process group
     time.sleep(0.2)
@@ -196,7 +199,9 @@ def test_ctrl_c_stops_reproduce_workers_and_writes_a_partial_summary(tmp_path: P
     summary = json.loads((out / "summary.json").read_text())
     assert summary["partial"] is True and summary["missing"]
     summarised = {r["scenario"] for r in summary["scenarios"]}
-    assert finished_before <= summarised and not summarised & set(summary["missing"])
+    # a default-setting run that finished is a row; a thesis-setting one (thesis-NAME) is never named missing
+    assert {n for n in finished_before if not n.startswith("thesis-")} <= summarised
+    assert not finished_before & set(summary["missing"]) and not summarised & set(summary["missing"])
     assert "Partial (interrupted)" in (out / "summary.md").read_text()
     assert not list(out.glob(".*.softprio-stage-*"))
 

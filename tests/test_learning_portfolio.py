@@ -153,9 +153,9 @@ def test_the_last_round_polishes_on_the_true_cost_the_others_on_the_smooth_bound
     calls: list[tuple[float, float, float]] = []  # per member run: (its power, its start's value, the true cost)
     original = portfolio.run_member
 
-    def recording(score, x0, f0, sigma0, bounds, max_evals, seed, power, *args):  # type: ignore[no-untyped-def]
+    def recording(score, x0, f0, sigma0, bounds, max_evals, seed, power, *args, **kw):  # type: ignore[no-untyped-def]
         calls.append((power, f0, float(problem.evaluate(*space.split(x0)).cost)))
-        return original(score, x0, f0, sigma0, bounds, max_evals, seed, power, *args)
+        return original(score, x0, f0, sigma0, bounds, max_evals, seed, power, *args, **kw)
 
     monkeypatch.setattr(portfolio, "run_member", recording)
     start = space.join(np.zeros(space.n_priorities))
@@ -183,8 +183,15 @@ def test_the_tuned_constants_reach_every_run_and_the_thesis_keeps_the_papers(mon
         seen.append((len(x0), dict(kw.get("options") or {})))
         return original(f, x0, sigma0, **kw)
 
-    monkeypatch.setattr(learn_module, "minimize", recording)
-    monkeypatch.setattr(portfolio_module, "minimize", recording)
+    member_original = learn_module.run_member
+
+    def recording_member(score, x0, f0, sigma0, bounds, max_evals, seed, power, options=None, *args, **kw):  # type: ignore[no-untyped-def]
+        seen.append((len(x0), dict(options or {})))
+        return member_original(score, x0, f0, sigma0, bounds, max_evals, seed, power, options, *args, **kw)
+
+    for module in (learn_module, portfolio_module):  # the runs of minimize and the compiled ones
+        monkeypatch.setattr(module, "minimize", recording)
+        monkeypatch.setattr(module, "run_member", recording_member)
     base = load_scenario("kuka-constrained-ee")
     assert base.optimizer.constants == "tuned" and thesis_setting(base).optimizer.constants == "paper"
     for constants in ("tuned", "paper"):

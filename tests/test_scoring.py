@@ -132,14 +132,17 @@ tasks = ["line", "frame"]
     assert scorer.compiled is None and _same(scorer(x), problem.evaluate(*sp.split(x)))
 
 
-@pytest.mark.parametrize(("budget", "smooth"), [(5, True), (CHUNK + 7, False), (400, True)])
-def test_a_compiled_member_run_is_minimize_with_a_python_fg(budget: int, smooth: bool) -> None:
-    problem = _problem("kuka-balanced-ee-teach", True)
+@pytest.mark.parametrize(("name", "budget", "smooth"), [
+    ("kuka-balanced-ee-teach", 5, True), ("kuka-balanced-ee-teach", CHUNK + 7, False),
+    ("kuka-balanced-ee-teach", 400, True), ("kuka-constrained-ee", 400, False), ("nao-tolerance-left", 300, False)])
+def test_a_compiled_run_is_minimize_with_a_python_fg(name: str, budget: int, smooth: bool) -> None:
+    problem = _problem(name, True)
     sp = SearchSpace.of(problem)
     fast = compiled_score(problem, sp)
     assert fast is not None
     lo, hi = sp.bounds
-    x0 = np.random.default_rng(1).uniform(lo, hi)
+    # a random start for the unconstrained problem; equal priorities (feasible) for the constrained ones
+    x0 = sp.join(np.zeros(sp.n_priorities)) if problem.n_constraints else np.random.default_rng(1).uniform(lo, hi)
     sigma0 = sp.sigma0(1.5)
     power = SMOOTH_POWER if smooth else 0.0
     seen: list[tuple[np.ndarray, Evaluation]] = []
@@ -147,12 +150,14 @@ def test_a_compiled_member_run_is_minimize_with_a_python_fg(budget: int, smooth:
     def fg(x: np.ndarray) -> tuple[float, np.ndarray]:
         ev = problem.evaluate(*sp.split(x))
         seen.append((x.copy(), ev))
-        return (search_cost(problem, ev, SMOOTH_POWER) if smooth else ev.cost), np.zeros(0)
+        return (search_cost(problem, ev, SMOOTH_POWER) if smooth else ev.cost), ev.g
 
     want = minimize(None, x0, sigma0, bounds=(lo, hi), max_evals=budget, seed=11, fg=fg)
     start, f0 = fast.score(x0, power)
+    assert start.feasible
     chunks: list[int] = []
-    got = run_member(fast, x0, f0, sigma0, (lo, hi), budget, 11, power, on_chunk=lambda evs: chunks.append(len(evs)))
+    got = run_member(fast, x0, f0, sigma0, (lo, hi), budget, 11, power, on_chunk=lambda evs: chunks.append(len(evs)),
+                     g0=start.g)
     assert _same(start, seen[0][1])
     assert np.array_equal(got.result.x, want.x) and got.result.f == want.f and got.result.sigma == want.sigma
     assert got.result.stop == want.stop and got.result.history == want.history
@@ -161,6 +166,8 @@ def test_a_compiled_member_run_is_minimize_with_a_python_fg(budget: int, smooth:
     assert len(got.rollouts) == len(seen) - 1 == sum(chunks) and max(chunks) <= CHUNK
     for (x, ev), (y, py) in zip(got.rollouts, seen[1:], strict=True):
         assert np.array_equal(x, y) and _same(ev, py)
+    if problem.n_constraints and budget > 100:  # infeasible offspring were told as such on the way
+        assert any(not ev.feasible for _, ev in got.rollouts)
 
 
 def _compiled(name: str) -> tuple[SearchSpace, CompiledScore, np.ndarray, np.ndarray]:
@@ -171,13 +178,54 @@ def _compiled(name: str) -> tuple[SearchSpace, CompiledScore, np.ndarray, np.nda
     return sp, fast, *sp.bounds
 
 
-def test_a_member_run_refuses_constraints_and_a_start_outside_the_box() -> None:
+def test_a_compiled_run_refuses_an_infeasible_start_and_a_start_outside_the_box() -> None:
     sp, fast, lo, hi = _compiled("kuka-constrained-ee")
-    with pytest.raises(InputError, match="without A-level constraints"):
-        run_member(fast, lo.copy(), 1.0, sp.sigma0(1.0), (lo, hi), 3, 0, 0.0)
+    for g0 in (None, np.array([0.01]), np.array([-0.01, -0.01])):
+        with pytest.raises(InputError, match="must satisfy the 1 A-level constraints"):
+            run_member(fast, lo.copy(), 1.0, sp.sigma0(1.0), (lo, hi), 3, 0, 0.0, g0=g0)
     sp, fast, lo, hi = _compiled("kuka-balanced-ee-teach")
     with pytest.raises(InputError, match="inside the box"):
         run_member(fast, hi + 1.0, 1.0, sp.sigma0(1.0), (lo, hi), 3, 0, 0.0)
+    for budget in (0, -1, 2.5, True):
+        with pytest.raises(InputError, match="max_evals must be an integer >= 1"):
+            run_member(fast, lo.copy(), 1.0, sp.sigma0(1.0), (lo, hi), budget, 0, 0.0)  # type: ignore[arg-type]
+
+
+def test_a_bad_candidate_is_refused_on_both_paths() -> None:
+    problem = _problem("kuka-balanced-ee-teach")
+    sp = SearchSpace.of(problem)
+    compiled = Scorer.of(problem, sp)
+    python = Scorer(problem, sp, None)
+    assert compiled.compiled is not None
+    good = np.zeros(sp.n)
+    nan = good.copy()
+    nan[0] = np.nan
+    for bad in (good[:-1], np.zeros(0), nan):
+        for scorer in (compiled, python):
+            with pytest.raises(InputError):
+                scorer(bad)
+    with pytest.raises(InputError, match=f"must be {sp.n} finite numbers"):
+        compiled(good[:-1])
+
+
+@pytest.mark.parametrize(("name", "method"), [("kuka-constrained-ee", "restarts"), ("kuka-constrained-elbow",
+                                                                                     "restarts"),
+                                              ("panda-constrained-ee", "portfolio")])
+def test_constrained_searches_learn_the_same_with_and_without_the_compiled_path(
+        name: str, method: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    # kuka-constrained-elbow and panda-constrained-ee start infeasible (minimize's feasibility phase first)
+    problem = _problem(name, True, **{"optimizer.method": method, "optimizer.max_evals": 400})
+    results, costs = [], []
+    for compiled in (True, False):
+        if not compiled:
+            monkeypatch.setattr(Scorer, "of", staticmethod(lambda p, s: Scorer(p, s, None)))
+        seen: list[float] = []
+        results.append(learn(problem, seed=2, threads=2, observe=lambda ev, seen=seen: seen.append(ev.cost)))
+        costs.append(seen)
+    fast, slow = results
+    assert costs[0] == costs[1] and len(costs[0]) == 400
+    assert np.array_equal(fast.params, slow.params) and fast.evaluation.cost == slow.evaluation.cost
+    assert fast.history == slow.history and fast.stop["runs"] == slow.stop["runs"]
 
 
 @pytest.mark.parametrize(("name", "space"), [("kuka-balanced-ee-teach", False), ("nao-balanced", True)])

@@ -1,11 +1,12 @@
-"""A portfolio member's (1+1)-CMA-ES run, compiled end to end: sampling, rollout, score and update in one loop.
+"""A (1+1)-CMA-ES run from a feasible start, compiled end to end: sampling, rollout, score and update in one loop.
 
-:func:`run_member` is what :func:`softprio.optim.minimize` does for a member of the portfolio search — a start
-inside the box, no constraint but the box, the objective from a rollout (``fg``) — with the loop itself in numba
+:func:`run_member` is what :func:`softprio.optim.minimize` does from a feasible start inside the box (its
+optimisation phase), the objective and A-level constraints from a rollout (``fg``) — with the loop itself in numba
 (:func:`_member_rollouts`): sample until the offspring lies in the box (the compiled engine's ``_ask_inside``),
-roll it out and score it (:func:`softprio.scenarios.scoring.score_point`), tell the value, check the stopping
-rules. Python sees the run only between chunks of :data:`CHUNK` rollouts (to hand out progress and draw more
-normals), and holds no lock while a chunk runs, so the members on a pool of threads overlap whole.
+roll it out and score it (:func:`softprio.scenarios.scoring.score_point`), tell it (infeasible with its
+constraint values, else its value), check the stopping rules. The portfolio's members and the restarted runs use
+it. Python sees the run only between chunks of :data:`CHUNK` rollouts (to hand out progress and draw more normals),
+and holds no lock while a chunk runs, so the members on a pool of threads overlap whole.
 
 The same seed gives the same offspring, values and state as ``minimize`` with the Python ``fg`` (the same engine,
 the same normals, the same order of stopping checks, and a score equal to the Python path's): a test holds the
@@ -34,6 +35,7 @@ from softprio.optim.compiled import (
     _ask_inside,
     _must_stop,
     _tell_feasible,
+    _tell_infeasible,
 )
 from softprio.optim.constraints import as_bounds
 from softprio.optim.options import CMAES11Options
@@ -56,12 +58,15 @@ def _member_rollouts(normals: Array, at: NDArray[np.int64], lower: Array, upper:
                      A: Array, A_inv: Array, betas: Array, sigma0_sq: Array, fs: Array, counts: NDArray[np.int64],
                      consts: Array, ancestors: Array, z: Array, Az: Array, y: Array, budget: int, power: float,
                      rollout: Any, setup: Any, work: Any, out_x: Array, out_errors: Array, out_metrics: Array,
-                     out_cost: Array, out_value: Array, out_success: NDArray[np.bool_], no_g: Array) -> tuple[int, int,
-                                                                                                        int]:
+                     out_cost: Array, out_value: Array, out_success: NDArray[np.bool_], out_g: Array,
+                     compact: Array) -> tuple[int, int, int]:
     """At most ``budget`` rollouts (and at most one chunk, ``out_x``'s rows) of the (1+1)-CMA-ES whose state the
     arrays are (see :mod:`softprio.optim.compiled`), in ``minimize``'s order: budget, stopping rules, sample
-    inside the box, roll out, tell. Fills the chunk's rows (offspring, errors, metrics, cost, the told value,
-    whether it was a success) and returns (rollouts, offspring told outside the box, why it returned)."""
+    inside the box, roll out, tell (infeasible, with the constraint values [g (m), 0 for the box (n_box)] in
+    ``compact``, when a g_j > 0; else its value). Fills the chunk's rows (offspring, errors, metrics, cost, the
+    told value, whether it was a success, g (chunk, m)) and returns (rollouts, offspring told outside the box, why
+    it returned)."""
+    m_user = out_g.shape[1]
     done = 0
     told = 0
     while True:
@@ -71,20 +76,29 @@ def _member_rollouts(normals: Array, at: NDArray[np.int64], lower: Array, upper:
             return done, told, _FULL
         if _must_stop(A, A_inv, sigma0_sq, fs, counts, consts):
             return done, told, _STOPPED
-        k, status = _ask_inside(normals, at, lower, upper, lower_active, upper_active, 0, _NO_LIMIT, x, s, v, A,
+        k, status = _ask_inside(normals, at, lower, upper, lower_active, upper_active, m_user, _NO_LIMIT, x, s, v, A,
                                 A_inv, betas, sigma0_sq, fs, counts, consts, z, Az, y)
         told += k
         if status == _DRAINED:
             return done, told, _NEED_NORMALS
         if status == _HALTED:
             continue  # a stopping rule holds: the check above says so
-        cost, value = score_point(y, rollout, setup, power, work, out_errors[done], out_metrics[done], no_g)
+        g = out_g[done]
+        cost, value = score_point(y, rollout, setup, power, work, out_errors[done], out_metrics[done], g)
         fy = value if math.isfinite(value) else math.inf
         out_x[done] = y
         out_cost[done] = cost
         out_value[done] = fy
-        out_success[done] = _tell_feasible(fy, z, Az, y, x, s, v, A, A_inv, ancestors, fs, counts,
-                                           consts) == _SUCCESS
+        feasible = True
+        for j in range(m_user):
+            compact[j] = g[j]
+            feasible = feasible and g[j] <= 0.0
+        if feasible:
+            out_success[done] = _tell_feasible(fy, z, Az, y, x, s, v, A, A_inv, ancestors, fs, counts,
+                                               consts) == _SUCCESS
+        else:
+            _tell_infeasible(compact, Az, v, A, A_inv, s, betas, fs, counts, consts)
+            out_success[done] = False
         done += 1
 
 
@@ -107,27 +121,47 @@ def run_member(
     power: float,
     options: CMAES11Options | Mapping[str, Any] | None = None,
     on_chunk: Callable[[list[Evaluation]], None] | None = None,
+    g0: Array | None = None,
 ) -> MemberRun:
     """``minimize(None, x0, sigma0, bounds=bounds, max_evals=max_evals, seed=seed, fg=..., options=options)`` for
-    an ``x0`` inside the box whose value ``f0`` is known (its rollout counts as the first of ``max_evals``), with
-    fg the compiled score (:meth:`CompiledScore.score` at ``power``) of a problem without A-level constraints.
+    a feasible ``x0`` inside the box whose value ``f0`` (and, with A-level constraints, constraint values ``g0``,
+    (m,)) is known (its rollout counts as the first of ``max_evals``), with fg the compiled score
+    (:meth:`CompiledScore.score` at ``power``): minimize's optimisation phase (an infeasible start needs its
+    feasibility phase first: call minimize).
 
     Args:
+        score: the problem's compiled score (:func:`~softprio.scenarios.scoring.compiled_score`).
+        x0: the start, (n,), inside ``bounds`` and feasible.
+        f0: the value told for x0 (its cost, or its smooth bound at ``power``).
+        sigma0: initial step sizes, (n,) (or a scalar).
+        bounds: (lower, upper), each (n,).
+        max_evals: rollouts, x0's included (≥ 1).
+        seed: the seed of the run's normals (as ``minimize``'s).
+        power: the smooth bound's power p for a balanced cost (0: the true cost).
+        options: the :class:`~softprio.optim.CMAES11Options` (default the papers' constants).
         on_chunk: called with each chunk's evaluations as they are made (from the calling thread).
+        g0: x0's A-level constraint values, (m,), all ≤ 0 (needed when the problem has constraints).
+
+    Returns:
+        The run's result and its rollouts after x0, in order.
     """
-    if score.n_constraints:
-        raise InputError("run_member covers problems without A-level constraints (minimize has them)")
+    if isinstance(max_evals, bool) or not isinstance(max_evals, int | np.integer) or max_evals < 1:
+        raise InputError(f"run_member's max_evals must be an integer >= 1, got {max_evals!r}")
+    m = score.n_constraints
+    if m and (g0 is None or np.shape(g0) != (m,) or not (np.asarray(g0) <= 0.0).all()):
+        raise InputError(f"run_member's start must satisfy the {m} A-level constraints (give their values g0); "
+                         "an infeasible start needs minimize's feasibility phase")
     box = as_bounds(bounds, x0.shape[0])
     if box is None or (box.values(x0) > 0.0).any():
         raise InputError("run_member's start must lie inside the box")
     stream = NormalStream(make_rng(seed))
-    es = CompiledCMAES11(x0, sigma0, f0, n_constraints=box.n_finite, n_box=box.n_finite, options=options,
+    es = CompiledCMAES11(x0, sigma0, f0, n_constraints=m + box.n_finite, n_box=box.n_finite, options=options,
                          seed=stream)
     work = score.work()
     n, nt = x0.shape[0], score.n_tasks
     out_x, out_e, out_m = np.empty((CHUNK, n)), np.empty((CHUNK, nt)), np.empty((CHUNK, nt))
     out_c, out_v, out_s = np.empty(CHUNK), np.empty(CHUNK), np.zeros(CHUNK, dtype=np.bool_)
-    no_constraints = np.zeros(0)
+    out_g, compact = np.empty((CHUNK, m)), np.zeros(m + box.n_finite)
     evaluations, iterations = 1, 0
     history: list[tuple[int, float]] = [(1, es.f)] if math.isfinite(es.f) else []
     rollouts: list[tuple[Array, Evaluation]] = []
@@ -138,12 +172,12 @@ def run_member(
             stream.normals, stream.at, box.lower, box.upper, box.lower_active, box.upper_active, es._x, es._s,
             es._v, es._A, es._A_inv, es._betas, es._sigma0_sq, es._fs, es._counts, es._consts, es._ancestors, es._z,
             es._Az, es._y, max_evals - evaluations, float(power), score.rollout, score.setup, work, out_x, out_e,
-            out_m, out_c, out_v, out_s, no_constraints)  # fmt: skip
+            out_m, out_c, out_v, out_s, out_g, compact)  # fmt: skip
         iterations += told + done
         chunk = []
         for i in range(done):
             evaluations += 1
-            ev = Evaluation(out_e[i].copy(), out_m[i].copy(), float(out_c[i]), no_constraints)
+            ev = Evaluation(out_e[i].copy(), out_m[i].copy(), float(out_c[i]), out_g[i].copy())
             rollouts.append((out_x[i].copy(), ev))
             chunk.append(ev)
             if out_s[i] and (not history or out_v[i] < history[-1][1]):
@@ -157,16 +191,30 @@ def run_member(
             break
     result = OptimizeResult(
         x=es.x, f=es.f, feasible=True, evaluations=evaluations, constraint_evaluations=evaluations,
-        feasibility_evaluations=0, violations=np.zeros(2 * n), stop=stop, history=tuple(history), sigma=es.sigma,
+        feasibility_evaluations=0, violations=np.zeros(m + 2 * n), stop=stop, history=tuple(history), sigma=es.sigma,
         iterations=iterations,
     )
     return MemberRun(result, rollouts)
 
 
+def answered(key: bytes, value: tuple[float, Array], fg: Callable[[Array], tuple[float, Array]]
+             ) -> Callable[[Array], tuple[float, Array]]:
+    """``fg``, but its first call at the point whose bytes are ``key`` answered with ``value`` (a start already
+    rolled out, to decide between :func:`run_member` and ``minimize``, is not rolled out again)."""
+    pending = {key: value}
+
+    def call(x: Array) -> tuple[float, Array]:
+        hit = pending.pop(x.tobytes(), None)
+        return hit if hit is not None else fg(x)
+
+    return call
+
+
 def warm_up(problem: Any, space: Any) -> None:
     """Load (the first time after installing: compile, about 20 s) the compiled score and member run for
     ``problem`` searched in ``space``, so that a timed search does not pay for it: one score and a member run of
-    two rollouts from the middle of the box (nothing when the compiled score does not cover the problem)."""
+    two rollouts from the middle of the box, taken as feasible (nothing when the compiled score does not cover the
+    problem)."""
     from softprio.scenarios.scoring import compiled_score
 
     score = compiled_score(problem, space)
@@ -174,6 +222,5 @@ def warm_up(problem: Any, space: Any) -> None:
         return
     lo, hi = space.bounds
     x = 0.5 * (lo + hi)
-    _, f0 = score.score(x)
-    if not score.n_constraints:
-        run_member(score, x, f0, np.full(space.n, 0.1), (lo, hi), 3, 0, 8.0)
+    start, f0 = score.score(x)
+    run_member(score, x, f0, np.full(space.n, 0.1), (lo, hi), 3, 0, 8.0, g0=np.minimum(start.g, 0.0))

@@ -45,7 +45,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from softprio.optim import OptimizeResult, minimize
-from softprio.scenarios.member import run_member
+from softprio.scenarios.member import answered, run_member
 from softprio.scenarios.problem import Evaluation, Problem
 from softprio.scenarios.scoring import Scorer
 
@@ -129,9 +129,16 @@ def search_cost(problem: Problem, ev: Evaluation, power: int = SMOOTH_POWER) -> 
     if problem.scenario.cost.aggregate != "balanced" or not math.isfinite(ev.cost) or ev.cost <= 0.0:
         return float(ev.cost)
     c = (problem.cost_weights * ev.metrics[problem.cost_index]).tolist()
-    if len(c) < 8:  # in floats: the same sum as numpy's below 8 terms (one after the other), in a fifth of the time
-        return float(ev.cost * sum((ci / ev.cost) ** power for ci in c) ** (1.0 / power))
-    return float(ev.cost * np.sum((np.asarray(c) / ev.cost) ** power) ** (1.0 / power))
+    # the C library's pow and numpy's order of the sum (one after the other below eight terms, pairwise from eight),
+    # as the compiled score (softprio.scenarios.scoring) computes it: not Python's sum, compensated from 3.12 on
+    terms = [math.pow(ci / ev.cost, power) for ci in c]
+    if len(terms) < 8:
+        total = 0.0
+        for t in terms:
+            total += t
+    else:
+        total = float(np.sum(np.asarray(terms)))
+    return float(ev.cost * math.pow(total, 1.0 / power))
 
 
 def plan_rounds(runs: int, budget: int) -> list[int]:
@@ -209,8 +216,8 @@ def portfolio_search(
             observe(count[0], x, ev)
 
     evaluate = Scorer.of(problem, space)
-    # a member's whole run compiled, for what it covers without constraints (else minimize with a Python fg)
-    fast = evaluate.compiled if evaluate.compiled is not None and not evaluate.compiled.n_constraints else None
+    # a member's whole run compiled from a feasible start, for what the compiled score covers (else minimize)
+    fast = evaluate.compiled
 
     seen = BestSeen()
 
@@ -255,8 +262,12 @@ def portfolio_search(
         key0 = member.x.tobytes()
         start_known = key0 in table or key0 in earlier  # the start's look-up does not count against the rollouts
         if fast is not None and not ((member.x < lo) | (member.x > hi)).any():
-            f0, _ = fg(member.x)  # looked up, or rolled out (and kept) as minimize would first
-            res = compiled_run(member, evals + start_known, member_seed, smooth, f0, rollouts)
+            f0, g0 = fg(member.x)  # looked up, or rolled out (and kept) as minimize would first
+            if (g0 <= 0.0).all():
+                res = compiled_run(member, evals + start_known, member_seed, smooth, f0, g0, rollouts)
+            else:  # minimize's feasibility phase first; its first call, at the start, is this one
+                res = minimize(None, member.x, member.sigma, bounds=(lo, hi), max_evals=evals + start_known,
+                               seed=member_seed, fg=answered(key0, (f0, g0), fg), options=options)
         else:
             res = minimize(None, member.x, member.sigma, bounds=(lo, hi), max_evals=evals + start_known,
                            seed=member_seed, fg=fg, options=options)
@@ -265,12 +276,12 @@ def portfolio_search(
         member.sigma = sigma0 * max(res.sigma / float(np.max(sigma0)), MIN_SIGMA_FRACTION)
         return _Run(res, rollouts)
 
-    def compiled_run(member: _Member, max_evals: int, member_seed: int, smooth: bool, f0: float,
+    def compiled_run(member: _Member, max_evals: int, member_seed: int, smooth: bool, f0: float, g0: Array,
                      rollouts: list[tuple[Array, Evaluation]]) -> OptimizeResult:
         """``run``'s minimize, compiled (:func:`~softprio.scenarios.member.run_member`): the same result."""
         assert fast is not None
         out = run_member(fast, member.x, f0, member.sigma, (lo, hi), max_evals, member_seed,
-                         SMOOTH_POWER if smooth else 0.0, options, shown)
+                         SMOOTH_POWER if smooth else 0.0, options, shown, g0=g0)
         for x, ev in out.rollouts:
             rollouts.append((x, ev))
             if _ranks_before(ev, member.best):

@@ -1,8 +1,9 @@
 """A rollout scored without Python: the compiled twin of :meth:`Problem.evaluate <softprio.scenarios.problem.Problem>`.
 
-A learner spends most of its time in rollouts, and for a rollout of about 200 µs the Python around it — splitting
-the candidate x = (π, u) into priorities and gains, the priorities α, the checks, the metrics and the cost — cost
-nearly as much again, and held the interpreter's lock while it ran, so that threads could not overlap it. Here the
+A learner spends most of its time in rollouts, and the Python around a rollout — splitting the candidate
+x = (π, u) into priorities and gains, the priorities α, the checks, the metrics and the cost — added a third or
+more to it (KUKA, 200 steps: 265–370 µs a rollout through ``Problem.evaluate``, 200–250 µs compiled, measured) and
+held the interpreter's lock while it ran, so that threads could not overlap it. Here the
 whole path from a candidate x to its score is one numba function (:func:`score_point`), which holds no lock:
 
     π, u = x;  K = exp(clip(u, ln K_min, ln K_max));  α = alpha(π)  (or the strict hierarchy's fixed weights);
@@ -16,7 +17,7 @@ whole path from a candidate x to its score is one numba function (:func:`score_p
     (+inf where not finite).
 
 It covers position tasks (reaching and tracking) on the position kernel, with any of the A-level constraints
-(:func:`compiled_score` says None otherwise, and :func:`evaluator` takes the Python path). The arithmetic is the
+(:func:`compiled_score` says None otherwise, and :class:`Scorer` takes the Python path). The arithmetic is the
 Python path's, operation for operation (the tracking sums in numpy's pairwise order, the powers through the C
 library's ``pow``), so the two give the same numbers; a test holds them equal.
 """
@@ -29,8 +30,9 @@ from typing import Any
 
 import numpy as np
 from numba import njit
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
+from softprio.errors import InputError
 from softprio.rollout.kernel import alpha_kernel, rollout_kernel
 from softprio.scenarios.problem import Evaluation
 from softprio.tasks import ReachingTask, TrackingTask
@@ -224,34 +226,41 @@ class CompiledScore:
     setup: tuple[Any, ...]
     n: int
     n_tasks: int
+    n_constraints: int
+    n_steps: int
+    n_joints: int
+    n_weights: int  # columns of the hierarchy weights: n_tasks (priorities), or the strict hierarchy's stacks
+    n_terms: int  # terms of the cost
 
     def work(self) -> tuple[Array, ...]:
-        """Fresh scratch arrays (one set per thread): weights, gains, a column, the cost terms and the rollout's
-        outputs."""
-        q0, n_steps, n_tasks = self.rollout[0], int(self.rollout[2]), self.n_tasks
-        n_h = self.rollout[22].shape[0]  # depths: one per hierarchy
-        n_w = n_tasks if self.setup[4] > 0 else n_h
-        return (np.empty((n_steps, n_w)), np.empty(n_tasks), np.empty(n_steps), np.empty(self.setup[13].shape[0]),
-                np.empty((n_steps + 1, q0.shape[0])),
-                np.empty((n_steps, q0.shape[0])), np.empty((n_tasks, n_steps + 1, 3)), np.empty((n_steps + 1, n_tasks)))
+        """Fresh scratch arrays (one set per thread): weights (N, n_weights), gains (n_tasks,), a column (N,), the
+        cost terms (n_terms,) and the rollout's q (N+1, n), q̇ (N, n), points (n_tasks, N+1, 3) and errors
+        (N+1, n_tasks)."""
+        n_steps, n, nt = self.n_steps, self.n_joints, self.n_tasks
+        return (np.empty((n_steps, self.n_weights)), np.empty(nt), np.empty(n_steps), np.empty(self.n_terms),
+                np.empty((n_steps + 1, n)), np.empty((n_steps, n)), np.empty((nt, n_steps + 1, 3)),
+                np.empty((n_steps + 1, nt)))
 
-    @property
-    def n_constraints(self) -> int:
-        return int(self.setup[16].shape[0])
-
-    def score(self, x: Array, power: float = 0.0, work: tuple[Array, ...] | None = None) -> tuple[Evaluation, float]:
+    def score(self, x: ArrayLike, power: float = 0.0,
+              work: tuple[Array, ...] | None = None) -> tuple[Evaluation, float]:
         """The :class:`Evaluation` of candidate ``x`` (n,) and its search value at ``power`` (:func:`score_point`;
-        ``work`` from :meth:`work`, default fresh)."""
+        ``work`` from :meth:`work`, default fresh). A candidate of another length, or with a NaN or infinite entry,
+        is refused (InputError), as the Python path refuses it."""
+        y = np.ascontiguousarray(x, dtype=float)
+        if y.shape != (self.n,) or not np.isfinite(y).all():
+            raise InputError(f"a candidate must be {self.n} finite numbers (priority parameters, then log-gains), "
+                             f"got {np.array2string(y, precision=4)}")
         errors, metrics, g = np.empty(self.n_tasks), np.empty(self.n_tasks), np.empty(self.n_constraints)
-        cost, value = score_point(np.ascontiguousarray(x, dtype=float), self.rollout, self.setup, float(power),
-                                  self.work() if work is None else work, errors, metrics, g)
+        cost, value = score_point(y, self.rollout, self.setup, float(power), self.work() if work is None else work,
+                                  errors, metrics, g)
         return Evaluation(errors, metrics, float(cost), g), float(value)
 
 
 def compiled_score(problem: Any, space: Any) -> CompiledScore | None:
     """:class:`CompiledScore` of ``problem`` searched in ``space`` (a
-    :class:`~softprio.scenarios.space.SearchSpace`), or None when :func:`score_point` does not cover it (a task
-    that is not a reaching or tracking task, the general kernel, or A-level constraints)."""
+    :class:`~softprio.scenarios.space.SearchSpace`), or None when :func:`score_point` does not cover it: a task
+    that is not a reaching or tracking task (the general kernel), or a ``tolerance`` constraint on a task that is
+    not a reaching task."""
     plan = problem.plan
     if plan.general or not all(isinstance(t, ReachingTask | TrackingTask) for t in problem.tasks):
         return None
@@ -278,8 +287,11 @@ def compiled_score(problem: Any, space: Any) -> CompiledScore | None:
                plan.feedforward, plan.tolerances, plan.targets, plan.structure.orders, plan.structure.depths,
                plan.form == "exact", float(plan.damping), float(plan._speed_ref), plan._speed_scale,
                int(plan.max_passes))
-    return CompiledScore(tuple(np.ascontiguousarray(a) if isinstance(a, np.ndarray) else a for a in rollout), setup,
-                         space.n, len(problem.tasks))
+    n_tasks = len(problem.tasks)
+    return CompiledScore(
+        tuple(np.ascontiguousarray(a) if isinstance(a, np.ndarray) else a for a in rollout), setup, space.n, n_tasks,
+        n_constraints=problem.n_constraints, n_steps=int(plan.n_steps), n_joints=int(plan.q0.shape[0]),
+        n_weights=n_tasks if n_pri else int(plan.structure.depths.shape[0]), n_terms=len(problem.cost_index))
 
 
 def _constraints(problem: Any) -> tuple[NDArray[np.int64], NDArray[np.int64], Array, Array] | None:
