@@ -151,13 +151,15 @@ def test_the_last_round_polishes_on_the_true_cost_the_others_on_the_smooth_bound
     problem = _problem("kuka-balanced-ee-teach")
     space = SearchSpace.of(problem)
     calls: list[tuple[float, float, float]] = []  # per member run: (its power, its start's value, the true cost)
-    original = portfolio.run_member
+    import softprio.scenarios.member as member
+
+    original = member.run_member
 
     def recording(score, x0, f0, sigma0, bounds, max_evals, seed, power, *args, **kw):  # type: ignore[no-untyped-def]
         calls.append((power, f0, float(problem.evaluate(*space.split(x0)).cost)))
         return original(score, x0, f0, sigma0, bounds, max_evals, seed, power, *args, **kw)
 
-    monkeypatch.setattr(portfolio, "run_member", recording)
+    monkeypatch.setattr(member, "run_member", recording)
     start = space.join(np.zeros(space.n_priorities))
     portfolio.portfolio_search(problem, space, [start], space.sigma0(1.0), 300, 2, 16, 1, polish=polish)
     last = portfolio.plan_rounds(16, 300 - 60 - 20)[-1] if polish else 0  # 300: a leader of 60, a screen of 20
@@ -174,24 +176,24 @@ def test_the_tuned_constants_reach_every_run_and_the_thesis_keeps_the_papers(mon
 
     from softprio.scenarios.learn import TUNED_CONSTANTS, paper_beta, strategy_options
 
-    learn_module = sys.modules["softprio.scenarios.learn"]
-    portfolio_module = sys.modules["softprio.scenarios.portfolio"]
+    member_module = sys.modules["softprio.scenarios.member"]
     seen: list[tuple[int, dict[str, float]]] = []
-    original = learn_module.minimize
+    original = member_module.minimize
 
     def recording(f, x0, sigma0, **kw):  # type: ignore[no-untyped-def]
         seen.append((len(x0), dict(kw.get("options") or {})))
         return original(f, x0, sigma0, **kw)
 
-    member_original = learn_module.run_member
+    member_original = member_module.run_member
 
     def recording_member(score, x0, f0, sigma0, bounds, max_evals, seed, power, options=None, *args, **kw):  # type: ignore[no-untyped-def]
         seen.append((len(x0), dict(options or {})))
         return member_original(score, x0, f0, sigma0, bounds, max_evals, seed, power, options, *args, **kw)
 
-    for module in (learn_module, portfolio_module):  # the runs of minimize and the compiled ones
-        monkeypatch.setattr(module, "minimize", recording)
-        monkeypatch.setattr(module, "run_member", recording_member)
+    # the runs of minimize and the compiled ones (both started by member.minimize_run); not the warm-up's
+    monkeypatch.setattr(sys.modules["softprio.scenarios.learn"], "warm_up_scoring", lambda problem, space: None)
+    monkeypatch.setattr(member_module, "minimize", recording)
+    monkeypatch.setattr(member_module, "run_member", recording_member)
     base = load_scenario("kuka-constrained-ee")
     assert base.optimizer.constants == "tuned" and thesis_setting(base).optimizer.constants == "paper"
     for constants in ("tuned", "paper"):

@@ -20,10 +20,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from softprio.control import StrictHierarchy
-from softprio.optim import OptimizeResult, default_parameters, minimize
+from softprio.optim import OptimizeResult, default_parameters
 from softprio.optim.compiled import warm_up
 from softprio.rollout import RolloutPlan, RolloutResult
-from softprio.scenarios.member import answered, run_member
+from softprio.scenarios.member import minimize_run
 from softprio.scenarios.member import warm_up as warm_up_scoring
 from softprio.scenarios.problem import Evaluation, Problem
 from softprio.scenarios.scoring import Scorer
@@ -332,20 +332,10 @@ def _search(problem: Problem, space: Any, starts: list[Array], sigma0: Array, us
     while used < stage_end:
         start_x = starts[k] if k < len(starts) else rng.uniform(lo, hi)
         offset = used
-        compiled = evaluate.compiled
-        res: OptimizeResult
-        if compiled is not None and not ((start_x < lo) | (start_x > hi)).any():
-            f0, g0 = fg(start_x)  # minimize's first rollout either way
-            if (g0 <= 0.0).all():  # a feasible start: the whole run compiled, the same result
-                res = run_member(compiled, start_x, f0, sigma0, (lo, hi), stage_end - used, seed + restart, 0.0,
-                                 options, reported, g0=g0).result
-            else:  # the feasibility phase first, its first call answered by the start's rollout
-                res = minimize(None, start_x, sigma0, bounds=(lo, hi), max_evals=stage_end - used,
-                               seed=seed + restart, fg=answered(start_x.tobytes(), (f0, g0), fg), options=options)
-        else:
-            # no callback: the offspring outside the box are then told in one compiled loop (fg reports progress)
-            res = minimize(None, start_x, sigma0, bounds=(lo, hi), max_evals=stage_end - used, seed=seed + restart,
-                           fg=fg, options=options)
+        # the whole run compiled from a feasible start; no callback otherwise, so that the offspring outside the
+        # box are told in one compiled loop (fg reports progress)
+        res = minimize_run(evaluate.compiled, fg, start_x, sigma0, (lo, hi), stage_end - used, seed + restart, 0.0,
+                           options, reported).result
         used += int(res.evaluations)
         stops.append(dict(res.stop))
         for e, f in res.history:

@@ -25,7 +25,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from softprio.errors import InputError
-from softprio.optim import OptimizeResult
+from softprio.optim import OptimizeResult, minimize
 from softprio.optim.compiled import (
     _DRAINED,
     _HALTED,
@@ -197,17 +197,30 @@ def run_member(
     return MemberRun(result, rollouts)
 
 
-def answered(key: bytes, value: tuple[float, Array], fg: Callable[[Array], tuple[float, Array]]
-             ) -> Callable[[Array], tuple[float, Array]]:
-    """``fg``, but its first call at the point whose bytes are ``key`` answered with ``value`` (a start already
-    rolled out, to decide between :func:`run_member` and ``minimize``, is not rolled out again)."""
-    pending = {key: value}
+def minimize_run(score: CompiledScore | None, fg: Callable[[Array], tuple[float, Array]], x0: Array,
+                 sigma0: Array, bounds: tuple[Array, Array], max_evals: int, seed: int, power: float,
+                 options: CMAES11Options | Mapping[str, Any] | None = None,
+                 on_chunk: Callable[[list[Evaluation]], None] | None = None) -> MemberRun:
+    """``minimize(None, x0, sigma0, bounds=bounds, max_evals=max_evals, seed=seed, fg=fg, options=options)``, the
+    same result, compiled where it can be: with a ``score`` of the problem and x0 inside the box, fg is called at x0
+    (minimize's first call either way) and, x0 feasible, the rest is :func:`run_member`'s (fg's value at x0 must be
+    what ``score`` tells at ``power``; its rollouts are returned, reported through ``on_chunk``); else minimize
+    runs (an infeasible x0's feasibility phase first, its first call answered by that rollout), every rollout
+    through fg, and the rollouts returned are none."""
+    lo, hi = bounds
+    call = fg
+    if score is not None and not ((x0 < lo) | (x0 > hi)).any():
+        f0, g0 = fg(x0)
+        if (g0 <= 0.0).all():
+            return run_member(score, x0, f0, sigma0, bounds, max_evals, seed, power, options, on_chunk, g0=g0)
+        pending: dict[bytes, tuple[float, Array]] = {x0.tobytes(): (f0, g0)}
 
-    def call(x: Array) -> tuple[float, Array]:
-        hit = pending.pop(x.tobytes(), None)
-        return hit if hit is not None else fg(x)
+        def call(x: Array) -> tuple[float, Array]:
+            hit = pending.pop(x.tobytes(), None)
+            return hit if hit is not None else fg(x)
 
-    return call
+    return MemberRun(minimize(None, x0, sigma0, bounds=bounds, max_evals=max_evals, seed=seed, fg=call,
+                              options=options), [])
 
 
 def warm_up(problem: Any, space: Any) -> None:

@@ -23,13 +23,13 @@ max has a ridge), except in the last round of the last stage, which polishes on 
 is not the max's); every rollout is also scored by the true cost, which alone ranks members and picks the result.
 
 The runs are independent, each with its own seed drawn from (seed, stage, round, member): they are evaluated on a
-pool of threads — a member's whole run compiled where the problem has no A-level constraints and position tasks
-only (:func:`~softprio.scenarios.member.run_member`, which holds no lock), else ``minimize`` with the compiled score
-(:class:`~softprio.scenarios.scoring.Scorer`) — and their rollouts are reported in a fixed order (the
-leader's run, the screen, the members' starts, then member by member, round by round), so a seeded search returns
-the same result, bit for bit, whatever the number of threads. On the thesis's search space this beat the restarted
-single run on every scenario without A-level constraints (``softprio bench learn``); with constraints one long run,
-which learns the constraints' directions, did better, and ``optimizer.method = "auto"`` uses it there.
+pool of threads — a member's whole run compiled from a feasible start where the compiled score covers the problem
+(:func:`~softprio.scenarios.member.minimize_run`, which then holds no lock), else ``minimize`` — and their
+rollouts are reported in a fixed order (the leader's run, the screen, the members' starts, then member by member,
+round by round), so a seeded search returns the same result, bit for bit, whatever the number of threads. On the
+thesis's search space this beat the restarted single run on every scenario without A-level constraints (``softprio
+bench learn``); with constraints one long run, which learns the constraints' directions, did better, and
+``optimizer.method = "auto"`` uses it there.
 """
 
 from __future__ import annotations
@@ -44,8 +44,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from softprio.optim import OptimizeResult, minimize
-from softprio.scenarios.member import answered, run_member
+from softprio.optim import OptimizeResult
+from softprio.scenarios.member import minimize_run
 from softprio.scenarios.problem import Evaluation, Problem
 from softprio.scenarios.scoring import Scorer
 
@@ -261,32 +261,17 @@ def portfolio_search(
 
         key0 = member.x.tobytes()
         start_known = key0 in table or key0 in earlier  # the start's look-up does not count against the rollouts
-        if fast is not None and not ((member.x < lo) | (member.x > hi)).any():
-            f0, g0 = fg(member.x)  # looked up, or rolled out (and kept) as minimize would first
-            if (g0 <= 0.0).all():
-                res = compiled_run(member, evals + start_known, member_seed, smooth, f0, g0, rollouts)
-            else:  # minimize's feasibility phase first; its first call, at the start, is this one
-                res = minimize(None, member.x, member.sigma, bounds=(lo, hi), max_evals=evals + start_known,
-                               seed=member_seed, fg=answered(key0, (f0, g0), fg), options=options)
-        else:
-            res = minimize(None, member.x, member.sigma, bounds=(lo, hi), max_evals=evals + start_known,
-                           seed=member_seed, fg=fg, options=options)
+        out = minimize_run(fast, fg, member.x, member.sigma, (lo, hi), evals + start_known, member_seed,
+                           SMOOTH_POWER if smooth else 0.0, options, shown)
+        for x, ev in out.rollouts:  # a compiled run's (a Python one's went through fg)
+            rollouts.append((x, ev))
+            if _ranks_before(ev, member.best):
+                member.best_x, member.best = x, ev
+        res = out.result
         member.own = {**earlier, **{x.tobytes(): ev for x, ev in rollouts}}
         member.x = res.x.copy()
         member.sigma = sigma0 * max(res.sigma / float(np.max(sigma0)), MIN_SIGMA_FRACTION)
         return _Run(res, rollouts)
-
-    def compiled_run(member: _Member, max_evals: int, member_seed: int, smooth: bool, f0: float, g0: Array,
-                     rollouts: list[tuple[Array, Evaluation]]) -> OptimizeResult:
-        """``run``'s minimize, compiled (:func:`~softprio.scenarios.member.run_member`): the same result."""
-        assert fast is not None
-        out = run_member(fast, member.x, f0, member.sigma, (lo, hi), max_evals, member_seed,
-                         SMOOTH_POWER if smooth else 0.0, options, shown, g0=g0)
-        for x, ev in out.rollouts:
-            rollouts.append((x, ev))
-            if _ranks_before(ev, member.best):
-                member.best_x, member.best = x, ev
-        return out.result
 
     stops: list[dict[str, Any]] = []
     # every reported rollout by the bytes of its point; written only while no member runs read it
