@@ -122,6 +122,19 @@ def test_cli_refuses_a_method_that_does_not_exist(tmp_path) -> None:  # type: ig
     assert proc.returncode == 2 and "optimizer.method" in proc.stderr and proc.stderr.count("\n") == 1
 
 
+def test_bench_learn_help_names_every_method() -> None:
+    import typing
+
+    from softprio.scenarios.schema import OptimizerSpec
+    from test_hostile import cli
+
+    methods = typing.get_args(OptimizerSpec.model_fields["method"].annotation)
+    assert set(methods) == {"auto", "portfolio", "population", "restarts"}
+    proc = cli("bench", "learn", "--help")
+    text = " ".join(proc.stdout.replace("│", " ").split())
+    assert proc.returncode == 0 and all(m in text for m in methods), text
+
+
 def test_rounds_give_first_round_members_their_minimum_and_no_point_is_rolled_out_twice() -> None:
     from softprio.scenarios.portfolio import MIN_MEMBER_EVALS, plan_rounds, portfolio_search
     from softprio.scenarios.space import SearchSpace

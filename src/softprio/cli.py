@@ -585,7 +585,8 @@ def bench_learn(
     threads: int | None = typer.Option(None, "--threads", min=1, max=256, help="softprio's threads (default: one "
                                        "per core; the results do not depend on it)"),
     method: str | None = typer.Option(None, "--method", help="softprio's search method for every scenario: auto, "
-                                      "portfolio or restarts (default: each scenario's optimizer.method)"),
+                                      "portfolio, population or restarts (default: each scenario's "
+                                      "optimizer.method)"),
 ) -> None:
     """The built-in scenarios' learning: our learner against pycma's CMA-ES, same start, step size and rollouts."""
     from softprio.bench.learn import format_learn_table, run_learn_benchmark
