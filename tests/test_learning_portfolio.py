@@ -221,7 +221,7 @@ def test_the_tuned_constants_reach_every_run_and_the_thesis_keeps_the_papers(mon
             else:
                 assert paper_beta(n) == 0.1 / (n + 2)
                 assert options == {"beta": TUNED_CONSTANTS["beta_factor"] * paper_beta(n), "beta_box": paper_beta(n),
-                                   "p_thresh": TUNED_CONSTANTS["p_thresh"]}
+                                   "p_thresh": TUNED_CONSTANTS["p_thresh"], "mirrored": True}
 
 
 @pytest.mark.parametrize("n_constraints", [0, 1, 3, 7, 8, 12])

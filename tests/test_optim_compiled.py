@@ -26,13 +26,17 @@ def _assert_same_state(ref: CMAES11, fast: CompiledCMAES11, rtol: float = 1e-9) 
     _close([a.f, a.sigma, a.p_succ], [b.f, b.sigma, b.p_succ], rtol)
     _close(list(a.ancestors), list(b.ancestors), rtol)
     for name in ("iterations", "feasible_tells", "infeasible_tells", "successes", "infeasible_streak",
-                 "tells_since_improvement", "numerical_failure"):
+                 "tells_since_improvement", "numerical_failure", "mirrored"):
         assert getattr(a, name) == getattr(b, name), name
+    assert (a.mirror is None) == (b.mirror is None)
+    if a.mirror is not None:
+        _close(a.mirror, b.mirror, rtol)
     assert ref.stop().keys() == fast.stop().keys()
 
 
 @pytest.mark.parametrize("name", ["HB", "g09", "g10"])
-@pytest.mark.parametrize("constants", [{}, {"p_thresh": 0.44, "beta": 0.3, "beta_box": 0.05}])
+@pytest.mark.parametrize("constants", [{}, {"p_thresh": 0.44, "beta": 0.3, "beta_box": 0.05},
+                                       {"p_thresh": 0.44, "beta": 0.3, "beta_box": 0.05, "mirrored": True}])
 def test_lockstep_same_offspring_and_state(name: str, constants: dict[str, float]) -> None:
     """Told the same values, the two engines sample the same offspring and keep the same state (every outcome:
     infeasible with one or several violated constraints, success, failure with the active update)."""
@@ -103,14 +107,18 @@ def test_ask_inside_needs_the_box_the_search_carries() -> None:
 
 @pytest.mark.parametrize(("name", "start"), [("g07", "x0"), ("g09", "x0"), ("g10", "x0"), ("g07", "upper"),
                                              ("g09", "upper")])
-def test_minimize_engines_agree(name: str, start: str) -> None:
+@pytest.mark.parametrize("mirrored", [False, True])
+def test_minimize_engines_agree(name: str, start: str, mirrored: bool) -> None:
     """The whole run to its budget, a feasibility phase included (from the upper corner, infeasible), to
     round-off (runs that end at a converged point may stop a few iterations apart: their last steps compare
-    values equal to round-off)."""
+    values equal to round-off); with and without mirrored sampling. With mirrors the budget ends before the runs
+    converge: there, an outcome that round-off decides (two values equal to the last bits) also decides whether
+    the next offspring draws normals, so the two runs' offspring part ways (g09 at 1500 rollouts: the same f to
+    4e-15, x to 6e-7)."""
     p = PROBLEMS[name]
     x0 = p.x0 if start == "x0" else p.upper.copy()
-    runs = [minimize(p.f, x0, p.sigma0, constraints=p.g, bounds=p.bounds, max_evals=1500, seed=2, engine=e)
-            for e in ("reference", "compiled")]
+    runs = [minimize(p.f, x0, p.sigma0, constraints=p.g, bounds=p.bounds, max_evals=600 if mirrored else 1500,
+                     seed=2, engine=e, options={"mirrored": mirrored}) for e in ("reference", "compiled")]
     ref, fast = runs
     assert (fast.evaluations, fast.iterations, fast.feasible) == (ref.evaluations, ref.iterations, ref.feasible)
     assert fast.feasibility_evaluations == ref.feasibility_evaluations
@@ -141,6 +149,57 @@ def test_simulation_mode_box_loop_agrees_and_callback_sees_every_offspring() -> 
         _close(r.x, ref.x)
     assert watched.x.tobytes() == fast.x.tobytes()
     assert len(seen) == watched.iterations
+
+
+@pytest.mark.parametrize("strategy", [CMAES11, CompiledCMAES11])
+def test_mirrored_sampling_follows_a_failure_with_its_mirror(strategy: type) -> None:
+    """Option ``mirrored``: after a failure the next offspring is x − σ A z with the σ and A of that moment and no
+    new normals; a failed mirror, an infeasible offspring and a success are followed by a fresh draw; off by
+    default (the papers), where every offspring draws."""
+    n = 4
+    x0 = np.zeros(n)
+    es = strategy(x0, 0.5, 0.0, n_constraints=1, options={"mirrored": True}, seed=3)
+    normals = np.random.default_rng(3).standard_normal(10 * n).reshape(10, n)
+    fresh = iter(normals)
+
+    def expect_fresh(y: np.ndarray) -> None:
+        st = es.state
+        _close(y, st.x + st.sigma * st.A @ next(fresh), 1e-12)
+        assert not st.mirrored
+
+    y1 = es.ask()
+    expect_fresh(y1)
+    assert es.tell([-1.0], 1.0) == "failure"  # worse than f(x0) = 0
+    st = es.state
+    assert st.mirror is not None
+    _close(st.mirror, normals[0], 1e-12)
+    y2 = es.ask()
+    st = es.state
+    assert st.mirrored and st.mirror is None
+    _close(y2, st.x - st.sigma * (st.A @ normals[0]), 1e-12)  # σ as the failure left it
+    assert es.tell([-1.0], 2.0) == "failure"  # a failed mirror is not mirrored again
+    assert es.state.mirror is None
+    expect_fresh(es.ask())
+    assert es.tell([-1.0], 3.0) == "failure"
+    es.ask()  # its mirror
+    assert es.tell([1.0]) == "infeasible"
+    assert es.state.mirror is None
+    expect_fresh(es.ask())
+    assert es.tell([1.0]) == "infeasible"  # an infeasible offspring is not mirrored
+    expect_fresh(es.ask())
+    assert es.tell([-1.0], -1.0) == "success"  # nor a success
+    expect_fresh(es.ask())
+    plain = strategy(x0, 0.5, 0.0, n_constraints=1, seed=3)
+    assert not plain.params.mirrored
+    plain.ask()
+    plain.tell([-1.0], 1.0)
+    assert plain.state.mirror is None
+    _close(plain.ask(), plain.state.x + plain.state.sigma * plain.state.A @ normals[1], 1e-12)
+
+
+def test_mirrored_must_be_a_bool() -> None:
+    with pytest.raises(OptimizationError, match="option mirrored=1 is invalid: expected True or False"):
+        CMAES11Options(mirrored=1)  # type: ignore[arg-type]
 
 
 def test_bad_engine_is_one_clear_error() -> None:

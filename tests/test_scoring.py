@@ -135,7 +135,8 @@ tasks = ["line", "frame"]
 @pytest.mark.parametrize(("name", "budget", "smooth"), [
     ("kuka-balanced-ee-teach", 5, True), ("kuka-balanced-ee-teach", CHUNK + 7, False),
     ("kuka-balanced-ee-teach", 400, True), ("kuka-constrained-ee", 400, False), ("nao-tolerance-left", 300, False)])
-def test_a_compiled_run_is_minimize_with_a_python_fg(name: str, budget: int, smooth: bool) -> None:
+@pytest.mark.parametrize("mirrored", [False, True])
+def test_a_compiled_run_is_minimize_with_a_python_fg(name: str, budget: int, smooth: bool, mirrored: bool) -> None:
     problem = _problem(name, True)
     sp = SearchSpace.of(problem)
     fast = compiled_score(problem, sp)
@@ -152,12 +153,13 @@ def test_a_compiled_run_is_minimize_with_a_python_fg(name: str, budget: int, smo
         seen.append((x.copy(), ev))
         return (search_cost(problem, ev, SMOOTH_POWER) if smooth else ev.cost), ev.g
 
-    want = minimize(None, x0, sigma0, bounds=(lo, hi), max_evals=budget, seed=11, fg=fg)
+    options = {"mirrored": mirrored}
+    want = minimize(None, x0, sigma0, bounds=(lo, hi), max_evals=budget, seed=11, fg=fg, options=options)
     start, f0 = fast.score(x0, power)
     assert start.feasible
     chunks: list[int] = []
-    got = run_member(fast, x0, f0, sigma0, (lo, hi), budget, 11, power, on_chunk=lambda evs: chunks.append(len(evs)),
-                     g0=start.g)
+    got = run_member(fast, x0, f0, sigma0, (lo, hi), budget, 11, power, options,
+                     on_chunk=lambda evs: chunks.append(len(evs)), g0=start.g)
     assert _same(start, seen[0][1])
     assert np.array_equal(got.result.x, want.x) and got.result.f == want.f and got.result.sigma == want.sigma
     assert got.result.stop == want.stop and got.result.history == want.history

@@ -19,6 +19,9 @@ constraint (start 0) and the f-values of the last five accepted parents. One ite
    parent counting as the first; skipped until five parents have been accepted): active update with
    c⁻ ← 1/(2‖z‖² − 1) if 1 < c⁻ (2‖z‖² − 1) (keeps A positive definite, and leaves c⁻ alone for ‖z‖² < 1/2),
    A ← sqrt(1 + c⁻) A + sqrt(1 + c⁻)/‖z‖² (sqrt(1 − c⁻‖z‖²/(1 + c⁻)) − 1) A z zᵀ.
+7. Mirrored sampling (option ``mirrored``, off in the papers): after a failure of an offspring that was not itself
+   a mirror, the next step 1 takes z ← −z (the failed offspring's z, no new normals) with the σ and A updated by
+   steps 4 and 6; an infeasible offspring or a success clears it.
 
 The p_thresh = 0.44 rule of Suttorp et al. (2009) is NOT used by default (``p_thresh=None``): the papers whose
 algorithm and defaults we follow (Arnold & Hansen 2010, 2012) do not use it, and with P_target = 2/11 the success
@@ -161,7 +164,9 @@ class CMAES11State:
 
     x: parent, (n,); f: its objective value; sigma: global step size; A, A_inv: factor of C and its inverse,
     (n, n); s: search path, (n,); p_succ: success-rate estimate; v: constraint vectors, (m, n);
-    ancestors: f of the last ``n_ancestors`` accepted parents, oldest first (the current parent last).
+    ancestors: f of the last ``n_ancestors`` accepted parents, oldest first (the current parent last); mirror:
+    the z whose mirror −z the next ask samples (option ``mirrored``: the last failed offspring's), (n,), or None;
+    mirrored: whether the pending offspring is such a mirror.
     """
 
     x: FloatArray
@@ -182,6 +187,8 @@ class CMAES11State:
     updates_since_inverse: int = 0
     numerical_failure: bool = False
     pending: dict[str, FloatArray] | None = field(default=None, repr=False)
+    mirror: FloatArray | None = field(default=None, repr=False)
+    mirrored: bool = False
 
 
 class CMAES11:
@@ -285,9 +292,14 @@ class CMAES11:
 
     # ------------------------------------------------------------------ ask / tell
     def ask(self) -> FloatArray:
-        """Sample the offspring y = x + σ A z, shape (n,). A second ``ask`` before ``tell`` replaces the first."""
+        """Sample the offspring y = x + σ A z, shape (n,) (z = −z of the last failure under option ``mirrored``). A
+        second ``ask`` before ``tell`` replaces the first."""
         st = self.state
-        z: FloatArray = self.rng.standard_normal(size=(self.n,))
+        z: FloatArray
+        if st.mirror is not None:
+            z, st.mirror, st.mirrored = -st.mirror, None, True
+        else:
+            z, st.mirrored = self.rng.standard_normal(size=(self.n,)), False
         Az: FloatArray = st.A @ z
         y: FloatArray = st.x + st.sigma * Az
         st.pending = {"z": z, "Az": Az, "y": y}
@@ -328,11 +340,12 @@ class CMAES11:
             raise OptimizationError("the offspring is feasible: tell its objective value f as well")
         pending, st.pending = st.pending, None
         st.iterations += 1
+        was_mirror, st.mirror, st.mirrored = st.mirrored, None, False
         if not feasible:
             self._tell_infeasible(gy, pending)
             return "infeasible"
         assert f is not None
-        return self._tell_feasible(_as_value(f), pending)
+        return self._tell_feasible(_as_value(f), pending, was_mirror)
 
     def _tell_infeasible(self, gy: FloatArray, pending: dict[str, FloatArray]) -> None:
         st, p = self.state, self.params
@@ -352,7 +365,7 @@ class CMAES11:
             st.A, st.A_inv = A_new, A_inv_new
             self._count_inverse_update(exact=int(np.count_nonzero(violated)) > 1)
 
-    def _tell_feasible(self, fy: float, pending: dict[str, FloatArray]) -> Outcome:
+    def _tell_feasible(self, fy: float, pending: dict[str, FloatArray], was_mirror: bool) -> Outcome:
         st, p = self.state, self.params
         st.feasible_tells += 1
         st.infeasible_streak = 0
@@ -380,6 +393,8 @@ class CMAES11:
                 self._count_inverse_update()
             return "success"
         st.tells_since_improvement += 1
+        if p.mirrored and not was_mirror:  # step 7: the next offspring is this one's mirror
+            st.mirror = pending["z"]
         worse_than_ancestor = (
             math.isfinite(fy) and len(st.ancestors) == p.n_ancestors and fy > st.ancestors[0]
         )

@@ -52,10 +52,13 @@ jit = njit(cache=True, nogil=True, error_model="numpy")
 _F, _SIGMA, _PSUCC = 0, 1, 2
 # the counters, in ``counts``
 (_ITER, _FEAS_TELLS, _INFEAS_TELLS, _SUCCESSES, _STREAK, _STALL, _SINCE_INVERSE, _NUMERICAL, _N_ANC, _ANC_HEAD,
- _PENDING) = range(11)
+ _PENDING, _MIRROR) = range(12)
 # the constants, in ``consts``
 (_D, _C, _C_P, _P_TARGET, _C_PLUS, _C_MINUS, _C_C, _ACTIVE, _P_THRESH, _TOL_SIGMA, _TOL_SIGMA_UP, _TOL_CONDITION,
- _STAGNATION, _MAX_STREAK, _A0_NORM_SQ, _N_REFRESH) = range(16)
+ _STAGNATION, _MAX_STREAK, _A0_NORM_SQ, _N_REFRESH, _MIRRORED) = range(17)
+# counts[_MIRROR] (option ``mirrored``): the next offspring is drawn, the mirror −z of the last failure's z (still in
+# ``z``), or the pending offspring is such a mirror
+_DRAW, _MIRROR_NEXT, _IS_MIRROR = 0, 1, 2
 
 _INFEASIBLE, _SUCCESS, _FAILURE = 0, 1, 2
 _INSIDE, _HALTED, _DRAINED = 0, 1, 2
@@ -63,13 +66,14 @@ _OUTCOMES: tuple[Outcome, Outcome, Outcome] = ("infeasible", "success", "failure
 
 
 def _constants(p: StrategyParameters, a0_norm_sq: float, n_refresh: int) -> FloatArray:
-    c = np.zeros(16)
+    c = np.zeros(17)
     c[_D], c[_C], c[_C_P], c[_P_TARGET] = p.d, p.c, p.c_p, p.p_target
     c[_C_PLUS], c[_C_MINUS], c[_C_C], c[_ACTIVE] = p.c_cov_plus, p.c_cov_minus, p.c_c, float(p.active)
     c[_P_THRESH] = math.nan if p.p_thresh is None else p.p_thresh
     c[_TOL_SIGMA], c[_TOL_SIGMA_UP], c[_TOL_CONDITION] = p.tol_sigma, p.tol_sigma_up, p.tol_condition
     c[_STAGNATION], c[_MAX_STREAK] = p.stagnation_evals, p.max_infeasible_streak
     c[_A0_NORM_SQ], c[_N_REFRESH] = a0_norm_sq, n_refresh
+    c[_MIRRORED] = float(p.mirrored)
     return c
 
 
@@ -152,11 +156,18 @@ def _scale_add_outer(A: FloatArray, scale: float, coef: float, u: FloatArray, w:
 
 @jit
 def _sample(normals: FloatArray, at: NDArray[np.int64], x: FloatArray, A: FloatArray, fs: FloatArray,
-            z: FloatArray, Az: FloatArray, y: FloatArray) -> None:
-    """z = the next n normals of the stream (``at[0]`` its position), Az = A z, y = x + σ A z (in place)."""
+            counts: NDArray[np.int64], z: FloatArray, Az: FloatArray, y: FloatArray) -> None:
+    """z = the next n normals of the stream (``at[0]`` its position), or −z when the last failure is to be mirrored
+    (``counts[_MIRROR]``, no normals drawn); Az = A z, y = x + σ A z (in place)."""
     n = x.shape[0]
-    z[:] = normals[at[0] : at[0] + n]
-    at[0] += n
+    if counts[_MIRROR] == _MIRROR_NEXT:
+        for i in range(n):
+            z[i] = -z[i]
+        counts[_MIRROR] = _IS_MIRROR
+    else:
+        z[:] = normals[at[0] : at[0] + n]
+        at[0] += n
+        counts[_MIRROR] = _DRAW
     Az[:] = _matvec(A, z)
     y[:] = x + fs[_SIGMA] * Az
 
@@ -206,6 +217,7 @@ def _tell_infeasible(g: FloatArray, Az: FloatArray, v: FloatArray, A: FloatArray
     counts[_ITER] += 1
     counts[_INFEAS_TELLS] += 1
     counts[_STREAK] += 1
+    counts[_MIRROR] = _DRAW
     c_c = consts[_C_C]
     m, n = v.shape
     rows = np.empty(m, dtype=np.int64)
@@ -249,12 +261,15 @@ def _tell_infeasible(g: FloatArray, Az: FloatArray, v: FloatArray, A: FloatArray
 def _tell_feasible(fy: float, z: FloatArray, Az: FloatArray, y: FloatArray, x: FloatArray, s: FloatArray,
                    v: FloatArray, A: FloatArray, A_inv: FloatArray, ancestors: FloatArray, fs: FloatArray,
                    counts: NDArray[np.int64], consts: FloatArray) -> int:
-    """Steps 4–6 for a feasible offspring of value ``fy`` (+inf if it failed): σ, and the success or active
-    update. Returns ``_SUCCESS`` or ``_FAILURE``."""
+    """Steps 4–7 for a feasible offspring of value ``fy`` (+inf if it failed): σ, the success or active update,
+    and whether the next offspring is this one's mirror. Returns ``_SUCCESS`` or ``_FAILURE``."""
     counts[_ITER] += 1
     counts[_FEAS_TELLS] += 1
     counts[_STREAK] = 0
     success = fy <= fs[_F] and math.isfinite(fy)
+    # step 7: a failure that was not a mirror is mirrored next (z keeps its z until then)
+    counts[_MIRROR] = _MIRROR_NEXT if not success and consts[_MIRRORED] != 0.0 and counts[_MIRROR] != _IS_MIRROR \
+        else _DRAW
     c_p, p_target = consts[_C_P], consts[_P_TARGET]
     fs[_PSUCC] = (1.0 - c_p) * fs[_PSUCC] + c_p * (1.0 if success else 0.0)
     fs[_SIGMA] *= math.exp((fs[_PSUCC] - p_target) / (consts[_D] * (1.0 - p_target)))
@@ -350,7 +365,7 @@ def _ask_inside(normals: FloatArray, at: NDArray[np.int64], lower: FloatArray, u
     while True:
         if at[0] + n > normals.shape[0]:
             return told, _DRAINED
-        _sample(normals, at, x, A, fs, z, Az, y)
+        _sample(normals, at, x, A, fs, counts, z, Az, y)
         outside = False
         for r in range(n_low):
             i = lower_active[r]
@@ -439,7 +454,7 @@ class CompiledCMAES11:
         self._ancestors = np.zeros(p.n_ancestors)
         self._ancestors[0] = f_parent
         self._fs = np.array([f_parent, sigma, p.p_target])
-        self._counts = np.zeros(11, dtype=np.int64)
+        self._counts = np.zeros(12, dtype=np.int64)
         self._counts[_N_ANC] = 1
 
     # ------------------------------------------------------------------ properties
@@ -469,6 +484,7 @@ class CompiledCMAES11:
         c, k = self._counts, int(self._counts[_N_ANC])
         ring = [float(self._ancestors[(int(c[_ANC_HEAD]) + i) % self._ancestors.shape[0]]) for i in range(k)]
         pending = ({"z": self._z.copy(), "Az": self._Az.copy(), "y": self._y.copy()} if c[_PENDING] else None)
+        mirror = self._z.copy() if c[_MIRROR] == _MIRROR_NEXT else None
         return CMAES11State(
             x=self._x.copy(), f=self.f, sigma=self.sigma, A=self._A.copy(), A_inv=self._A_inv.copy(),
             s=self._s.copy(), p_succ=float(self._fs[_PSUCC]), v=self._v.copy(),
@@ -476,7 +492,8 @@ class CompiledCMAES11:
             feasible_tells=int(c[_FEAS_TELLS]), infeasible_tells=int(c[_INFEAS_TELLS]),
             successes=int(c[_SUCCESSES]), infeasible_streak=int(c[_STREAK]),
             tells_since_improvement=int(c[_STALL]), updates_since_inverse=int(c[_SINCE_INVERSE]),
-            numerical_failure=bool(c[_NUMERICAL]), pending=pending)
+            numerical_failure=bool(c[_NUMERICAL]), pending=pending, mirror=mirror,
+            mirrored=bool(c[_PENDING]) and bool(c[_MIRROR] == _IS_MIRROR))
 
     def adopt(self, sigma: float, A: FloatArray, A_inv: FloatArray) -> None:
         """Take over a step size and a factor of the covariance with its inverse (e.g. a feasibility phase's)."""
@@ -488,7 +505,8 @@ class CompiledCMAES11:
     def ask(self) -> FloatArray:
         """Sample the offspring y = x + σ A z, shape (n,). A second ``ask`` before ``tell`` replaces the first."""
         self.stream.ensure(self.n)
-        _sample(self.stream.normals, self.stream.at, self._x, self._A, self._fs, self._z, self._Az, self._y)
+        _sample(self.stream.normals, self.stream.at, self._x, self._A, self._fs, self._counts, self._z, self._Az,
+                self._y)
         self._counts[_PENDING] = 1
         return self._y.copy()
 

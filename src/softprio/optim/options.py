@@ -58,6 +58,7 @@ class StrategyParameters:
     active: bool
     n_ancestors: int
     p_thresh: float | None
+    mirrored: bool
     tol_sigma: float
     tol_sigma_up: float
     tol_condition: float
@@ -116,6 +117,13 @@ class CMAES11Options:
         The rule stalls the path while the step size grows fast (long straight runs, plateaus); with
         P_target = 2/11 and c_p = 1/12, P_succ rarely exceeds 0.44 on the benchmark problems, so the papers'
         algorithm omits it and so do we by default.
+    mirrored
+        Mirrored sampling after a failure (Brockhoff, Auger, Hansen, Arnold & Hohm 2010): when a feasible offspring
+        y = x + σ A z is not accepted, the next offspring is x − σ A z, with the σ and A of that moment (after the
+        failure's updates) and no new normals; a mirrored offspring that fails is not mirrored again, and an
+        infeasible offspring (one outside the box included) is not mirrored. Where y was worse than x, its mirror
+        is likelier better (on a linear slope it always is), so fewer rollouts are spent. Default False, as in the
+        papers.
 
     Stopping (each is a reason in :meth:`softprio.optim.CMAES11.stop`):
 
@@ -151,6 +159,7 @@ class CMAES11Options:
     active: bool = True
     n_ancestors: int = 5
     p_thresh: float | None = None
+    mirrored: bool = False
     tol_sigma: float = 1e-12
     tol_sigma_up: float = 1e12
     tol_condition: float = 1e14
@@ -186,6 +195,7 @@ class CMAES11Options:
         if opt.beta_box is not None:
             check("beta_box", real(opt.beta_box) and 0 <= opt.beta_box < 1, "None or a number in [0, 1)")
         check("active", isinstance(opt.active, bool), "True or False")
+        check("mirrored", isinstance(opt.mirrored, bool), "True or False")
         check("n_ancestors", integer(opt.n_ancestors) and opt.n_ancestors >= 1, "an integer >= 1")
         if opt.p_thresh is not None:
             check("p_thresh", real(opt.p_thresh) and 0 < opt.p_thresh < 1, "None or a number in (0, 1)")
@@ -227,6 +237,7 @@ class CMAES11Options:
             active=self.active,
             n_ancestors=self.n_ancestors,
             p_thresh=None if self.p_thresh is None else float(self.p_thresh),
+            mirrored=self.mirrored,
             tol_sigma=float(self.tol_sigma),
             tol_sigma_up=float(self.tol_sigma_up),
             tol_condition=float(self.tol_condition),

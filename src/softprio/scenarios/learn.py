@@ -235,11 +235,13 @@ def learn(
 
 
 #: ``optimizer.constants = "tuned"``: the constraint update's strength β for the A-level constraints as a multiple
-#: of Arnold & Hansen's 0.1/(n + 2) (the box's faces keep the paper's), and the p_thresh rule of Suttorp, Hansen &
-#: Igel (2009) (no search-path update while the success rate is above it). Chosen on ``softprio bench learn``: the
-#: paper's β shrinks the distribution along an A-level constraint too slowly for these problems, while a stronger
-#: update at the box (a saturated gain) made the searches with learned gains worse.
-TUNED_CONSTANTS: dict[str, float] = {"beta_factor": 3.0, "p_thresh": 0.44}
+#: of Arnold & Hansen's 0.1/(n + 2) (the box's faces keep the paper's), the p_thresh rule of Suttorp, Hansen & Igel
+#: (2009) (no search-path update while the success rate is above it), and mirrored sampling after a failure
+#: (Brockhoff et al. 2010: the next offspring is the failed one's mirror through the parent). Chosen on ``softprio
+#: bench learn``: the paper's β shrinks the distribution along an A-level constraint too slowly for these problems,
+#: while a stronger update at the box (a saturated gain) made the searches with learned gains worse; the mirrors
+#: reached the targets in fewer rollouts.
+TUNED_CONSTANTS: dict[str, float | bool] = {"beta_factor": 3.0, "p_thresh": 0.44, "mirrored": True}
 
 
 def paper_beta(n: int) -> float:
@@ -247,13 +249,13 @@ def paper_beta(n: int) -> float:
     return default_parameters(n)["beta"]
 
 
-def strategy_options(problem: Problem, n: int) -> dict[str, float]:
+def strategy_options(problem: Problem, n: int) -> dict[str, float | bool]:
     """The :class:`~softprio.optim.CMAES11Options` of ``problem``'s ``optimizer.constants`` for dimension n (empty:
     the papers' defaults)."""
     if problem.scenario.optimizer.constants == "paper":
         return {}
-    return {"beta": TUNED_CONSTANTS["beta_factor"] * paper_beta(n), "beta_box": paper_beta(n),
-            "p_thresh": TUNED_CONSTANTS["p_thresh"]}
+    return {"beta": float(TUNED_CONSTANTS["beta_factor"]) * paper_beta(n), "beta_box": paper_beta(n),
+            "p_thresh": float(TUNED_CONSTANTS["p_thresh"]), "mirrored": bool(TUNED_CONSTANTS["mirrored"])}
 
 
 #: A refinement stage's initial step size, as a fraction of ``optimizer.sigma0``: it starts from a good point.

@@ -443,7 +443,7 @@ class OptimizerSpec(_Strict):
     portfolio's members in its first round. ``threads``: threads evaluating rollouts at once, 0 for one per core; a
     seeded result does not depend on it. ``constants``: the (1+1)-CMA-ES's strategy constants, ``"paper"`` — Arnold &
     Hansen's (2010, 2012) as the thesis used them — or ``"tuned"`` (:data:`softprio.scenarios.learn.TUNED_CONSTANTS`: a
-    stronger constraint update and the p_thresh rule, better on ``softprio bench learn``)."""
+    stronger constraint update, the p_thresh rule and mirrored sampling, better on ``softprio bench learn``)."""
 
     max_evals: Annotated[int, Field(ge=1, le=MAX_EVALS)] = 1500
     sigma0: PositiveFloat = 3.0
