@@ -96,7 +96,8 @@ def test_softprio_trace_is_every_rollout_of_the_learner() -> None:
     assert trace.n_rollouts == result.evaluations <= 60
     best = trace.best_so_far()
     assert [best[e - 1] for e, _ in result.history] == [f for _, f in result.history]
-    assert trace.best_cost == pytest.approx(result.evaluation.cost)
+    # the best search rollout is the learned result (before a strict hierarchy may replace it: not a search rollout)
+    assert trace.best_cost == pytest.approx(result.stop.get("learned_cost", result.evaluation.cost))
 
 
 def test_pycma_one_rollout_per_distinct_point_within_budget(monkeypatch: pytest.MonkeyPatch) -> None:

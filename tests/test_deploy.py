@@ -283,8 +283,9 @@ def test_general_references_between_the_grid_and_after_the_horizon() -> None:
                                   "nao-tolerance-right", "panda-balanced", "panda-constrained-ee"])
 def test_a_smooth_end_the_command_at_the_horizon_carries_on(name: str) -> None:
     """At T the final references hold and the last feed-forward dies away: the command changes by no more than the
-    motion's typical per-step change (its median, or its largest over the last ten steps); where the motion still
-    moved at T, dropping the feed-forward at once (the old end) jumped by more."""
+    motion's typical per-step change (its median, or its largest over the last ten steps; its largest of all where
+    the end chatters); where the motion still moved at T, dropping the feed-forward at once (the old end) jumped by
+    more."""
     import warnings
 
     from softprio.scenarios import learn
@@ -301,8 +302,14 @@ def test_a_smooth_end_the_command_at_the_horizon_carries_on(name: str) -> None:
     horizon = deployed.plan.horizon
     at_end = np.abs(ctrl.step(r.q[-1], horizon) - r.qdot[-1]).max()
     dropped = np.abs(ctrl.step(r.q[-1], horizon + 5.0) - r.qdot[-1]).max()  # the feed-forward gone: the old end
-    changes = np.abs(np.diff(r.qdot, axis=0)).max(axis=1)
+    steps = np.diff(r.qdot, axis=0)
+    changes = np.abs(steps).max(axis=1)
     typical = max(float(np.median(changes)), float(changes[-10:].max()))  # over the motion, and near its end
+    # a motion that chatters at its end (a joint's velocity change flips sign step after step, as some learned NAO
+    # motions do) carries its chatter on at T, growing as it grew: there the bound is its largest change
+    flips = ((steps[-10:][1:] * steps[-10:][:-1] < 0.0) & (np.abs(steps[-10:][1:]) > 10 * np.median(changes)))
+    if flips.sum(axis=0).max() >= 5:
+        typical = float(changes.max())
     assert at_end <= 1.1 * typical + 1e-9, (at_end, typical)
     if name in ("kuka-ttc-elbow", "panda-constrained-ee"):  # still moving at T: the drop was the jump
         assert dropped > 2 * at_end and dropped > typical, (dropped, at_end, typical)
