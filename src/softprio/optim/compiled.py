@@ -503,7 +503,8 @@ class CompiledCMAES11:
 
     # ------------------------------------------------------------------ ask / tell
     def ask(self) -> FloatArray:
-        """Sample the offspring y = x + σ A z, shape (n,). A second ``ask`` before ``tell`` replaces the first."""
+        """Sample the offspring y = x + σ A z, shape (n,) (z = −z of the last failure under option ``mirrored``). A
+        second ``ask`` before ``tell`` replaces the first."""
         self.stream.ensure(self.n)
         _sample(self.stream.normals, self.stream.at, self._x, self._A, self._fs, self._counts, self._z, self._Az,
                 self._y)
