@@ -182,3 +182,25 @@ def test_cli_unknown_scenario_is_a_clean_error() -> None:
     assert proc.returncode == 2
     assert "error: unknown scenario 'nao-balancd'" in proc.stderr and "did you mean 'nao-balanced'" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_the_learner_is_loaded_before_its_clock_starts(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The one-off loading (or compiling, after installing) of the kernel and the compiled score is not timed as
+    the learner's: ``prepare`` runs for the scenario's problem before the first timed run."""
+    import sys
+
+    learn_module = sys.modules["softprio.scenarios.learn"]
+    events: list[str] = []
+    prepare, trace = learn_module.prepare, bench.softprio_trace
+
+    def preparing(problem: Problem) -> None:
+        events.append(f"prepare {problem.scenario.name}")
+        prepare(problem)
+
+    monkeypatch.setattr(learn_module, "prepare", preparing)
+    monkeypatch.setattr(bench, "softprio_trace",
+                        lambda problem, seed, budget, threads=None: events.append("run") or trace(problem, seed, budget,
+                                                                                                   threads))
+    bench.run_learn_benchmark(seeds=2, include_pycma=False, scenarios=[SMALL], max_evals=10)
+    # once before the timed runs, then once inside each learn (loaded by then: nothing to compile)
+    assert events == [f"prepare {SMALL}", "run", f"prepare {SMALL}", "run", f"prepare {SMALL}"]

@@ -24,7 +24,10 @@ An **evaluation** is one rollout: one call of ``problem.evaluate``. pycma's ``fm
 same x in two calls; both are answered from one rollout (cached by the exact bytes of x), so every distinct point
 costs one rollout, as in softprio's ``fg`` mode. pycma is stopped (by an exception from its objective) when it asks
 for a new point after the budget is spent. The learner's own extra rollouts (its kernel warm-up and the final
-rollout of the returned parameters) evaluate nothing for the search and are not counted.
+rollout of the returned parameters) evaluate nothing for the search and are not counted. A row's wall time is
+that of the optimiser's runs on the scenario; softprio's excludes the one-off loading (after installing: compiling)
+of its kernel and compiled score, as ``learn``'s own ``seconds`` does
+(:func:`~softprio.scenarios.learn.prepare` runs before the clock starts).
 
 Seeds 1, 2, …, ``seeds`` for both optimisers (pycma reads seed 0 as "random", hence the offset).
 
@@ -332,6 +335,10 @@ def run_learn_benchmark(
         reaching = is_reaching_cost(problem)
         runs: list[tuple[str, str, list[RunTrace], float]] = []
         for label, runner in runners:
+            if label == "softprio":  # loaded (or compiled, after installing) outside the clock, as learn does
+                from softprio.scenarios.learn import prepare
+
+                prepare(problem)
             start = time.perf_counter()
             traces = [runner(problem, seed, budget) for seed in range(1, seeds + 1)]
             function = "learn" if label == "softprio" else pycma_function(problem)

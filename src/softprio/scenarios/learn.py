@@ -146,11 +146,7 @@ def learn(
     method = search_method(problem, budget)
     plan = problem.plan
     space = SearchSpace.of(problem)
-    # Load (or, on the first run after installing, compile) the rollout kernel and the optimiser before the clock
-    # starts, so that ``seconds`` is the learning alone.
-    plan.run(None if plan.n_params == 0 else np.zeros(plan.n_params))
-    warm_up()
-    warm_up_scoring(problem, space)
+    prepare(problem)
     start = time.perf_counter()
     if space.n == 0:  # a strict hierarchy with fixed gains: nothing to learn
         rollout = plan.run()
@@ -242,6 +238,18 @@ def learn(
 #: while a stronger update at the box (a saturated gain) made the searches with learned gains worse; the mirrors
 #: reached the targets in fewer rollouts.
 TUNED_CONSTANTS: dict[str, float | bool] = {"beta_factor": 3.0, "p_thresh": 0.44, "mirrored": True}
+
+
+def prepare(problem: Problem) -> None:
+    """Load (or, on the first run after installing, compile: about 20 s) the rollout kernel, the optimiser and the
+    compiled score for ``problem``: what :func:`learn` does before its clock starts, so that ``seconds`` is the
+    learning alone (and what a benchmark does before timing it)."""
+    from softprio.scenarios.space import SearchSpace
+
+    plan = problem.plan
+    plan.run(None if plan.n_params == 0 else np.zeros(plan.n_params))
+    warm_up()
+    warm_up_scoring(problem, SearchSpace.of(problem))
 
 
 def paper_beta(n: int) -> float:
