@@ -12,7 +12,6 @@ import os
 import signal
 import subprocess
 import sys
-import textwrap
 import threading
 import time
 from pathlib import Path
@@ -595,30 +594,3 @@ def test_an_interrupted_reproduction_keeps_summarising_the_folders_it_did_not_re
     assert summary["earlier"] == [names[1], *(f"thesis-{n}" for n in names)]
     assert [r["scenario"] for r in summary["scenarios"]] == names
     assert "from an earlier call: nao-ttc-right" in (tmp_path / "summary.md").read_text()
-
-
-def test_signals_held_raise_when_the_section_ends() -> None:
-    """A SIGINT or SIGTERM inside ``signals_held`` (the staging folder's making and removal) does not cut it: the
-    section runs to its end, and the interrupt is raised there (KeyboardInterrupt, or Terminated for SIGTERM)."""
-    code = textwrap.dedent("""
-        import os, signal, threading
-        from softprio.errors import Terminated
-        from softprio.launch import install_handlers, signals_held
-        install_handlers()
-        for sig, kind in ((signal.SIGINT, KeyboardInterrupt), (signal.SIGTERM, Terminated)):
-            steps = []
-            try:
-                with signals_held():
-                    os.kill(os.getpid(), sig)
-                    for _ in range(1000):
-                        steps.append(1)
-                    with signals_held():  # nested: raised when the outer one ends
-                        steps.append(2)
-                    steps.append(3)
-            except kind:
-                steps.append("raised")
-            assert steps[-3:] == [2, 3, "raised"] and len(steps) == 1003, steps[-5:]
-        print("ok")
-    """)
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 0 and proc.stdout.strip() == "ok", proc.stderr

@@ -9,11 +9,9 @@ summaries, removed staging folders) serves both signals.
 
 from __future__ import annotations
 
-import contextlib
 import os
 import signal
 import sys
-from collections.abc import Iterator
 from types import FrameType
 from typing import Any
 
@@ -49,17 +47,10 @@ def note_signal(signum: int) -> None:
 _deferred: list[int] = []  # signals that came while :func:`_redeliver` ran, sent again when it ends
 
 
-_holding = [0]  # depth of :func:`signals_held` sections in progress
-_held: list[int] = []  # signals that came inside one, raised as it ends
-
-
 def _raise_terminated(signum: int, frame: FrameType | None) -> None:
     _received.append(signum)
     if _in_redeliver(frame):
         _deferred.append(signum)
-        return
-    if _holding[0]:
-        _held.append(signum)
         return
     raise Terminated
 
@@ -69,33 +60,7 @@ def _raise_interrupt(signum: int, frame: FrameType | None) -> None:
     if _in_redeliver(frame):
         _deferred.append(signum)
         return
-    if _holding[0]:
-        _held.append(signum)
-        return
     raise KeyboardInterrupt
-
-
-@contextlib.contextmanager
-def signals_held() -> Iterator[None]:
-    """A section that SIGINT and SIGTERM do not cut: one that comes inside it (with the handlers of
-    :func:`install_handlers`) is raised as the section ends, as KeyboardInterrupt or :class:`Terminated`. For
-    steps that must not stop halfway, e.g. making a staging folder and taking charge of it, or removing one. Only
-    the main thread holds them back (Python raises a signal's exception in the main thread only, so another
-    thread's section is never cut, and must not hold the main thread's interrupt)."""
-    import threading
-
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    _holding[0] += 1
-    try:
-        yield
-    finally:
-        _holding[0] -= 1
-    if not _holding[0] and _held:
-        signum = _held[-1]
-        _held.clear()
-        raise Terminated if signum == signal.SIGTERM else KeyboardInterrupt
 
 
 def _in_redeliver(frame: FrameType | None) -> bool:

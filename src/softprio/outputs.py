@@ -54,7 +54,6 @@ from typing import Any
 import numpy as np
 
 from softprio.errors import OutputError
-from softprio.launch import signals_held
 
 #: The record of a folder's files, written last into every folder softprio owns.
 MANIFEST = "manifest.json"
@@ -381,27 +380,22 @@ class Stage:
         self.target = target
         parent = target.path.parent
         self.path = Path(tempfile.mkdtemp(dir=parent, prefix=f".{target.path.name}{_STAGE}"))
-        try:
-            try:  # the new folder keeps the old one's mode (mkdtemp makes 0700), or gets the umask's default
-                mode = stat.S_IMODE(target.path.stat().st_mode)
-            except OSError:
-                umask = os.umask(0)
-                os.umask(umask)
-                mode = 0o777 & ~umask
-            os.chmod(self.path, mode)
-            self._fd = os.open(self.path, os.O_RDONLY | os.O_DIRECTORY)
-            fcntl.flock(self._fd, fcntl.LOCK_EX)
-        except BaseException:
-            shutil.rmtree(self.path, ignore_errors=True)
-            raise
+        try:  # the new folder keeps the old one's mode (mkdtemp makes 0700), or gets the umask's default
+            mode = stat.S_IMODE(target.path.stat().st_mode)
+        except OSError:
+            umask = os.umask(0)
+            os.umask(umask)
+            mode = 0o777 & ~umask
+        os.chmod(self.path, mode)
+        self._fd = os.open(self.path, os.O_RDONLY | os.O_DIRECTORY)
+        fcntl.flock(self._fd, fcntl.LOCK_EX)
 
     def close(self) -> None:
         """Remove the staging folder: the new files (not committed), the old folder (committed by an exchange) or
-        nothing (committed into a place that was empty). An interrupt does not cut the removal short."""
-        with signals_held():
-            shutil.rmtree(self.path, ignore_errors=True)
-            with contextlib.suppress(OSError):
-                os.close(self._fd)
+        nothing (committed into a place that was empty)."""
+        shutil.rmtree(self.path, ignore_errors=True)
+        with contextlib.suppress(OSError):
+            os.close(self._fd)
 
     def commit(self, extra: dict[str, Any] | None = None) -> dict[str, Any]:
         """Record the staged files in the manifest and swap the folder in; returns the manifest."""
@@ -464,20 +458,17 @@ def staged(target: Target) -> Iterator[Stage]:
     """A fresh staging folder for ``target``; call ``stage.commit()`` when every file is in it. Whatever happens,
     the staging folder is gone when the block ends. A write failure (a full disk) is an :class:`OutputError` and
     leaves the target as it was."""
-    stage: Stage | None = None
     try:
-        with signals_held():  # an interrupt comes after the folder is made and in our charge, or before it is made
-            try:
-                stage = Stage(target)
-            except OSError as exc:
-                raise OutputError(f"cannot write into {str(target.path.parent)!r}: {exc.strerror or exc}") from None
+        stage = Stage(target)
+    except OSError as exc:
+        raise OutputError(f"cannot write into {str(target.path.parent)!r}: {exc.strerror or exc}") from None
+    try:
         yield stage
     except OSError as exc:
         raise OutputError(f"writing {str(target.path)!r} failed: {exc.strerror or exc}; the folder was left as it "
                           "was") from None
     finally:
-        if stage is not None:
-            stage.close()
+        stage.close()
 
 
 def state_of(folder: str | Path) -> str:
