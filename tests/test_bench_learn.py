@@ -193,9 +193,9 @@ def test_the_learner_is_loaded_before_its_clock_starts(monkeypatch: pytest.Monke
     events: list[str] = []
     prepare, trace = learn_module.prepare, bench.softprio_trace
 
-    def preparing(problem: Problem) -> None:
+    def preparing(problem: Problem, space: Any = None) -> None:
         events.append(f"prepare {problem.scenario.name}")
-        prepare(problem)
+        prepare(problem, space)
 
     monkeypatch.setattr(learn_module, "prepare", preparing)
     monkeypatch.setattr(bench, "softprio_trace",

@@ -25,9 +25,9 @@ same x in two calls; both are answered from one rollout (cached by the exact byt
 costs one rollout, as in softprio's ``fg`` mode. pycma is stopped (by an exception from its objective) when it asks
 for a new point after the budget is spent. The learner's own extra rollouts (its kernel warm-up and the final
 rollout of the returned parameters) evaluate nothing for the search and are not counted. A row's wall time is
-that of the optimiser's runs on the scenario; softprio's excludes the one-off loading (after installing: compiling)
-of its kernel and compiled score, as ``learn``'s own ``seconds`` does
-(:func:`~softprio.scenarios.learn.prepare` runs before the clock starts).
+that of the optimiser's runs on the scenario, without the one-off loading (after installing: compiling) of the
+kernel and compiled score, as ``learn``'s own ``seconds`` (:func:`~softprio.scenarios.learn.prepare` runs before
+the clocks start).
 
 Seeds 1, 2, …, ``seeds`` for both optimisers (pycma reads seed 0 as "random", hence the offset).
 
@@ -308,7 +308,7 @@ def run_learn_benchmark(
         raise ConfigError(f"seeds must be an integer >= 1, got {seeds!r}")
     if max_evals is not None and (isinstance(max_evals, bool) or not isinstance(max_evals, int) or max_evals < 1):
         raise ConfigError(f"max_evals must be None or an integer >= 1, got {max_evals!r}")
-    from softprio.scenarios.learn import resolve_threads, search_method
+    from softprio.scenarios.learn import prepare, resolve_threads, search_method
 
     n_threads = resolve_threads(0 if threads is None else threads)
     loaded = _scenarios(scenarios)
@@ -334,11 +334,8 @@ def run_learn_benchmark(
         budget = scenario.optimizer.max_evals if max_evals is None else max_evals
         reaching = is_reaching_cost(problem)
         runs: list[tuple[str, str, list[RunTrace], float]] = []
+        prepare(problem)  # the kernel and compiled score loaded (after installing: compiled) outside the clocks
         for label, runner in runners:
-            if label == "softprio":  # loaded (or compiled, after installing) outside the clock, as learn does
-                from softprio.scenarios.learn import prepare
-
-                prepare(problem)
             start = time.perf_counter()
             traces = [runner(problem, seed, budget) for seed in range(1, seeds + 1)]
             function = "learn" if label == "softprio" else pycma_function(problem)

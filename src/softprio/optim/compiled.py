@@ -268,8 +268,10 @@ def _tell_feasible(fy: float, z: FloatArray, Az: FloatArray, y: FloatArray, x: F
     counts[_STREAK] = 0
     success = fy <= fs[_F] and math.isfinite(fy)
     # step 7: a failure that was not a mirror is mirrored next (z keeps its z until then)
-    counts[_MIRROR] = _MIRROR_NEXT if not success and consts[_MIRRORED] != 0.0 and counts[_MIRROR] != _IS_MIRROR \
-        else _DRAW
+    if not success and consts[_MIRRORED] != 0.0 and counts[_MIRROR] != _IS_MIRROR:
+        counts[_MIRROR] = _MIRROR_NEXT
+    else:
+        counts[_MIRROR] = _DRAW
     c_p, p_target = consts[_C_P], consts[_P_TARGET]
     fs[_PSUCC] = (1.0 - c_p) * fs[_PSUCC] + c_p * (1.0 if success else 0.0)
     fs[_SIGMA] *= math.exp((fs[_PSUCC] - p_target) / (consts[_D] * (1.0 - p_target)))

@@ -14,7 +14,7 @@ import itertools
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 from numpy.typing import NDArray
@@ -146,7 +146,7 @@ def learn(
     method = search_method(problem, budget)
     plan = problem.plan
     space = SearchSpace.of(problem)
-    prepare(problem)
+    prepare(problem, space)
     start = time.perf_counter()
     if space.n == 0:  # a strict hierarchy with fixed gains: nothing to learn
         rollout = plan.run()
@@ -230,6 +230,12 @@ def learn(
                        n_rbf=plan.profile.n_rbf)
 
 
+class _Tuned(TypedDict):
+    beta_factor: float
+    p_thresh: float
+    mirrored: bool
+
+
 #: ``optimizer.constants = "tuned"``: the constraint update's strength β for the A-level constraints as a multiple
 #: of Arnold & Hansen's 0.1/(n + 2) (the box's faces keep the paper's), the p_thresh rule of Suttorp, Hansen & Igel
 #: (2009) (no search-path update while the success rate is above it), and mirrored sampling after a failure
@@ -237,19 +243,20 @@ def learn(
 #: bench learn``: the paper's β shrinks the distribution along an A-level constraint too slowly for these problems,
 #: while a stronger update at the box (a saturated gain) made the searches with learned gains worse; the mirrors
 #: reached the targets in fewer rollouts.
-TUNED_CONSTANTS: dict[str, float | bool] = {"beta_factor": 3.0, "p_thresh": 0.44, "mirrored": True}
+TUNED_CONSTANTS: _Tuned = {"beta_factor": 3.0, "p_thresh": 0.44, "mirrored": True}
 
 
-def prepare(problem: Problem) -> None:
+def prepare(problem: Problem, space: Any = None) -> None:
     """Load (or, on the first run after installing, compile: about 20 s) the rollout kernel, the optimiser and the
-    compiled score for ``problem``: what :func:`learn` does before its clock starts, so that ``seconds`` is the
-    learning alone (and what a benchmark does before timing it)."""
+    compiled score for ``problem`` searched in ``space`` (default its :class:`~softprio.scenarios.space.SearchSpace`):
+    what :func:`learn` does before its clock starts, so that ``seconds`` is the learning alone (and what a benchmark
+    does before timing it)."""
     from softprio.scenarios.space import SearchSpace
 
     plan = problem.plan
     plan.run(None if plan.n_params == 0 else np.zeros(plan.n_params))
     warm_up()
-    warm_up_scoring(problem, SearchSpace.of(problem))
+    warm_up_scoring(problem, SearchSpace.of(problem) if space is None else space)
 
 
 def paper_beta(n: int) -> float:
@@ -262,8 +269,8 @@ def strategy_options(problem: Problem, n: int) -> dict[str, float | bool]:
     the papers' defaults)."""
     if problem.scenario.optimizer.constants == "paper":
         return {}
-    return {"beta": float(TUNED_CONSTANTS["beta_factor"]) * paper_beta(n), "beta_box": paper_beta(n),
-            "p_thresh": float(TUNED_CONSTANTS["p_thresh"]), "mirrored": bool(TUNED_CONSTANTS["mirrored"])}
+    return {"beta": TUNED_CONSTANTS["beta_factor"] * paper_beta(n), "beta_box": paper_beta(n),
+            "p_thresh": TUNED_CONSTANTS["p_thresh"], "mirrored": TUNED_CONSTANTS["mirrored"]}
 
 
 #: A refinement stage's initial step size, as a fraction of ``optimizer.sigma0``: it starts from a good point.
