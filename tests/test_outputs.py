@@ -18,13 +18,15 @@ from pathlib import Path
 
 import pytest
 
-from softprio import ConfigError
+from softprio import ConfigError, outputs
 from softprio.errors import OutputError
 from softprio.outputs import (
     MANIFEST,
+    Stage,
     prepare_container,
     prepare_output,
     remove_leftovers,
+    remove_live_stages,
     rewrite,
     staged,
     verify,
@@ -182,6 +184,63 @@ def test_a_write_failure_leaves_the_folder_as_it_was(tmp_path: Path) -> None:
             (stage.path / "result.json").write_bytes(b"{}")
             raise OSError(28, "No space left on device")
     assert contents(out) == before and leftovers(tmp_path) == []
+
+
+def test_an_interrupt_while_a_stage_is_made_removes_it(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    out = tmp_path / "out"
+    target = prepare_output(out)
+
+    def interrupted(*_a: object) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(os, "chmod", interrupted)  # after the folder is made, before it is locked
+    with pytest.raises(KeyboardInterrupt):
+        Stage(target)
+    assert leftovers(tmp_path) == [] and not outputs._LIVE_STAGES
+
+
+def test_a_stage_whose_removal_is_cut_short_is_removed_as_the_process_ends(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    out = tmp_path / "out"
+    target = prepare_output(out)
+    real_rmtree = outputs.shutil.rmtree
+
+    def cut_short(path: Path, **kw: object) -> None:  # one file removed, then the interrupt
+        next(Path(path).iterdir()).unlink()
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        with staged(target) as stage:
+            for name, data in FILES_NEW.items():
+                (stage.path / name).write_bytes(data)
+            monkeypatch.setattr(outputs.shutil, "rmtree", cut_short)
+    monkeypatch.setattr(outputs.shutil, "rmtree", real_rmtree)
+    assert leftovers(tmp_path) == [stage.path.name] and outputs._LIVE_STAGES == {stage.path}
+    assert remove_live_stages() == [stage.path.name]
+    assert leftovers(tmp_path) == [] and not outputs._LIVE_STAGES and not out.exists()
+
+
+HALF_STAGED_SCRIPT = """
+import os, signal, sys
+from softprio import launch
+from softprio.outputs import Stage, prepare_output
+launch.install_handlers()
+stage = Stage(prepare_output(sys.argv[1]))  # not yet in the hands of staged()
+(stage.path / "result.json").write_text("{}")
+print(stage.path.name, flush=True)
+try:
+    os.kill(os.getpid(), signal.SIGINT)
+    signal.pause()
+except KeyboardInterrupt as exc:
+    launch.quiet_exit(exc)
+"""
+
+
+def test_an_interrupted_command_leaves_no_staging_folder_it_made(tmp_path: Path) -> None:
+    proc = subprocess.run([sys.executable, "-c", HALF_STAGED_SCRIPT, str(tmp_path / "out")], capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 130 and proc.stderr.strip() == "interrupted", proc.stderr
+    assert ".out.softprio-stage-" in proc.stdout and leftovers(tmp_path) == []
 
 
 def test_concurrent_commits_one_wins_the_others_fail_cleanly(tmp_path: Path) -> None:

@@ -32,6 +32,7 @@ JSON is strict (:func:`json_text`): NaN and ±inf are written as ``null``, so ``
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import ctypes
 import errno
@@ -374,28 +375,40 @@ def glob_escape(name: str) -> str:
 
 
 class Stage:
-    """A staging folder beside a target, locked for its writer's life (see :func:`staged`)."""
+    """A staging folder beside a target, locked for its writer's life (see :func:`staged`).
+
+    Its path is recorded in this process's list of live staging folders *before* the folder is made, and taken off
+    only once it is removed, so an interrupt at any instant (before :func:`staged` takes charge of it, or halfway
+    through its removal) leaves a path that :func:`remove_live_stages` removes as the process ends."""
 
     def __init__(self, target: Target) -> None:
         self.target = target
-        parent = target.path.parent
-        self.path = Path(tempfile.mkdtemp(dir=parent, prefix=f".{target.path.name}{_STAGE}"))
-        try:  # the new folder keeps the old one's mode (mkdtemp makes 0700), or gets the umask's default
-            mode = stat.S_IMODE(target.path.stat().st_mode)
-        except OSError:
-            umask = os.umask(0)
-            os.umask(umask)
-            mode = 0o777 & ~umask
-        os.chmod(self.path, mode)
-        self._fd = os.open(self.path, os.O_RDONLY | os.O_DIRECTORY)
-        fcntl.flock(self._fd, fcntl.LOCK_EX)
+        self._fd = -1
+        self.path = _new_stage_path(target.path)
+        try:
+            try:  # the new folder keeps the old one's mode (0700 while it is written), or gets the umask's default
+                mode = stat.S_IMODE(target.path.stat().st_mode)
+            except OSError:
+                umask = os.umask(0)
+                os.umask(umask)
+                mode = 0o777 & ~umask
+            os.chmod(self.path, mode)
+            self._fd = os.open(self.path, os.O_RDONLY | os.O_DIRECTORY)
+            fcntl.flock(self._fd, fcntl.LOCK_EX)
+        except BaseException:
+            self.close()
+            raise
 
     def close(self) -> None:
         """Remove the staging folder: the new files (not committed), the old folder (committed by an exchange) or
         nothing (committed into a place that was empty)."""
         shutil.rmtree(self.path, ignore_errors=True)
-        with contextlib.suppress(OSError):
-            os.close(self._fd)
+        if not os.path.lexists(self.path):
+            _LIVE_STAGES.discard(self.path)
+        if self._fd >= 0:
+            with contextlib.suppress(OSError):
+                os.close(self._fd)
+            self._fd = -1
 
     def commit(self, extra: dict[str, Any] | None = None) -> dict[str, Any]:
         """Record the staged files in the manifest and swap the folder in; returns the manifest."""
@@ -419,6 +432,43 @@ class Stage:
         finally:
             os.close(parent_fd)
         return manifest
+
+
+#: The staging folders this process made and has not yet removed (see :class:`Stage`).
+_LIVE_STAGES: set[Path] = set()
+
+
+def _new_stage_path(out: Path) -> Path:
+    """Make a fresh staging folder for ``out`` (mode 0700), recorded in :data:`_LIVE_STAGES` before it exists."""
+    for _ in range(100):
+        path = out.parent / f".{out.name}{_STAGE}{secrets.token_hex(8)}"
+        _LIVE_STAGES.add(path)
+        try:
+            os.mkdir(path, 0o700)
+        except FileExistsError:
+            _LIVE_STAGES.discard(path)
+            continue
+        except BaseException:
+            _LIVE_STAGES.discard(path)
+            raise
+        return path
+    raise FileExistsError(errno.EEXIST, "no free name for a staging folder", str(out.parent))
+
+
+def remove_live_stages() -> list[str]:
+    """Remove the staging folders this process made and has not removed (an interrupt cut their removal short);
+    returns their names. Run as the process ends (``atexit``; :func:`softprio.launch.quiet_exit` runs it with the
+    signals ignored, so a second interrupt cannot cut it)."""
+    removed = []
+    for path in sorted(_LIVE_STAGES.copy()):
+        shutil.rmtree(path, ignore_errors=True)
+        if not os.path.lexists(path):
+            _LIVE_STAGES.discard(path)
+            removed.append(path.name)
+    return removed
+
+
+atexit.register(remove_live_stages)
 
 
 def _exchange(a: Path, b: Path) -> bool:
