@@ -92,10 +92,61 @@ def test_auto_picks_restarts_with_constraints_the_population_for_a_max_and_the_p
     assert search_method(_problem("kuka-ttc-ee")) == "portfolio"
     assert search_method(_problem("kuka-balanced-ee-teach", **{"optimizer.method": "portfolio"})) == "portfolio"
     assert search_method(_problem("kuka-constrained-ee", **{"optimizer.method": "portfolio"})) == "portfolio"
-    assert THESIS_SETTING["optimizer.method"] == "restarts"
+    assert THESIS_SETTING["optimizer.method"] == "restarts" and THESIS_SETTING["optimizer.restart"] == "starts"
     assert thesis_setting(load_scenario("kuka-ttc-ee")).optimizer.method == "restarts"
     assert thesis_space(load_scenario("kuka-ttc-ee")).optimizer.method == "auto"
     assert resolve_threads(3) == 3 and resolve_threads(0) >= 1
+
+
+def test_a_run_that_stops_early_is_followed_by_the_population_from_the_best_point(monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    import importlib
+
+    learn_module = importlib.import_module("softprio.scenarios.learn")
+    population_module = importlib.import_module("softprio.scenarios.population")
+    started: list[np.ndarray] = []
+    original = population_module.population_search
+
+    def recording(problem, space, start, *args, **kwargs):  # type: ignore[no-untyped-def]
+        started.append(np.array(start))
+        return original(problem, space, start, *args, **kwargs)
+
+    monkeypatch.setattr(population_module, "population_search", recording)
+    first_runs: list[object] = []
+    original_run = learn_module.minimize_run
+
+    def first_run(*args, **kwargs):  # type: ignore[no-untyped-def]
+        out = original_run(*args, **kwargs)
+        first_runs.append(out.result)
+        return out
+
+    monkeypatch.setattr(learn_module, "minimize_run", first_run)
+    # on the thesis's search space the first (1+1) run of nao-tolerance-right converges (σ below its tolerance)
+    # after about 900 of its 3000 rollouts
+    runs = {}
+    for restart in ("population", "starts"):
+        for threads in (1, 2):
+            problem = build_problem(apply_overrides(thesis_space(load_scenario("nao-tolerance-right")),
+                                                    {"optimizer.restart": restart}))
+            costs: list[float] = []
+            first_runs.clear()
+            result = learn(problem, seed=1, threads=threads, observe=lambda ev, c=costs: c.append(float(ev.cost)))
+            runs[restart, threads] = (result, costs, list(first_runs))
+    for restart in ("population", "starts"):
+        (one, costs1, _), (two, costs2, _) = runs[restart, 1], runs[restart, 2]
+        assert costs1 == costs2 and np.array_equal(one.params, two.params)  # the same on 1 and 2 threads
+        assert one.evaluations == 3000 == len(costs1) and one.stop["method"] == "restarts"
+        assert "tol_sigma" in one.stop["runs"][0]
+        assert one.evaluation.cost == min(costs1)  # every rollout here is feasible; the best is the result
+    population, costs, (run,) = runs["population", 1]
+    starts = runs["starts", 1][0]
+    assert population.stop["runs"][0] == starts.stop["runs"][0]  # the same first run, then:
+    # the thesis's rule: new (1+1) runs from the corners, each stopped by its step size or the budget;
+    assert len(starts.stop["runs"]) >= 3 and all(set(r) & {"tol_sigma", "max_evals"} for r in starts.stop["runs"])
+    # the default: the population search (its stops are pycma's generations), from the first run's best point,
+    # on the rest of the budget, and its rollouts ended lower
+    assert len(started) == 2 and all(np.array_equal(s, run.x) for s in started)  # type: ignore[attr-defined]
+    assert population.stop["runs"][1]["generations"] > 0 and len(population.stop["runs"]) == 2
+    assert min(costs[int(run.evaluations):]) < run.f  # type: ignore[attr-defined]
 
 
 @pytest.mark.parametrize(("key", "value", "message"), [
@@ -105,6 +156,7 @@ def test_auto_picks_restarts_with_constraints_the_population_for_a_max_and_the_p
     ("optimizer.runs", 1000, r"optimizer\.runs: Input should be less than or equal to 256"),
     ("optimizer.threads", -1, r"optimizer\.threads: Input should be greater than or equal to 0"),
     ("optimizer.constants", "fast", r"optimizer\.constants: Input should be 'tuned' or 'paper'"),
+    ("optimizer.restart", "random", r"optimizer\.restart: Input should be 'population' or 'starts'"),
 ])
 def test_bad_method_settings_get_one_line(key: str, value: object, message: str) -> None:
     with pytest.raises(ConfigError, match=message) as info:

@@ -155,14 +155,15 @@ def describe_overrides(overrides: Mapping[str, Any]) -> str:
 #: The thesis's search space: the priorities alone, at one resolution, every task at its own gain, no fallback.
 THESIS_SPACE: dict[str, Any] = {"learning.gains": False, "learning.refine": 0, "learning.strict_fallback": False}
 #: The thesis's setting: its search space, searched by its (restarted) (1+1)-CMA-ES.
-THESIS_SETTING: dict[str, Any] = {**THESIS_SPACE, "optimizer.method": "restarts", "optimizer.constants": "paper"}
+THESIS_SETTING: dict[str, Any] = {**THESIS_SPACE, "optimizer.method": "restarts", "optimizer.constants": "paper",
+                                  "optimizer.restart": "starts"}
 
 
 def thesis_setting(scenario: Scenario) -> Scenario:
     """``scenario`` as the thesis learns it (:data:`THESIS_SETTING`): only the priorities (the profile of the file,
     ``n_rbf = 5`` for the built-ins, no refinement), every task at its own gain, no fallback to a strict
-    hierarchy, and the (1+1)-CMA-ES with the papers' constants restarted when a run stops early
-    (``optimizer.method = "restarts"``, ``optimizer.constants = "paper"``)."""
+    hierarchy, and the (1+1)-CMA-ES with the papers' constants restarted from the next start when a run stops early
+    (``optimizer.method = "restarts"``, ``optimizer.constants = "paper"``, ``optimizer.restart = "starts"``)."""
     return apply_overrides(scenario, THESIS_SETTING, source=f"{scenario.name!r} in the thesis's setting")
 
 

@@ -436,14 +436,18 @@ class OptimizerSpec(_Strict):
     """The learner (:mod:`softprio.scenarios.learn`). ``method``: ``"portfolio"`` — many short (1+1)-CMA-ES runs,
     halved by merit, on every core (:mod:`softprio.scenarios.portfolio`); ``"population"`` — a (μ/μ_w, λ)-CMA-ES
     (pycma's) on the smooth bound of a balanced cost, its candidates on every core
-    (:mod:`softprio.scenarios.population`); ``"restarts"`` — the thesis's one (1+1)-CMA-ES run, restarted from the
-    strict-hierarchy corners and random points when it stops early; ``"auto"`` — restarts with A-level
+    (:mod:`softprio.scenarios.population`); ``"restarts"`` — the thesis's one (1+1)-CMA-ES run, followed by what
+    ``restart`` says when it stops early; ``"auto"`` — restarts with A-level
     constraints, else the population for a balanced cost given enough rollouts per parameter and the portfolio
     otherwise (:func:`softprio.scenarios.learn.search_method`; chosen on ``softprio bench learn``). ``runs``: the
     portfolio's members in its first round. ``threads``: threads evaluating rollouts at once, 0 for one per core; a
     seeded result does not depend on it. ``constants``: the (1+1)-CMA-ES's strategy constants, ``"paper"`` — Arnold &
     Hansen's (2010, 2012) as the thesis used them — or ``"tuned"`` (:data:`softprio.scenarios.learn.TUNED_CONSTANTS`: a
-    stronger constraint update, the p_thresh rule and mirrored sampling, better on ``softprio bench learn``)."""
+    stronger constraint update, the p_thresh rule and mirrored sampling, better on ``softprio bench learn``).
+    ``restart``: what the ``"restarts"`` method does when a run stops early (its step size or progress ran out) with
+    rollouts left: ``"population"`` — the population search (:mod:`softprio.scenarios.population`) from the best point
+    found, at σ0, for the rest of the stage; ``"starts"`` — the next (1+1) run from the next start (each strict
+    hierarchy's corner of the box, then seeded random points), as in the thesis's setting."""
 
     max_evals: Annotated[int, Field(ge=1, le=MAX_EVALS)] = 1500
     sigma0: PositiveFloat = 3.0
@@ -452,6 +456,7 @@ class OptimizerSpec(_Strict):
     runs: Annotated[int, Field(ge=2, le=MAX_RUNS)] = 16
     threads: Annotated[int, Field(ge=0, le=MAX_THREADS)] = 0
     constants: Literal["tuned", "paper"] = "tuned"
+    restart: Literal["population", "starts"] = "population"
 
 
 class LearningSpec(_Strict):
