@@ -202,6 +202,9 @@ def test_ctrl_c_stops_reproduce_workers_and_writes_a_partial_summary(tmp_path: P
     # a default-setting run that finished is a row; a thesis-setting one (thesis-NAME) is never named missing
     assert {n for n in finished_before if not n.startswith("thesis-")} <= summarised
     assert not finished_before & set(summary["missing"]) and not summarised & set(summary["missing"])
+    # and every folder that finished is summarised: a row, the thesis setting beside its row, or named alone
+    named = summarised | {f"thesis-{n}" for n in summarised} | set(summary["thesis_only"])
+    assert finished() <= named, (finished(), summary)
     assert "Partial (interrupted)" in (out / "summary.md").read_text()
     assert not list(out.glob(".*.softprio-stage-*"))
 
@@ -394,6 +397,12 @@ def test_a_summary_takes_records_read_back_from_strict_json(tmp_path: Path) -> N
     summary = write_summary(tmp_path, [again], wall_seconds=1.0, jobs=1, missing=["other"])
     assert summary["partial"] and summary["missing"] == ["other"]
     assert "| left –, right 0.1 · – " in (tmp_path / "summary.md").read_text()
+    # a thesis-setting run that finished without its default-setting partner has no row: it is named
+    summary = write_summary(tmp_path, [], wall_seconds=1.0, jobs=2, missing=["small"], interrupted=True,
+                            thesis={"small": again}, thesis_only=["thesis-small"])
+    assert summary["partial"] and summary["scenarios"] == [] and summary["thesis_only"] == ["thesis-small"]
+    assert "Finished in the thesis's setting only (whole folders, no row without the default setting's): " \
+           "thesis-small." in (tmp_path / "summary.md").read_text()
 
 
 def test_a_singular_start_warns_once_and_the_run_completes(tmp_path: Path) -> None:

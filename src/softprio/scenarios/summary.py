@@ -133,23 +133,26 @@ def _oracle_cells(row: dict[str, Any]) -> tuple[str, str]:
 
 def write_summary(out_dir: Path, records: list[dict[str, Any]], wall_seconds: float, jobs: int,
                   missing: Sequence[str] = (), earlier: Sequence[str] = (), interrupted: bool = False,
-                  thesis: dict[str, dict[str, Any]] | None = None) -> dict[str, Any]:
+                  thesis: dict[str, dict[str, Any]] | None = None, thesis_only: Sequence[str] = ()) -> dict[str, Any]:
     """Write ``summary.json`` and ``summary.md`` into ``out_dir`` (each atomically; strict JSON); return the summary.
 
     After an interrupt (``interrupted``): ``missing`` are scenarios with no whole folder, ``earlier`` those whose
     folder is an earlier call's (this one did not finish them; their folders are kept, and summarised); the summary
     is then marked ``"partial": true``. ``thesis``: the records of the same scenarios learned in the thesis's setting
-    (by name), shown beside the default setting's.
+    (by name), shown beside the default setting's; ``thesis_only``: the folders of thesis-setting runs that finished
+    while their default-setting partner did not (an interrupt), which have no row and are named instead.
     """
     rows = summary_rows(records, thesis)
     partial = bool(missing) or interrupted
     summary = {"scenarios": rows, "wall_seconds": wall_seconds, "jobs": jobs, "partial": partial,
-               "missing": list(missing), "earlier": list(earlier)}
+               "missing": list(missing), "earlier": list(earlier), "thesis_only": list(thesis_only)}
     write_atomic(out_dir / "summary.json", json_text(summary))
     note = []
     if partial:
         note = [f"**Partial (interrupted):** not run to the end: {', '.join(missing) or 'none'}"
-                + (f"; from an earlier call: {', '.join(earlier)}" if earlier else "") + ".", ""]
+                + (f"; from an earlier call: {', '.join(earlier)}" if earlier else "") + "."
+                + (f" Finished in the thesis's setting only (whole folders, no row without the default setting's): "
+                   f"{', '.join(thesis_only)}." if thesis_only else ""), ""]
     lines = [
         "# softprio reproduce: the thesis's chapter 3, and the Panda",
         "",
