@@ -42,8 +42,10 @@ def _counting(problem: Problem, monkeypatch: pytest.MonkeyPatch) -> list[bytes]:
 
 
 def test_rows_follow_the_json_schema() -> None:
-    rows = bench.run_learn_benchmark(seeds=2, scenarios=[SMALL], max_evals=60)
+    rows = bench.run_learn_benchmark(seeds=2, scenarios=[SMALL], max_evals=60, threads=2)
     assert (rows[0]["scenario"], rows[0]["optimizer"]) == (SMALL, "softprio")
+    # the restarts method, whose population after an early stop runs on every thread; pycma on one
+    assert (rows[0]["method"], rows[0]["threads"]) == ("restarts", 2) and rows[1]["threads"] == 1
     for row in rows:
         assert set(row) == ROW_KEYS
         assert row["runs"] == 2 and row["budget"] == 60 and row["target_rule"] == "absolute"

@@ -344,8 +344,11 @@ def run_learn_benchmark(
         for label, function, traces, seconds in runs:
             row = _row(scenario.name, label, function, traces, target, reaching, budget, seconds)
             method_used = search_method(problem, budget) if label == "softprio" else function
-            # the restarted run is sequential; the portfolio's members and a population's candidates run at once
-            row["threads"] = n_threads if method_used in ("portfolio", "population") else 1
+            # the portfolio's members and a population's candidates run at once; the restarted runs one after the
+            # other, and the population that follows a run stopping early (optimizer.restart) on every thread
+            parallel = method_used in ("portfolio", "population") or (
+                method_used == "restarts" and problem.scenario.optimizer.restart == "population")
+            row["threads"] = n_threads if label == "softprio" and parallel else 1
             row["method"] = method_used
             rows.append(row)
             if progress is not None:
