@@ -323,9 +323,9 @@ def _search(problem: Problem, space: Any, starts: list[Array], sigma0: Array, us
     best run, rollouts used so far, restarts so far); ``history``, ``stops`` and ``best`` (the best cost seen, for
     ``progress``) are updated in place.
 
-    On the thesis's search space the runs of the NAO's tolerance scenarios converge after 900–1700 of their 3000
-    rollouts; the population from the best point then ended lower than new runs from the corners and random points
-    (median final cost over seeds 12–42 on nao-tolerance-left 0.0013909 against 0.0013938)."""
+    On the thesis's search space the first runs of the NAO's tolerance scenarios stop early on most seeds, after
+    470–1720 of their 3000 rollouts; the population from the best point then ended lower than new runs from the
+    corners and random points (median final cost over seeds 12–42 on nao-tolerance-left 0.0013909 against 0.0013938)."""
 
     done = [used]  # rollouts so far, for ``progress``
 
