@@ -26,7 +26,7 @@ from softprio.outputs import (
     prepare_container,
     prepare_output,
     remove_leftovers,
-    remove_live_stages,
+    remove_live_temporaries,
     rewrite,
     staged,
     verify,
@@ -196,7 +196,7 @@ def test_an_interrupt_while_a_stage_is_made_removes_it(tmp_path: Path, monkeypat
     monkeypatch.setattr(os, "chmod", interrupted)  # after the folder is made, before it is locked
     with pytest.raises(KeyboardInterrupt):
         Stage(target)
-    assert leftovers(tmp_path) == [] and not outputs._LIVE_STAGES
+    assert leftovers(tmp_path) == [] and not outputs._LIVE
 
 
 def test_a_stage_whose_removal_is_cut_short_is_removed_as_the_process_ends(
@@ -215,9 +215,31 @@ def test_a_stage_whose_removal_is_cut_short_is_removed_as_the_process_ends(
                 (stage.path / name).write_bytes(data)
             monkeypatch.setattr(outputs.shutil, "rmtree", cut_short)
     monkeypatch.setattr(outputs.shutil, "rmtree", real_rmtree)
-    assert leftovers(tmp_path) == [stage.path.name] and outputs._LIVE_STAGES == {stage.path}
-    assert remove_live_stages() == [stage.path.name]
-    assert leftovers(tmp_path) == [] and not outputs._LIVE_STAGES and not out.exists()
+    assert leftovers(tmp_path) == [stage.path.name] and outputs._LIVE == {stage.path}
+    assert remove_live_temporaries() == [stage.path.name]
+    assert leftovers(tmp_path) == [] and not outputs._LIVE and not out.exists()
+
+
+def test_an_interrupt_as_a_temporary_file_is_made_leaves_nothing_at_the_end(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    target = tmp_path / "summary.json"
+    write_atomic(target, "old")
+    assert not outputs._LIVE and [p.name for p in tmp_path.iterdir()] == ["summary.json"]
+    real_open = os.open
+
+    def made_then_interrupted(path, flags, mode=0o777):  # type: ignore[no-untyped-def]
+        os.close(real_open(path, flags, mode))
+        raise KeyboardInterrupt  # the signal lands as the file has just been made, before write_atomic holds it
+
+    monkeypatch.setattr(outputs.os, "open", made_then_interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        write_atomic(target, "new")
+    monkeypatch.setattr(outputs.os, "open", real_open)
+    (left,) = [p for p in tmp_path.iterdir() if p.name != "summary.json"]
+    assert left.name.startswith(".summary.json.") and left.name.endswith(".tmp") and outputs._LIVE == {left}
+    assert remove_live_temporaries() == [left.name]
+    assert [p.name for p in tmp_path.iterdir()] == ["summary.json"] and target.read_text() == "old"
+    assert not outputs._LIVE
 
 
 HALF_STAGED_SCRIPT = """

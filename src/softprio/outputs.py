@@ -50,7 +50,7 @@ import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -107,8 +107,10 @@ def write_atomic(path: Path, text: str | bytes) -> None:
         umask = os.umask(0)
         os.umask(umask)
         mode = 0o666 & ~umask
-    try:
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0)
+    try:  # a temporary file recorded before it exists (an interrupt at any instant leaves nothing: _claim)
+        tmp, fd = _claim(lambda: path.parent / f".{path.name}.{secrets.token_hex(8)}.tmp",
+                         lambda name: os.open(name, flags, 0o600))
     except OSError as exc:
         raise OutputError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
     try:
@@ -122,6 +124,8 @@ def write_atomic(path: Path, text: str | bytes) -> None:
         if isinstance(exc, OSError):
             raise OutputError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
         raise
+    finally:
+        _forget_if_gone(tmp)
 
 
 def file_digest(path: Path) -> tuple[int, str]:
@@ -379,12 +383,14 @@ class Stage:
 
     Its path is recorded in this process's list of live staging folders *before* the folder is made, and taken off
     only once it is removed, so an interrupt at any instant (before :func:`staged` takes charge of it, or halfway
-    through its removal) leaves a path that :func:`remove_live_stages` removes as the process ends."""
+    through its removal) leaves a path that :func:`remove_live_temporaries` removes as the process ends."""
 
     def __init__(self, target: Target) -> None:
         self.target = target
         self._fd = -1
-        self.path = _new_stage_path(target.path)
+        out = target.path
+        self.path, _ = _claim(lambda: out.parent / f".{out.name}{_STAGE}{secrets.token_hex(8)}",
+                              lambda path: os.mkdir(path, 0o700))
         try:
             try:  # the new folder keeps the old one's mode (0700 while it is written), or gets the umask's default
                 mode = stat.S_IMODE(target.path.stat().st_mode)
@@ -403,8 +409,7 @@ class Stage:
         """Remove the staging folder: the new files (not committed), the old folder (committed by an exchange) or
         nothing (committed into a place that was empty)."""
         shutil.rmtree(self.path, ignore_errors=True)
-        if not os.path.lexists(self.path):
-            _LIVE_STAGES.discard(self.path)
+        _forget_if_gone(self.path)
         if self._fd >= 0:
             with contextlib.suppress(OSError):
                 os.close(self._fd)
@@ -434,41 +439,59 @@ class Stage:
         return manifest
 
 
-#: The staging folders this process made and has not yet removed (see :class:`Stage`).
-_LIVE_STAGES: set[Path] = set()
+#: The staging folders and temporary files this process made and has not yet removed (see :func:`_claim`).
+_LIVE: set[Path] = set()
+_T = TypeVar("_T")
 
 
-def _new_stage_path(out: Path) -> Path:
-    """Make a fresh staging folder for ``out`` (mode 0700), recorded in :data:`_LIVE_STAGES` before it exists."""
+def _claim(name: Callable[[], Path], make: Callable[[Path], _T]) -> tuple[Path, _T]:
+    """Make a new folder or file with ``make(path)`` at a fresh ``path = name()`` (``make`` raises FileExistsError
+    where the name is taken: another is tried); returns (path, what ``make`` returned).
+
+    The path is recorded in :data:`_LIVE` before it exists, and stays there while it exists: the caller takes it off
+    once the path is gone. So an interrupt at any instant — inside ``make`` after the folder or file was made,
+    before the caller's own ``try``, halfway through its removal — leaves a recorded path, which
+    :func:`remove_live_temporaries` removes as the process ends."""
     for _ in range(100):
-        path = out.parent / f".{out.name}{_STAGE}{secrets.token_hex(8)}"
-        _LIVE_STAGES.add(path)
+        path = name()
+        _LIVE.add(path)
         try:
-            os.mkdir(path, 0o700)
+            made = make(path)
         except FileExistsError:
-            _LIVE_STAGES.discard(path)
+            _LIVE.discard(path)
             continue
         except BaseException:
-            _LIVE_STAGES.discard(path)
+            if not os.path.lexists(path):  # else made before the interrupt: ours, removed as the process ends
+                _LIVE.discard(path)
             raise
-        return path
-    raise FileExistsError(errno.EEXIST, "no free name for a staging folder", str(out.parent))
+        return path, made
+    raise FileExistsError(errno.EEXIST, "no free name for a temporary folder or file", str(name().parent))
 
 
-def remove_live_stages() -> list[str]:
-    """Remove the staging folders this process made and has not removed (an interrupt cut their removal short);
-    returns their names. Run as the process ends (``atexit``; :func:`softprio.launch.quiet_exit` runs it with the
-    signals ignored, so a second interrupt cannot cut it)."""
+def _forget_if_gone(path: Path) -> None:
+    if not os.path.lexists(path):
+        _LIVE.discard(path)
+
+
+def remove_live_temporaries() -> list[str]:
+    """Remove the staging folders and temporary files this process made and has not removed (an interrupt came
+    before their writer took charge of them, or cut their removal short); returns their names. Run as the process
+    ends (``atexit``; :func:`softprio.launch.quiet_exit` runs it with the signals ignored, so a second interrupt
+    cannot cut it)."""
     removed = []
-    for path in sorted(_LIVE_STAGES.copy()):
-        shutil.rmtree(path, ignore_errors=True)
+    for path in sorted(_LIVE.copy()):
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path, ignore_errors=True)
+        else:
+            with contextlib.suppress(OSError):
+                path.unlink()
         if not os.path.lexists(path):
-            _LIVE_STAGES.discard(path)
+            _LIVE.discard(path)
             removed.append(path.name)
     return removed
 
 
-atexit.register(remove_live_stages)
+atexit.register(remove_live_temporaries)
 
 
 def _exchange(a: Path, b: Path) -> bool:
