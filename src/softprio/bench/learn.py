@@ -308,7 +308,7 @@ def run_learn_benchmark(
         raise ConfigError(f"seeds must be an integer >= 1, got {seeds!r}")
     if max_evals is not None and (isinstance(max_evals, bool) or not isinstance(max_evals, int) or max_evals < 1):
         raise ConfigError(f"max_evals must be None or an integer >= 1, got {max_evals!r}")
-    from softprio.scenarios.learn import prepare, resolve_threads, search_method
+    from softprio.scenarios.learn import prepare, resolve_threads, search_method, search_threads
 
     n_threads = resolve_threads(0 if threads is None else threads)
     loaded = _scenarios(scenarios)
@@ -344,11 +344,7 @@ def run_learn_benchmark(
         for label, function, traces, seconds in runs:
             row = _row(scenario.name, label, function, traces, target, reaching, budget, seconds)
             method_used = search_method(problem, budget) if label == "softprio" else function
-            # the portfolio's members and a population's candidates run at once; the restarted runs one after the
-            # other, and the population that follows a run stopping early (optimizer.restart) on every thread
-            parallel = method_used in ("portfolio", "population") or (
-                method_used == "restarts" and problem.scenario.optimizer.restart == "population")
-            row["threads"] = n_threads if label == "softprio" and parallel else 1
+            row["threads"] = search_threads(problem, budget, n_threads) if label == "softprio" else 1
             row["method"] = method_used
             rows.append(row)
             if progress is not None:

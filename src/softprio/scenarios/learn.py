@@ -204,8 +204,7 @@ def learn(
                                                 restart, stage, stage == len(stages) - 1, n_threads, history, stops,
                                                 best, progress, observe)
         best_res = stage_best
-        if kept is None or _better(stage_best.feasible, stage_best.f, float(np.sum(stage_best.violations)),
-                                   kept[2].feasible, kept[2].f, float(np.sum(kept[2].violations))):
+        if kept is None or _better(stage_best, kept[2]):
             kept = (problem, space, stage_best)
     assert kept is not None
     problem, space, best_res = kept
@@ -366,8 +365,7 @@ def _search(problem: Problem, space: Any, starts: list[Array], sigma0: Array, us
         for e, f in res.history:
             if not history or f < history[-1][1]:
                 history.append((offset + int(e), float(f)))
-        if best_res is None or _better(res.feasible, res.f, float(np.sum(res.violations)), best_res.feasible,
-                                       best_res.f, float(np.sum(best_res.violations))):
+        if best_res is None or _better(res, best_res):
             best_res = res
         restart += 1
         k += 1
@@ -377,8 +375,7 @@ def _search(problem: Problem, space: Any, starts: list[Array], sigma0: Array, us
             tail, used, restart = _parallel_search(problem, space, [best_res.x], sigma0, used, stage_end - used,
                                                    budget, seed, restart, stage, polish, threads, history, stops,
                                                    best, progress, observe, "population")
-            if _better(tail.feasible, tail.f, float(np.sum(tail.violations)), best_res.feasible, best_res.f,
-                       float(np.sum(best_res.violations))):
+            if _better(tail, best_res):
                 best_res = tail
             break
     assert best_res is not None
@@ -449,6 +446,16 @@ def search_method(problem: Problem, budget: int | None = None) -> str:
     return "population" if n >= 2 and per_param >= POPULATION_EVALS_PER_PARAM else "portfolio"
 
 
+def search_threads(problem: Problem, budget: int | None, threads: int) -> int:
+    """How many of ``threads`` the search of ``problem`` with ``budget`` rollouts uses: all of them for the portfolio
+    and the population, and for the restarts method whose early stop hands over to the population
+    (``optimizer.restart = "population"``); one for the restarts method of the thesis's setting, whose runs go one
+    after the other."""
+    if search_method(problem, budget) == "restarts" and problem.scenario.optimizer.restart == "starts":
+        return 1
+    return threads
+
+
 def resolve_threads(threads: int) -> int:
     """Threads for ``threads`` (0: one per core this process may use)."""
     import os
@@ -508,12 +515,12 @@ def best_strict(problem: Problem, gain_sets: list[Array]) -> StrictCandidate | N
     return best
 
 
-def _better(feasible: bool, cost: float, violation: float, other_feasible: bool, other_cost: float,
-            other_violation: float) -> bool:
-    """Feasible beats infeasible; then the lower cost (feasible) or the lower total violation (infeasible)."""
-    if feasible != other_feasible:
-        return feasible
-    return cost < other_cost if feasible else violation < other_violation
+def _better(a: OptimizeResult, b: OptimizeResult) -> bool:
+    """Whether result ``a`` beats ``b``: feasible beats infeasible; then the lower cost (feasible) or the lower total
+    violation (infeasible)."""
+    if a.feasible != b.feasible:
+        return a.feasible
+    return a.f < b.f if a.feasible else float(np.sum(a.violations)) < float(np.sum(b.violations))
 
 
 @dataclass(frozen=True)

@@ -515,10 +515,10 @@ def reproduce(
                     earlier.append(name)
             ordered = [records[name] for name in chosen if name in records]
             missing = [name for name in todo if name not in records]
-            alone = [name for name in todo if name in records and folder_scenario(name)[1]
-                     and folder_scenario(name)[0] not in records]
+            thesis_runs = _thesis_records(records)
+            alone = [THESIS_PREFIX + name for name in thesis_runs if name not in records]
             write_summary(out, ordered, wall_seconds=time.perf_counter() - t0, jobs=n_jobs, missing=missing,
-                          earlier=earlier, interrupted=True, thesis=_thesis_records(records), thesis_only=alone)
+                          earlier=earlier, interrupted=True, thesis=thesis_runs, thesis_only=alone)
         finally:
             signal.signal(signal.SIGINT, previous)
             signal.signal(signal.SIGTERM, previous_term)
