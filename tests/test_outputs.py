@@ -16,6 +16,7 @@ import threading
 import time
 from pathlib import Path
 
+import psutil
 import pytest
 
 from softprio import ConfigError, outputs
@@ -263,6 +264,39 @@ def test_an_interrupted_command_leaves_no_staging_folder_it_made(tmp_path: Path)
                           text=True, timeout=60)
     assert proc.returncode == 130 and proc.stderr.strip() == "interrupted", proc.stderr
     assert ".out.softprio-stage-" in proc.stdout and leftovers(tmp_path) == []
+
+
+HANGING_CLEAN_UP_SCRIPT = """
+import atexit, subprocess, sys, threading
+from softprio import launch
+from softprio.outputs import Stage, prepare_output
+launch.install_handlers()
+launch.SHUTDOWN_LIMIT = 1.0
+stage = Stage(prepare_output(sys.argv[1]))
+if sys.argv[2] == "child":  # a clean-up that joins a process nothing stops (it shares our standard output)
+    child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(600)"])
+    print(child.pid, flush=True)
+    atexit.register(child.wait)
+else:  # a clean-up that waits for nothing that comes
+    atexit.register(threading.Event().wait)
+try:
+    raise KeyboardInterrupt
+except KeyboardInterrupt as exc:
+    launch.quiet_exit(exc)
+"""
+
+
+@pytest.mark.parametrize("hang", ["child", "event"])
+def test_a_clean_up_that_hangs_after_an_interrupt_is_cut_short(tmp_path: Path, hang: str) -> None:
+    t0 = time.monotonic()
+    proc = subprocess.run([sys.executable, "-c", HANGING_CLEAN_UP_SCRIPT, str(tmp_path / "out"), hang],
+                          capture_output=True, text=True, timeout=60)
+    took = time.monotonic() - t0
+    assert proc.returncode == 130 and proc.stderr.strip() == "interrupted", proc.stderr
+    assert took < 30, took  # the limit (1 s here) and a second, not the hang
+    assert leftovers(tmp_path) == []  # the staging folder: removed though its exit hook never ran
+    if hang == "child":
+        assert not psutil.pid_exists(int(proc.stdout)) or psutil.Process(int(proc.stdout)).status() == "zombie"
 
 
 def test_concurrent_commits_one_wins_the_others_fail_cleanly(tmp_path: Path) -> None:

@@ -5,6 +5,10 @@ SIGINT (Ctrl-C) and SIGTERM are caught from the first instant of the process, be
 SIGINT and 143 after SIGTERM, never a traceback. Inside the commands SIGTERM raises
 :class:`~softprio.errors.Terminated`, a KeyboardInterrupt, so that every interrupt path (stopped workers, partial
 summaries, removed staging folders) serves both signals.
+
+The shutdown after an interrupt is bounded: if the libraries' clean-up (a Dask cluster closed while it was still
+starting, which can wait on a worker process that nothing stops) still runs after :data:`SHUTDOWN_LIMIT` seconds,
+the process kills what it started, removes its temporary files and ends with its status all the same.
 """
 
 from __future__ import annotations
@@ -27,6 +31,10 @@ if "__mp_main__" in sys.modules:
 #: Exit statuses after an interrupt (the shell's 128 + signal number).
 EXIT_SIGINT = 130
 EXIT_SIGTERM = 143
+
+#: Seconds the clean-up after an interrupt may take before :func:`quiet_exit` ends the process by force (a cluster's
+#: own close waits at most 10 s).
+SHUTDOWN_LIMIT = 20.0
 
 
 _terminal_stderr: list[int] = []  # a file descriptor of the terminal's standard error, when fd 2 went elsewhere
@@ -161,6 +169,8 @@ def quiet_exit(exc: BaseException) -> None:
     # no "exception ignored".
     logging.disable(logging.CRITICAL)
     sys.unraisablehook = lambda _u: None
+    status = EXIT_SIGTERM if term else EXIT_SIGINT
+    _end_by_force_after(SHUTDOWN_LIMIT, status)
     atexit._run_exitfuncs()
     _stop_children()
     for stream in (sys.stdout, sys.stderr):
@@ -168,31 +178,69 @@ def quiet_exit(exc: BaseException) -> None:
             stream.flush()
         except (OSError, ValueError, AttributeError):
             pass
-    os._exit(EXIT_SIGTERM if term else EXIT_SIGINT)
+    os._exit(status)
 
 
-def _stop_children(grace: float = 3.0) -> None:
+def _end_by_force_after(limit: float, status: int) -> None:
+    """Start a daemon thread that ends the process with ``status`` if it still runs ``limit`` seconds from now.
+
+    A clean-up can hang: multiprocessing's exit hook joins every worker process it knows of, and a cluster
+    interrupted while it started may add one (started by its event loop's thread) after the hook told the others
+    to stop; that worker lives as long as this process does. So, at the limit: every process this one started is
+    killed (which lets such a join return), the main thread gets one more second to end by itself, then the
+    temporary files it made are removed and the process ends."""
+    import threading
+    import time
+
+    def end() -> None:
+        time.sleep(limit)
+        _stop_children(grace=0.0)
+        time.sleep(1.0)
+        outputs = sys.modules.get("softprio.outputs")
+        if outputs is not None:
+            outputs.remove_live_temporaries()
+        os._exit(status)
+
+    threading.Thread(target=end, name="softprio-shutdown-limit", daemon=True).start()
+
+
+def _stop_children(grace: float = 3.0, rounds: int = 5) -> None:
     """Stop every process this one started that is still alive (a cluster interrupted while it started cannot be
-    closed by its library): SIGTERM, then SIGKILL after ``grace`` seconds. Nothing of softprio outlives the command."""
+    closed by its library): SIGTERM, then SIGKILL after ``grace`` seconds (at once if 0). Looked for again after
+    each round, up to ``rounds`` times: a thread of a library may start one more while the others stop. Nothing of
+    softprio outlives the command."""
     try:
         import psutil
     except ImportError:  # pragma: no cover - a dependency of distributed, which softprio requires
         return
+    for _ in range(rounds):
+        try:
+            children = [c for c in psutil.Process().children(recursive=True) if _alive(c)]
+        except psutil.Error:
+            return
+        if not children:
+            return
+        for child in children:
+            try:
+                child.kill() if grace <= 0 else child.terminate()
+            except psutil.Error:
+                pass
+        _, alive = psutil.wait_procs(children, timeout=max(grace, 0.5))
+        for child in alive:
+            try:
+                child.kill()
+            except psutil.Error:
+                pass
+
+
+def _alive(process: Any) -> bool:
+    """Whether the ``psutil.Process`` still runs (not ended, not a zombie waiting to be reaped)."""
+    import psutil
+
     try:
-        children = psutil.Process().children(recursive=True)
+        return bool(process.status() != psutil.STATUS_ZOMBIE)
     except psutil.Error:
-        return
-    for child in children:
-        try:
-            child.terminate()
-        except psutil.Error:
-            pass
-    _, alive = psutil.wait_procs(children, timeout=grace)
-    for child in alive:
-        try:
-            child.kill()
-        except psutil.Error:
-            pass
+        return False
 
 
 def main() -> None:
