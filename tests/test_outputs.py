@@ -266,6 +266,26 @@ def test_an_interrupted_command_leaves_no_staging_folder_it_made(tmp_path: Path)
     assert ".out.softprio-stage-" in proc.stdout and leftovers(tmp_path) == []
 
 
+SIGINT_KEPT_SCRIPT = """
+import signal
+from softprio import launch
+launch.install_handlers()
+print(signal.getsignal(signal.SIGINT) is signal.SIG_IGN, signal.getsignal(signal.SIGTERM) is launch._raise_terminated)
+"""
+
+
+@pytest.mark.parametrize("ignored", [True, False])
+def test_a_command_started_with_sigint_ignored_keeps_it_ignored(ignored: bool) -> None:
+    # a background job of a shell (``cmd &``, ``nohup``) starts with SIGINT ignored: a Ctrl-C at the terminal is not
+    # for it; SIGTERM still ends it
+    def start() -> None:
+        signal.signal(signal.SIGINT, signal.SIG_IGN if ignored else signal.SIG_DFL)
+
+    proc = subprocess.run([sys.executable, "-c", SIGINT_KEPT_SCRIPT], capture_output=True, text=True, timeout=60,
+                          preexec_fn=start)
+    assert proc.stdout.split() == [str(ignored), "True"], proc.stderr
+
+
 HANGING_CLEAN_UP_SCRIPT = """
 import atexit, subprocess, sys, threading
 from softprio import launch
