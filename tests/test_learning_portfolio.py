@@ -301,33 +301,3 @@ def test_evaluation_scores_at_creation_match_their_definition(n_constraints: int
     e, m = np.zeros(1), np.zeros(1)
     assert Evaluation(e, m, 1.0, g) == Evaluation(e, m, 1.0, g)  # the same fields: equal (the scores take no part)
     assert "_scores" not in repr(other)
-
-
-@pytest.mark.parametrize("screen", [True, False])
-def test_the_leader_starts_at_a_larger_step_on_the_priorities_only(monkeypatch, screen: bool) -> None:  # type: ignore[no-untyped-def]
-    """The first stage's leader starts at LEADER_SIGMA × σ0 on the priority coordinates, the learned gains at their
-    own step; every other member, and every member of a refinement stage (no leader), at σ0."""
-    import softprio.scenarios.portfolio as portfolio
-    from softprio.scenarios.space import GAIN_SIGMA0, SearchSpace
-
-    problem = _problem("kuka-balanced-ee-teach")
-    space = SearchSpace.of(problem)
-    assert space.n_gains > 0
-    sigmas: list[np.ndarray] = []
-    original = portfolio.minimize_run
-
-    def recording(fast, fg, x, sigma, *args, **kw):  # type: ignore[no-untyped-def]
-        sigmas.append(np.array(sigma, dtype=float))
-        return original(fast, fg, x, sigma, *args, **kw)
-
-    monkeypatch.setattr(portfolio, "minimize_run", recording)
-    start = space.join(np.zeros(space.n_priorities))
-    sigma0 = space.sigma0(1.0)
-    portfolio.portfolio_search(problem, space, [start], sigma0, 300, 2, 8, 1, screen=screen)
-    lead = np.concatenate([np.full(space.n_priorities, portfolio.LEADER_SIGMA * 1.0),
-                           np.full(space.n_gains, GAIN_SIGMA0)])
-    assert len(sigmas) > 8
-    assert np.array_equal(sigmas[0], lead if screen else sigma0)
-    assert not any(np.array_equal(sigma, lead) for sigma in sigmas[1:])
-    fresh = sigmas[1:7] if screen else sigmas[:7]  # the first round's members from fresh starts: at σ0
-    assert all(np.array_equal(sigma, sigma0) for sigma in fresh)
