@@ -4,9 +4,8 @@ The learning problems have several basins, and their balanced costs (the largest
 a single-sample strategy's step size collapses: one long run of the thesis's (1+1)-CMA-ES finds one basin and then
 spends most of its budget on ever smaller improvements along the ridge. The portfolio spends the same budget as
 
-1. a **leader**: :data:`LEADER_SHARE` of the budget on one run from the first start (equal priorities), at
-   :data:`LEADER_SIGMA` times the step size σ0, which is what an easy problem needs; beside it, on the other
-   threads,
+1. a **leader**: :data:`LEADER_SHARE` of the budget on one run from the first start (equal priorities), which is
+   what an easy problem needs; beside it, on the other threads,
 2. a **screen**: :data:`SCREEN_SHARE` of the budget on seeded uniform points of the box, ranked (feasible first,
    then cost; infeasible by total violation);
 3. **rounds of successive halving**: ``runs`` members, the leader first, then the other starts (every strict
@@ -52,13 +51,6 @@ from softprio.scenarios.scoring import Scorer
 
 Array = NDArray[np.float64]
 
-#: The leader's initial step size, as a multiple of the search's σ0 (the first stage only). Its run's step size
-#: shrinks within a few failures where this is too large, but a small first step keeps it in the start's basin: on
-#: the thesis's search space, 42 seeds, twice σ0 took nao-ttc-right to its target in a median 63 rollouts instead of
-#: 100, nao-ttc-left in 12.5 instead of 15.5, kuka-ttc-ee in 79.5 instead of 80, and kuka-ttc-elbow in 61.5
-#: instead of 51 (``softprio bench learn``'s targets). On the default search space (gains, refinement) the final
-#: costs of 11 seeds moved by −0.5 % to +0.4 % in median.
-LEADER_SIGMA = 2.0
 #: Share of a stage's budget spent on the screen of uniform points (the first stage only).
 SCREEN_SHARE = 1.0 / 15.0
 #: Share of a stage's budget the first start's run gets before the portfolio (the first stage only): an easy
@@ -313,8 +305,8 @@ def portfolio_search(
     pool = ThreadPoolExecutor(max_workers=max(1, int(threads)), thread_name_prefix="softprio-learn")
     try:
         points = list(starts)
+        leader = _Member(points[0].copy(), sigma0.copy())
         n_lead = int(budget * LEADER_SHARE) if screen else 0
-        leader = _Member(points[0].copy(), sigma0 * (LEADER_SIGMA if n_lead >= 1 else 1.0))
         n_screen = int(budget * SCREEN_SHARE) if screen else 0
         lead: Future[_Run] | None = None
         if n_lead >= 1:
