@@ -102,7 +102,7 @@ def write_atomic(path: Path, text: str | bytes) -> None:
     """Write ``text`` to ``path`` through a temporary file in the same folder and a rename (a symlink at ``path`` is
     replaced, never followed). A full disk or another write failure is an :class:`OutputError`."""
     try:
-        mode = path.lstat().st_mode & 0o777  # keep the file's permissions (mkstemp creates 0600)
+        mode = path.lstat().st_mode & 0o777  # keep the file's permissions (the temporary file is made 0600)
     except OSError:
         umask = os.umask(0)
         os.umask(umask)
