@@ -20,6 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 from softprio.checks import as_array
 from softprio.errors import InputError, ModelError
 from softprio.robots.chain import Convention, DHTable, SerialChain
+from softprio.robots.urdf import read_urdf_robot
 
 Array = NDArray[np.float64]
 JointType = Literal["revolute", "prismatic"]
@@ -188,7 +189,7 @@ class Robot:
         packages: Mapping[str, str | Path] | None = None,
         xacro_any_file: bool = False,
     ) -> Robot:
-        """A robot from a URDF file, a xacro file, or URDF text; see :func:`softprio.robots.urdf.robot_from_urdf`.
+        """A robot from a URDF file, a xacro file, or URDF text; see :func:`softprio.robots.urdf.read_urdf_robot`.
 
         Args:
             source: path of a ``.urdf`` or ``.xacro`` file, or the URDF XML text itself.
@@ -203,9 +204,10 @@ class Robot:
         Supported joints: revolute, continuous, prismatic, fixed and mimic ones (:mod:`softprio.robots.urdf`); a bad
         file raises :class:`~softprio.errors.ModelError` naming the file and the element.
         """
-        from softprio.robots.urdf import robot_from_urdf
-
-        return robot_from_urdf(source, points, root=root, name=name, packages=packages, xacro_any_file=xacro_any_file)
+        d = read_urdf_robot(source, points, root=root, name=name, packages=packages, xacro_any_file=xacro_any_file)
+        return cls(d.name, d.points, joint_limits=d.joint_limits, joint_names=d.joint_names,
+                   n_joints=len(d.joint_names), velocity_limits=d.velocity_limits, effort_limits=d.effort_limits,
+                   source=d.source, inertials=d.inertials)
 
     # -- input checks -----------------------------------------------------------------------------------------
 

@@ -40,7 +40,6 @@ from numpy.typing import ArrayLike, NDArray
 
 from softprio.errors import ModelError
 from softprio.robots.chain import SerialChain
-from softprio.robots.robot import Robot
 
 Array = NDArray[np.float64]
 
@@ -458,7 +457,32 @@ def _limits(joint: Any, where: str) -> tuple[float, float, float, float]:
     return lower, upper, velocity, effort
 
 
-def robot_from_urdf(
+@dataclass(frozen=True)
+class UrdfRobot:
+    """What a URDF says of a robot, in the arguments of :class:`~softprio.robots.robot.Robot` (which builds itself
+    from it in :meth:`Robot.from_urdf <softprio.robots.robot.Robot.from_urdf>`): this module knows files, not
+    robots.
+
+    Attributes:
+        name: the robot's name.
+        points: point name → its chain from the root link.
+        joint_names: the robot joints (n,), in the file's order.
+        joint_limits: (n, 2) [rad, m]; velocity_limits, effort_limits: (n,) [rad/s or m/s, N m or N].
+        source: where the URDF came from, for messages.
+        inertials: per robot joint, the moved body's (mass, centre (3,), inertia (3, 3)); None if the file has none.
+    """
+
+    name: str
+    points: dict[str, SerialChain]
+    joint_names: list[str]
+    joint_limits: Array
+    velocity_limits: Array
+    effort_limits: Array
+    source: str
+    inertials: dict[int, tuple[float, Array, Array]] | None
+
+
+def read_urdf_robot(
     source: str | Path,
     points: Mapping[str, PointSpec],
     *,
@@ -466,8 +490,9 @@ def robot_from_urdf(
     name: str | None = None,
     packages: Mapping[str, str | Path] | None = None,
     xacro_any_file: bool = False,
-) -> Robot:
-    """The implementation of :meth:`Robot.from_urdf` (same arguments; the module docstring gives the joint mapping).
+) -> UrdfRobot:
+    """The robot of a URDF or xacro file (or text), for :meth:`Robot.from_urdf
+    <softprio.robots.robot.Robot.from_urdf>` (same arguments; the module docstring gives the joint mapping).
 
     The robot's joints are the movable joints on any point's chain (a mimic joint counts as the joint it mimics), in
     the order the file lists them; their names are the URDF joint names; ``joint_limits`` are the file's [rad, m for
@@ -525,17 +550,7 @@ def robot_from_urdf(
     chains = {pname: _chain(tree, path, offset, index, where) for pname, (path, offset) in paths.items()}
     movers = {j.name: j for path, _ in paths.values() for j in path if j.type in _MOVABLE and j.mimic is None}
     inertials = {index[n]: body for n, j in movers.items() if (body := _body_inertial(model, tree, j, where))}
-    return Robot(
-        name or str(model.name),
-        chains,
-        joint_limits=limits,
-        joint_names=joint_names,
-        n_joints=len(joint_names),
-        velocity_limits=velocity,
-        effort_limits=effort,
-        source=where,
-        inertials=inertials or None,
-    )
+    return UrdfRobot(name or str(model.name), chains, joint_names, limits, velocity, effort, where, inertials or None)
 
 
 def _link_inertial(link: Any, where: str) -> tuple[float, Array, Array] | None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import re
 import textwrap
 from pathlib import Path
@@ -9,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from softprio.outputs import write_atomic
 from softprio.sweep.stats import groups
 
 
@@ -23,8 +25,6 @@ def write_box_plots(out: Path, rows: list[dict[str, Any]]) -> list[Path]:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from softprio.sweep.results import save_figure_atomic
 
     by_scenario: dict[str, list[tuple[str, list[float]]]] = {}
     unit: dict[str, set[str]] = {}
@@ -54,7 +54,9 @@ def write_box_plots(out: Path, rows: list[dict[str, Any]]) -> list[Path]:
         ax.grid(True, axis="y", alpha=0.3)
         fig.tight_layout()
         path = out / plot_filename(scenario)
-        save_figure_atomic(fig, path)
+        png = io.BytesIO()
+        fig.savefig(png, format="png", dpi=110)
         plt.close(fig)
+        write_atomic(path, png.getvalue())  # whole or not at all, as every file softprio writes
         paths.append(path)
     return paths
