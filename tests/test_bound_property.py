@@ -11,9 +11,9 @@ import pytest
 
 from softprio.control import StrictHierarchy
 from softprio.rollout import RolloutPlan
+from softprio.runs.run import run_scenario
 from softprio.scenarios import parse_scenario
 from softprio.scenarios.problem import build_problem
-from softprio.scenarios.runner import run_scenario
 
 KUKA_EE = np.array([-0.683, 0.0, 0.179])
 KUKA_ELBOW = np.array([-0.257, 0.0, 0.616])

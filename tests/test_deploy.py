@@ -15,9 +15,9 @@ from softprio.priorities import PriorityProfile
 from softprio.robots import Robot, kuka_lwr4, nao_two_arms, start_configuration
 from softprio.rollout import RolloutPlan
 from softprio.rollout.general_step import last_references
+from softprio.runs.run import run_scenario
 from softprio.scenarios.library import load_scenario
 from softprio.scenarios.problem import build_problem
-from softprio.scenarios.runner import run_scenario
 from softprio.tasks import ReachingTask, TrackingTask
 
 KUKA = kuka_lwr4()

@@ -24,9 +24,9 @@ from softprio.rotations import (
     slerp,
     slerp_path,
 )
+from softprio.runs.run import run_scenario
 from softprio.scenarios import load_scenario
 from softprio.scenarios.problem import build_problem
-from softprio.scenarios.runner import run_scenario
 from softprio.tasks import OrientationTask, PoseTask, PostureTask, ReachingTask, TrackingTask
 
 KUKA = kuka_lwr4()

@@ -236,8 +236,8 @@ def test_a_sweep_run_whose_file_was_deleted_is_computed_again(tmp_path: Path) ->
 
 
 def test_a_task_name_cannot_inject_script_into_the_report(tmp_path: Path) -> None:
+    from softprio.runs.run import run_scenario
     from softprio.scenarios import parse_scenario
-    from softprio.scenarios.runner import run_scenario
 
     evil = 'x"><img src=x onerror=alert(1)></script><script>alert(2)</script>'
     data = {"name": "evil", "robot": "nao_two_arms", "n_steps": 20, "description": evil,
@@ -259,10 +259,10 @@ def test_api_misuse_raises_package_errors(tmp_path: Path) -> None:
     from softprio.demos.recordings import JointRecordings, load_recordings
     from softprio.deploy import LearnedController
     from softprio.outputs import prepare_output
+    from softprio.runs.run import run_scenario
     from softprio.scenarios import load_scenario
     from softprio.scenarios.overrides import apply_overrides
     from softprio.scenarios.problem import build_problem
-    from softprio.scenarios.runner import run_scenario
 
     kuka = kuka_lwr4()
     csv = tmp_path / "r.csv"

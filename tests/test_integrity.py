@@ -23,8 +23,8 @@ from softprio.outputs import MANIFEST, json_text
 from softprio.priorities import PriorityProfile
 from softprio.robots import Robot, kuka_lwr4
 from softprio.rollout import RolloutPlan
+from softprio.runs.run import run_scenario
 from softprio.scenarios import parse_scenario
-from softprio.scenarios.runner import run_scenario
 from softprio.tasks import ReachingTask, TrackingTask
 
 KUKA = kuka_lwr4()
@@ -328,7 +328,7 @@ def test_bench_json_path_is_checked_before_the_benchmark(tmp_path: Path) -> None
 
 
 def test_phases_are_reported_and_logged_and_warnings_go_to_the_log(tmp_path: Path, monkeypatch) -> None:
-    import softprio.scenarios.runner as runner
+    import softprio.runs.run as runner
 
     original = runner.ttc_baseline
 
@@ -367,14 +367,14 @@ def test_nonsense_gains_and_start_parameters_are_refused() -> None:
 
 
 def test_reproduce_checks_every_scenario_folder_first(tmp_path: Path) -> None:
-    from softprio.scenarios.runner import reproduce
+    from softprio.runs.reproduce import reproduce
 
     (tmp_path / "nao-balanced" / "trajectory.npz").mkdir(parents=True)
     with pytest.raises(ConfigError, match=r"is not empty and is not a softprio reproduction folder"):
         reproduce(tmp_path, names=["nao-ttc-left", "nao-balanced"], jobs=1, figures=False)
     out = tmp_path / "repro"
     from softprio.outputs import prepare_container
-    from softprio.scenarios.runner import reproduction_entry
+    from softprio.runs.reproduce import reproduction_entry
 
     prepare_container(out, "reproduction", reproduction_entry)
     (out / "nao-balanced" / "trajectory.npz").mkdir(parents=True)
@@ -384,7 +384,7 @@ def test_reproduce_checks_every_scenario_folder_first(tmp_path: Path) -> None:
 
 
 def test_a_summary_takes_records_read_back_from_strict_json(tmp_path: Path) -> None:
-    from softprio.scenarios.runner import _finished_on_disk
+    from softprio.runs.reproduce import _finished_on_disk
     from softprio.scenarios.summary import write_summary
 
     record = run_scenario(parse_scenario(SMALL), tmp_path / "small", figures=False, bound=False)

@@ -108,7 +108,7 @@ def test_resolution_stages_and_refined_parameters() -> None:
 
 def test_learning_ends_on_the_finest_profile_and_the_run_folder_replays_it(tmp_path: Path) -> None:
     from softprio.deploy import LearnedController
-    from softprio.scenarios.runner import run_scenario
+    from softprio.runs.run import run_scenario
 
     sc = apply_overrides(load_scenario("nao-balanced"), {"optimizer.max_evals": 120, "learning.strict_fallback": False})
     problem = build_problem(sc)

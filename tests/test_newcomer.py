@@ -117,7 +117,8 @@ max_evals = 20
 
 
 def test_per_step_mean_and_max_errors_beside_the_sums(tmp_path: Path) -> None:
-    from softprio.scenarios.runner import reproduce, run_scenario
+    from softprio.runs.reproduce import reproduce
+    from softprio.runs.run import run_scenario
 
     record = run_scenario(apply_overrides(load_scenario("kuka-ttc-ee"), {"optimizer.max_evals": 30}),
                           tmp_path / "run", bound=False)
@@ -215,7 +216,7 @@ def test_a_point_that_moves_on_a_surface_only_is_named_with_its_idle_joints(tmp_
     from softprio.cli import app
     from softprio.robots import kuka_lwr4
     from softprio.robots.rank import idle_joints, point_note
-    from softprio.scenarios.runner import run_scenario
+    from softprio.runs.run import run_scenario
 
     kuka = kuka_lwr4()
     assert idle_joints(kuka, "elbow") == ["a3"] and point_note(kuka, "ee") is None

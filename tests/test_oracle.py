@@ -14,6 +14,7 @@ from typer.testing import CliRunner
 
 from softprio import ConfigError
 from softprio.cli import app
+from softprio.runs.run import run_scenario
 from softprio.scenarios import build_problem, builtin_scenario, learn
 from softprio.scenarios.bounds import lower_bound
 from softprio.scenarios.learn import ttc_baseline
@@ -29,7 +30,6 @@ from softprio.scenarios.oracle import (
 )
 from softprio.scenarios.overrides import apply_overrides
 from softprio.scenarios.problem import Problem
-from softprio.scenarios.runner import run_scenario
 from softprio.scenarios.summary import write_summary
 
 

@@ -709,7 +709,7 @@ def test_a_container_ignores_a_half_written_marker_of_another_command(tmp_path: 
 
 def test_an_interrupted_reproduction_keeps_summarising_the_folders_it_did_not_redo(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from softprio.scenarios import runner
+    from softprio.runs import reproduce as runner
 
     names = ["nao-ttc-left", "nao-ttc-right"]
     runner.reproduce(tmp_path, names=names, jobs=1, max_evals=10, figures=False)

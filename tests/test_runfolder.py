@@ -20,9 +20,9 @@ from softprio.deploy import LearnedController
 from softprio.outputs import write_manifest
 from softprio.robots import panda
 from softprio.robots.builtin import PANDA_READY, panda_urdf_path
-from softprio.runfolder import CONTROLLER_FILE, load_run
+from softprio.runs.folder import CONTROLLER_FILE, load_run
+from softprio.runs.run import run_scenario
 from softprio.scenarios import load_scenario_file
-from softprio.scenarios.runner import run_scenario
 from softprio.tasks import TrackingTask
 
 SCENARIO = """
@@ -155,8 +155,8 @@ def test_the_load_benchmark_rows() -> None:
 
 def test_softprio_compile_builds_the_cache_and_a_run_shows_the_compile_phase(tmp_path: Path) -> None:
     from softprio.compiled import PARTS, build_cache
+    from softprio.runs.run import COMPILE_PHASE
     from softprio.scenarios import load_scenario
-    from softprio.scenarios.runner import COMPILE_PHASE
 
     seen: list[str] = []
     rows = build_cache(progress=seen.append)

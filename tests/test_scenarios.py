@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from softprio import ConfigError
+from softprio.runs.run import run_scenario
 from softprio.scenarios import (
     build_problem,
     builtin_scenario,
@@ -21,7 +22,6 @@ from softprio.scenarios import (
     scenario_names,
     ttc_baseline,
 )
-from softprio.scenarios.runner import run_scenario
 
 DATA = Path(__file__).parent / "data"
 
@@ -228,7 +228,7 @@ def test_result_json_schema(results) -> None:
 
 
 def test_reproduce_writes_a_summary_beside_the_thesis_and_the_bounds(tmp_path: Path) -> None:
-    from softprio.scenarios.runner import reproduce
+    from softprio.runs.reproduce import reproduce
 
     seen: list[str] = []
     summary = reproduce(tmp_path, names=["nao-ttc-left", "nao-balanced"], jobs=1, max_evals=100, figures=False,
@@ -250,7 +250,7 @@ def test_reproduce_writes_a_summary_beside_the_thesis_and_the_bounds(tmp_path: P
 
 
 def test_the_reports_of_a_reproduction_share_one_plotly_js(tmp_path: Path) -> None:
-    from softprio.scenarios.runner import reproduce
+    from softprio.runs.reproduce import reproduce
 
     reproduce(tmp_path, names=["nao-ttc-left"], jobs=1, max_evals=20)
     shared = tmp_path / "plotly.min.js"

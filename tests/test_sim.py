@@ -17,9 +17,9 @@ import pytest
 from softprio import ConfigError, ModelError
 from softprio.outputs import write_manifest
 from softprio.robots import Robot, kuka_lwr4, nao_two_arms, panda, start_configuration
+from softprio.runs.run import run_scenario
 from softprio.scenarios.library import load_scenario
 from softprio.scenarios.overrides import apply_overrides
-from softprio.scenarios.runner import run_scenario
 from softprio.sim import execute_run, parse_push
 from softprio.sim.model import KUKA_LINK_MASSES, NAO_BODY_MASSES, build_sim_model
 from softprio.sim.run import SECTION_START, VIDEO_FPS

@@ -370,7 +370,7 @@ def _children_alive(pid: int) -> bool:
 
 
 def test_reproduce_over_seeds_summarises_medians_and_its_first_seed_is_the_single_run(tmp_path: Path) -> None:
-    from softprio.scenarios.runner import run_scenario
+    from softprio.runs.run import run_scenario
     from softprio.sweep.reproduce import reproduce_seeds
 
     names = ["nao-ttc-left", "nao-balanced"]

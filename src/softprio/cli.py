@@ -246,9 +246,9 @@ def run(
 
     Exit status: 0 for a feasible result, 1 for an infeasible one, 2 for bad input, 130 after Ctrl-C.
     """
+    from softprio.runs.run import run_scenario
     from softprio.scenarios import load_scenario
     from softprio.scenarios.overrides import apply_overrides, parse_assignment
-    from softprio.scenarios.runner import run_scenario
 
     sc = load_scenario(scenario)
     overrides = dict(parse_assignment(item) for item in sets)
@@ -319,8 +319,8 @@ def reproduce(
     Exit status: 0 when every result is feasible, 1 when one is not (or a run failed), 2 for bad input, 130 after
     Ctrl-C (the scenarios that finished are summarised, marked partial).
     """
+    from softprio.runs.reproduce import reproduce as run_all
     from softprio.scenarios import scenario_names
-    from softprio.scenarios.runner import reproduce as run_all
 
     if seeds > 1:
         if oracle:

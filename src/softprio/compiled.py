@@ -22,8 +22,8 @@ def _position_parts(tmp: Any) -> None:
     """The rollout kernel, priorities, kinematics, the bound and the oracle (one tiny learned run), then the online
     step (loading that run)."""
     from softprio.deploy import LearnedController
+    from softprio.runs.run import run_scenario
     from softprio.scenarios import parse_scenario
-    from softprio.scenarios.runner import run_scenario
 
     sc = parse_scenario({
         "name": "compile", "robot": "kuka_lwr4", "n_steps": 10,

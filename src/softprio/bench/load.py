@@ -22,8 +22,8 @@ def run_load_benchmark(names: Sequence[str] | None = None, max_evals: int = 20, 
                        progress: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
     """The rows of the benchmark (see the module docstring)."""
     from softprio.deploy import LearnedController
+    from softprio.runs.run import run_scenario
     from softprio.scenarios import load_scenario, scenario_names
-    from softprio.scenarios.runner import run_scenario
 
     rows = []
     with tempfile.TemporaryDirectory(prefix="softprio-bench-load-") as tmp:

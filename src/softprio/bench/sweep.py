@@ -33,8 +33,8 @@ GOAL_OVERHEAD_S = 0.050
 
 def _warm_up() -> None:
     """One tiny run (it loads the compiled rollout kernel and every module a run needs)."""
+    from softprio.runs.run import run_scenario
     from softprio.scenarios.library import builtin_scenario
-    from softprio.scenarios.runner import run_scenario
 
     with tempfile.TemporaryDirectory() as tmp:
         run_scenario(builtin_scenario("nao-ttc-left"), tmp, max_evals=5, figures=False, bound=False)

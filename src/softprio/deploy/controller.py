@@ -104,13 +104,13 @@ class LearnedController:
     def load(cls, run_dir: str | Path, speed: float = 1.0) -> LearnedController:
         """The controller stored in a ``softprio run`` output folder, from the folder alone: its ``controller.npz``
         holds the robot as used, the tasks with their references, the priorities and every learned parameter
-        (:mod:`softprio.runfolder`); the scenario's URDF, recordings and files need not exist, nothing is fitted.
+        (:mod:`softprio.runs.folder`); the scenario's URDF, recordings and files need not exist, nothing is fitted.
 
         The folder must be whole (:func:`softprio.outputs.verify`), and the stored controller rolled out again must
         reproduce its ``trajectory.npz``; else a :class:`ConfigError` in one line. The constructor makes one step
         at the start, so that the first call of the user's loop does not pay for loading the compiled code.
         """
-        from softprio.runfolder import load_run
+        from softprio.runs.folder import load_run
 
         problem, params, _ = load_run(run_dir)
         return cls.from_problem(problem, params, speed)

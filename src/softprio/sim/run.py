@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from softprio.errors import ConfigError
+from softprio.runs.folder import REPORT_FILE
 
 Array = NDArray[np.float64]
 Say = Callable[[str], None]
@@ -62,7 +63,7 @@ def execute_run(run_dir: str | Path, out_dir: str | Path, push: str | None = Non
     """
     from softprio.deploy import LearnedController
     from softprio.outputs import json_text, prepare_output, staged, state_of
-    from softprio.runfolder import load_run
+    from softprio.runs.folder import load_run, stored_velocities
     from softprio.sim.execute import closed_loop_command, open_loop_command, parse_push, score, simulate
     from softprio.sim.model import PHYSICS_DT, SERVO_TIME_CONSTANT, build_sim_model
 
@@ -71,7 +72,7 @@ def execute_run(run_dir: str | Path, out_dir: str | Path, push: str | None = Non
     run = Path(run_dir)
     problem, params, _ = load_run(run)
     run_state = state_of(run)
-    stored = _stored_trajectory(run, problem)
+    stored = stored_velocities(run, problem)
     the_push = (parse_push(push, problem.robot.point_names, problem.plan.horizon) if push is not None else None)
     _check_apart(Path(out_dir), run)
     target = prepare_output(out_dir, "execution")
@@ -132,7 +133,7 @@ def execute_run(run_dir: str | Path, out_dir: str | Path, push: str | None = Non
         doc["files"] = [*files, "execution.json"]
         (stage / "execution.json").write_text(json_text(doc), encoding="utf-8")
         staging.commit()
-    if (run / "report.html").is_file():
+    if (run / REPORT_FILE).is_file():
         _insert_section(run, section, run_state, tell)
     return doc
 
@@ -149,30 +150,6 @@ def _check_apart(out: Path, run: Path) -> None:
         raise ConfigError(f"--out {str(out)!r} is inside the run folder; give a folder outside it")
     if o in r.parents:
         raise ConfigError(f"--out {str(out)!r} holds the run folder; give a folder of its own")
-
-
-def _stored_trajectory(run: Path, problem: Any) -> Array:
-    """The joint velocities q̇ (N, n) of the run's trajectory.npz, for the open-loop replay."""
-    from softprio.npzio import read_npz
-
-    path = run / "trajectory.npz"
-    where = f"run folder {str(run)!r}: trajectory.npz"
-    if not path.is_file():
-        raise ConfigError(f"{where} is missing: the open-loop replay sends its joint velocities")
-    data = read_npz(path, where, ConfigError)
-    shape = (problem.plan.n_steps, problem.robot.n_joints)
-    qdot = data.get("qdot")
-    if qdot is None or qdot.shape != shape or not np.issubdtype(qdot.dtype, np.floating):
-        raise ConfigError(f"{where} has no joint velocities 'qdot' of shape {shape}")
-    qdot_f: Array = np.asarray(qdot, dtype=float)
-    if not np.all(np.isfinite(qdot_f)):
-        raise ConfigError(f"{where}: 'qdot' is not all finite")
-    expected = np.diff(np.asarray(data["q"], dtype=float), axis=0) / problem.plan.dt
-    gap = float(np.max(np.abs(qdot_f - expected)))
-    if not gap <= 1e-6:
-        raise ConfigError(f"{where}: 'qdot' is not the velocity of its 'q' (q_k+1 = q_k + dt q̇_k off by {gap:.3g} "
-                          "rad/s): the file was changed")
-    return qdot_f
 
 
 def _write_figures(stage: Path, problem: Any, kin_q: Array, runs: dict[str, Any], push: Any) -> list[str]:
@@ -376,7 +353,7 @@ def _insert_section(run: Path, section: str, state: str, tell: Say) -> None:
     from softprio.outputs import rewrite
 
     try:
-        text = (run / "report.html").read_text(encoding="utf-8")
+        text = (run / REPORT_FILE).read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError):
         tell("the run's report.html is not readable UTF-8: the execution section was not added to it")
         return
@@ -389,6 +366,6 @@ def _insert_section(run: Path, section: str, state: str, tell: Say) -> None:
     else:
         return
     try:
-        rewrite(run, "run", {"report.html": text}, expect=state)
+        rewrite(run, "run", {REPORT_FILE: text}, expect=state)
     except OutputError as exc:
         tell(f"the run's report.html was not updated: {exc}")

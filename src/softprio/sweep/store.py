@@ -20,6 +20,7 @@ from typing import Any, Literal
 
 from softprio.errors import OutputError
 from softprio.outputs import json_text, prepare_container, prepare_output, remove_leftovers, staged, verify
+from softprio.runs.folder import RESULT_FILE
 from softprio.sweep.spec import PlannedRun
 from softprio.sweep.task import RunOutput
 
@@ -52,7 +53,7 @@ class RunStore:
         folder = self.folder(run_id)
         try:
             verify(folder, ("run",))
-            record = json.loads((folder / "result.json").read_text(encoding="utf-8"))
+            record = json.loads((folder / RESULT_FILE).read_text(encoding="utf-8"))
         except (OSError, ValueError, OutputError):
             return None
         if not isinstance(record, dict) or record.get("written_by") != "softprio":
@@ -95,7 +96,7 @@ class RunStore:
             files: dict[str, bytes] = {ERROR_FILE: ("\n".join(lines) + "\n").encode("utf-8")}
             kind = "failed-run"
         else:
-            files = {**output.files, "result.json": json_text(output.record).encode("utf-8")}
+            files = {**output.files, RESULT_FILE: json_text(output.record).encode("utf-8")}
             kind = "run"
         target = prepare_output(folder, kind)
         with staged(target) as stage:

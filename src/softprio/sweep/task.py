@@ -1,7 +1,7 @@
 """One run of a sweep, as a worker computes it: validate the scenario, learn, return the record and the files.
 
 The worker writes nothing the client keeps: it runs the scenario in a temporary folder of its own (as
-``softprio run`` would, see :func:`~softprio.scenarios.runner.run_scenario`) and returns the record and the bytes
+``softprio run`` would, see :func:`~softprio.runs.run.run_scenario`) and returns the record and the bytes
 of every file, which the client then writes into the sweep's folder. A worker on another machine needs no shared
 folder for its results (only for files a scenario refers to, such as demonstrations or a URDF).
 """
@@ -76,7 +76,8 @@ def execute_run(run: PlannedRun, options: RunOptions, taught: Any = None) -> Run
     an exception of the run becomes a failed :class:`RunOutput` (the sweep goes on)."""
     from softprio.errors import StartConfigurationWarning
     from softprio.outputs import scratch_folder
-    from softprio.scenarios.runner import run_scenario
+    from softprio.runs.folder import RESULT_FILE
+    from softprio.runs.run import run_scenario
     from softprio.scenarios.schema import parse_scenario
 
     os.environ.setdefault("MPLBACKEND", "Agg")
@@ -92,7 +93,7 @@ def execute_run(run: PlannedRun, options: RunOptions, taught: Any = None) -> Run
             # one thread: a sweep's runs are its parallel work, each on a worker of its own
             record = run_scenario(scenario, tmp / "run", figures=options.figures, bound=options.bound, taught=taught,
                                   threads=1)
-            files = {name: (tmp / "run" / name).read_bytes() for name in record["files"] if name != "result.json"}
+            files = {name: (tmp / "run" / name).read_bytes() for name in record["files"] if name != RESULT_FILE}
     except Exception as exc:
         return RunOutput(run.run_id, None, error=error_message(exc), details=traceback.format_exc(), worker=worker)
     record["run"] = run.describe()

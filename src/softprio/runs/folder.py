@@ -1,9 +1,19 @@
-"""The run folder as a portable controller: what ``softprio run`` stores, and how a run is read back from it alone.
+"""The run folder's format, and its one owner: what ``softprio run`` stores, and how a run is read back from it
+alone (the run folder is a portable controller).
 
-A run folder (written whole and checked by :mod:`softprio.outputs`) holds, besides its figures and report:
+A run folder (written whole, then swapped in, and checked by :mod:`softprio.outputs`) holds:
 
-- ``result.json``: the record of the run (errors, cost, baseline, bounds, ``spec``: the scenario as given);
-- ``trajectory.npz``: the rollout (times, q, q̇, points, references, priorities), to replay open loop;
+- ``result.json`` (:data:`RESULT_FILE`): the record of the run: scenario, errors per task (``units`` gives "m" or
+  "rad" per task, :func:`task_unit`; ``angle_errors`` the summed angle errors of orientation and pose tasks [rad];
+  ``errors_per_step`` the mean and largest error of one step, for a reaching task to its minimum-jerk path), cost,
+  feasible, constraints (name, value, satisfied), evaluations, seconds, seed; the B-level metrics, the TTC baseline,
+  the lower bound, the oracle, the thesis's numbers, the learned parameters and gains; ``spec``, the scenario as given
+  (:func:`scenario_spec`); ``written_by``; and ``files``, the names of every file of the run (strict JSON:
+  non-finite numbers are ``null``);
+- ``trajectory.npz`` (:data:`TRAJECTORY_FILE`): the rollout (times, q, q̇, points, references, priorities α, the
+  learned parameters, task and joint names; rotations where a task has an orientation), to replay open loop;
+- ``run.log`` (:data:`LOG_FILE`): the phases with their durations, and every warning raised on the way;
+- figures (PNG) and ``report.html`` (:data:`REPORT_FILE`, :mod:`softprio.report`), unless asked not to;
 - ``controller.npz``: **everything the learned controller needs**, so that the folder works on a computer that has
   none of the scenario's sources (URDF, recordings, reference files) and fits nothing again:
 
@@ -33,9 +43,15 @@ from numpy.typing import NDArray
 
 from softprio.errors import ConfigError
 from softprio.outputs import json_text
+from softprio.scenarios.schema import Scenario
 
 Array = NDArray[np.float64]
 
+#: The record, the rollout, the log and the report of a run folder.
+RESULT_FILE = "result.json"
+TRAJECTORY_FILE = "trajectory.npz"
+LOG_FILE = "run.log"
+REPORT_FILE = "report.html"
 #: The file of the controller in a run folder, and its format.
 CONTROLLER_FILE = "controller.npz"
 CONTROLLER_FORMAT = "softprio-controller"
@@ -47,11 +63,66 @@ REPLAY_TOLERANCE = 1e-6
 # -- writing -------------------------------------------------------------------------------------------------------
 
 
+def scenario_spec(scenario: Scenario) -> dict[str, Any]:
+    """The validated scenario as JSON data (the keys it was given, after any overrides) and ``base_dir``, the
+    absolute folder its relative paths start from: what :func:`spec_scenario` reads back."""
+    return {**json.loads(scenario.model_dump_json(exclude_unset=True)),
+            "base_dir": str(Path(scenario.base_dir).resolve())}
+
+
+def spec_scenario(spec: Any, where: str) -> Scenario:
+    """The scenario of a run's ``result.json`` ``"spec"`` (see :func:`scenario_spec`); a ConfigError naming
+    ``where`` if it is not a valid scenario."""
+    from pydantic import ValidationError
+
+    if not isinstance(spec, dict):
+        raise ConfigError(f"{where}: 'spec' must be the run's scenario (a table), got {type(spec).__name__}")
+    try:
+        return Scenario.model_validate_json(json.dumps(spec))
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        loc = ".".join(str(x) for x in first["loc"]) or "scenario"
+        raise ConfigError(f"{where}: the stored scenario is not valid: {loc}: {first['msg']}") from None
+
+
+def task_unit(task: Any) -> str:
+    """The unit of a task's error in result.json: "m" (positions, pose position parts) or "rad" (orientations,
+    postures of revolute joints)."""
+    from softprio.tasks import OrientationTask, PostureTask
+
+    return "rad" if isinstance(task, OrientationTask | PostureTask) else "m"
+
+
+def write_trajectory(folder: Path, problem: Any, result: Any) -> Path:
+    """Write ``folder/trajectory.npz``: the rollout of ``result`` (a :class:`~softprio.scenarios.learn.LearnResult`
+    of ``problem``); returns its path."""
+    r = result.rollout
+    frames: dict[str, Any] = {}
+    if r.rotations is not None:  # orientation, pose or posture tasks
+        frames = {"rotations": r.rotations, "rotation_references": problem.plan.rotation_references,
+                  "angle_errors": r.angle_errors}
+    path = folder / TRAJECTORY_FILE
+    np.savez_compressed(
+        path, times=r.times, q=r.q, qdot=r.qdot, points=r.points, references=r.references, alpha=r.alpha,
+        params=result.params, task_names=np.array(problem.task_names), joint_names=np.array(problem.robot.joint_names),
+        **frames,
+    )  # fmt: skip
+    return path
+
+
+def write_record(folder: Path, record: dict[str, Any], log: list[str]) -> None:
+    """Write ``run.log`` (one line each) and, last, ``result.json``: ``record`` with ``written_by`` and ``files``
+    (every file the folder then holds, itself included) set."""
+    record["written_by"] = "softprio"
+    (folder / LOG_FILE).write_text("\n".join(log) + "\n", encoding="utf-8")
+    files = sorted(p.name for p in folder.iterdir() if p.is_file())
+    record["files"] = [*files, RESULT_FILE]
+    (folder / RESULT_FILE).write_text(json_text(record), encoding="utf-8")
+
+
 def controller_arrays(problem: Any, params: Array | None) -> dict[str, NDArray[Any]]:
     """The arrays of ``controller.npz`` for ``problem`` (a :class:`~softprio.scenarios.problem.Problem`) and its
     learned ``params`` (None for a strict hierarchy); see the module docstring."""
-    from softprio.scenarios.runner import scenario_spec
-
     robot = problem.robot
     arrays: dict[str, NDArray[Any]] = {
         "robot.joint_limits": np.asarray(robot.joint_limits, dtype=float),
@@ -133,7 +204,6 @@ def problem_from_controller(arrays: dict[str, NDArray[Any]], where: str) -> tupl
     from softprio.robots.robot import Robot
     from softprio.rollout import RolloutPlan
     from softprio.scenarios.problem import Problem, _controller
-    from softprio.scenarios.runner import spec_scenario
     from softprio.tasks import OrientationTask, PoseTask, PostureTask, ReachingTask, TrackingTask
 
     meta = _meta(arrays, where)
@@ -192,6 +262,43 @@ def problem_from_controller(arrays: dict[str, NDArray[Any]], where: str) -> tupl
     return problem, None
 
 
+def read_record(folder: Path, where: str) -> dict[str, Any]:
+    """The ``result.json`` record of the run folder ``folder`` (called ``where`` in messages); a ConfigError unless it
+    is JSON written by ``softprio run``."""
+    try:
+        record = json.loads((folder / RESULT_FILE).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise ConfigError(f"{where}: {RESULT_FILE} is not readable JSON: {exc}") from None
+    if not isinstance(record, dict) or record.get("written_by") != "softprio":
+        raise ConfigError(f"{where}: {RESULT_FILE} was not written by 'softprio run' (no written_by)")
+    return record
+
+
+def stored_velocities(run: Path, problem: Any) -> Array:
+    """The joint velocities q̇ (N, n) of the run folder's ``trajectory.npz`` (for an open-loop replay), checked to
+    be the velocities of its q; a ConfigError naming the file otherwise."""
+    from softprio.npzio import read_npz
+
+    path = run / TRAJECTORY_FILE
+    where = f"run folder {str(run)!r}: {TRAJECTORY_FILE}"
+    if not path.is_file():
+        raise ConfigError(f"{where} is missing: the open-loop replay sends its joint velocities")
+    data = read_npz(path, where, ConfigError)
+    shape = (problem.plan.n_steps, problem.robot.n_joints)
+    qdot = data.get("qdot")
+    if qdot is None or qdot.shape != shape or not np.issubdtype(qdot.dtype, np.floating):
+        raise ConfigError(f"{where} has no joint velocities 'qdot' of shape {shape}")
+    qdot_f: Array = np.asarray(qdot, dtype=float)
+    if not np.all(np.isfinite(qdot_f)):
+        raise ConfigError(f"{where}: 'qdot' is not all finite")
+    expected = np.diff(np.asarray(data["q"], dtype=float), axis=0) / problem.plan.dt
+    gap = float(np.max(np.abs(qdot_f - expected)))
+    if not gap <= 1e-6:
+        raise ConfigError(f"{where}: 'qdot' is not the velocity of its 'q' (q_k+1 = q_k + dt q̇_k off by {gap:.3g} "
+                          "rad/s): the file was changed")
+    return qdot_f
+
+
 def load_run(run_dir: str | Path) -> tuple[Any, Array | None, dict[str, Any]]:
     """The :class:`~softprio.scenarios.problem.Problem`, learned parameters (None for a strict hierarchy) and
     ``result.json`` record of a ``softprio run`` output folder, from the folder alone (see the module docstring)."""
@@ -206,15 +313,10 @@ def load_run(run_dir: str | Path) -> tuple[Any, Array | None, dict[str, Any]]:
     if CONTROLLER_FILE not in manifest["files"]:
         raise ConfigError(f"{where} has no {CONTROLLER_FILE}: it was written by a softprio before portable run "
                           "folders; run it again with this version")
-    try:
-        record = json.loads((folder / "result.json").read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise ConfigError(f"{where}: result.json is not readable JSON: {exc}") from None
-    if not isinstance(record, dict) or record.get("written_by") != "softprio":
-        raise ConfigError(f"{where}: result.json was not written by 'softprio run' (no written_by)")
+    record = read_record(folder, where)
     arrays = read_npz(folder / CONTROLLER_FILE, f"{where}: {CONTROLLER_FILE}", ConfigError)
     problem, params = problem_from_controller(arrays, f"{where}: {CONTROLLER_FILE}")
-    data = read_npz(folder / "trajectory.npz", f"{where}: trajectory.npz", ConfigError)
+    data = read_npz(folder / TRAJECTORY_FILE, f"{where}: {TRAJECTORY_FILE}", ConfigError)
     stored = data.get("q")
     replay = problem.plan.run(params).q
     if stored is None or stored.shape != replay.shape or not np.issubdtype(stored.dtype, np.floating):
