@@ -47,7 +47,7 @@ def assert_steps_match(ctrl: LearnedController, plan: RolloutPlan, params) -> No
 
 
 CONTROLLERS = [OTC("exact"), OTC("thesis"), SoftWeighted(), StrictHierarchy(), StrictHierarchy(order=(1, 0)),
-               StrictHierarchy(switches=((0.4, (1, 0)),)), OTC(max_joint_speed=0.3)]
+               StrictHierarchy(switches=((0.4, (1, 0)),)), OTC(max_joint_speed=0.3), OTC(projected_damping=0.04)]
 
 
 @pytest.mark.parametrize("controller", CONTROLLERS, ids=lambda c: f"{type(c).__name__}-{c.form}")
@@ -246,7 +246,8 @@ def _frame_plan(controller, n_steps: int = 60) -> RolloutPlan:
 
 
 @pytest.mark.parametrize("controller", [OTC("exact"), OTC("thesis"), StrictHierarchy(), StrictHierarchy(order=(1, 0)),
-                                        OTC(max_joint_speed=0.3)], ids=lambda c: f"{type(c).__name__}-{c.form}")
+                                        OTC(max_joint_speed=0.3), OTC(projected_damping=0.04)],
+                         ids=lambda c: f"{type(c).__name__}-{c.form}")
 def test_pose_orientation_and_posture_tasks_step_online_as_they_roll_out(controller) -> None:
     plan = _frame_plan(controller)
     assert plan.general

@@ -93,7 +93,8 @@ STACKS = {
     "three kinds": [PoseTask("ee", LINE, slerp_path([(0, R0), (1, exp_map([0.3, 0, 0]) @ R0)], N), weight=0.2),
                     TrackingTask("elbow", ELBOW0 + [-0.05, 0.05, 0.0] * TAU), PostureTask(joints=("a5", "a7"))],
 }
-CONTROLLERS = [OTC("exact"), OTC("thesis"), StrictHierarchy(), StrictHierarchy(order=(1, 0)), SoftWeighted()]
+CONTROLLERS = [OTC("exact"), OTC("thesis"), StrictHierarchy(), StrictHierarchy(order=(1, 0)), SoftWeighted(),
+               OTC(projected_damping=0.05), StrictHierarchy(order=(1, 0), projected_damping=0.03)]
 
 
 @pytest.mark.parametrize("stack", list(STACKS))

@@ -48,6 +48,8 @@ CONTROLLERS = [
     StrictHierarchy(),
     StrictHierarchy(order=(1, 0), form="thesis"),
     StrictHierarchy(switches=((0.5, (1, 0)),)),
+    OTC("exact", projected_damping=0.03),
+    StrictHierarchy(order=(1, 0), projected_damping=0.05),
 ]
 
 
@@ -358,3 +360,62 @@ def test_long_rollouts_do_not_drift_from_the_reference() -> None:
     fast, slow = plan.run(), plan.run(implementation="numpy")
     np.testing.assert_allclose(fast.q, slow.q, rtol=0, atol=1e-9)
     assert np.abs(fast.qdot).max() * DT > 0.005, "joints should move by several mrad per step"
+
+
+# -- the projected levels' damping ---------------------------------------------------------------------------------
+
+
+def _speed_jumps(qdot: np.ndarray, bound: float) -> int:
+    """Steps at which some joint's velocity changes by more than a quarter of the speed bound."""
+    return int((np.abs(np.diff(qdot, axis=0)).max(axis=1) > 0.25 * bound).sum())
+
+
+def test_projected_damping_leaves_a_one_task_stack_and_the_default_alone() -> None:
+    tasks = kuka_tasks()[:1]
+    plain = RolloutPlan(KUKA, tasks, StrictHierarchy(), Q0_KUKA, DT, N).run(None)
+    damped = RolloutPlan(KUKA, tasks, StrictHierarchy(projected_damping=0.5), Q0_KUKA, DT, N).run(None)
+    np.testing.assert_array_equal(plain.q, damped.q)  # no level below the top: nothing to damp
+    same = RolloutPlan(KUKA, kuka_tasks(), OTC(projected_damping=0.01), Q0_KUKA, DT, N)  # = the damping
+    base = RolloutPlan(KUKA, kuka_tasks(), OTC(), Q0_KUKA, DT, N)
+    p = params_for(base, 0)
+    np.testing.assert_array_equal(same.run(p).q, base.run(p).q)
+    assert RolloutPlan(KUKA, kuka_tasks(), OTC(), Q0_KUKA, DT, N).projected_damping == OTC().damping
+    lower = RolloutPlan(KUKA, kuka_tasks(), OTC(projected_damping=0.05), Q0_KUKA, DT, N)
+    assert not np.array_equal(lower.run(p).q, base.run(p).q)
+
+
+def test_projected_damping_quiets_a_conflicting_lower_task_and_keeps_the_top_one() -> None:
+    """kuka-ttc-elbow's strict hierarchy ee > elbow: the elbow's projected Jacobian nears a singularity late in the
+    motion, and at λ = 0.01 the commanded velocities jump by more than a quarter of the 2 rad/s bound from step to
+    step (at 70 of 199 steps, measured); with the projected level damped at 0.02, at 1 step, and the end effector,
+    on top, tracks no worse (its error sum 0.0666 → 0.0529 m; the elbow's 3.52 → 3.43 m, measured)."""
+    import warnings
+
+    from softprio.scenarios import build_problem, load_scenario
+    from softprio.scenarios.overrides import apply_overrides
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sc = load_scenario("kuka-ttc-elbow")
+        runs = {}
+        for lam in (None, 0.02):
+            over = {"controller.type": "strict", "controller.order": ["ee", "elbow"]}
+            if lam is not None:
+                over["controller.projected_damping"] = lam
+            problem = build_problem(apply_overrides(sc, over))
+            runs[lam] = (problem.plan.run(None), problem.evaluate(None))
+    bound = float(sc.controller.speed_bound)  # type: ignore[arg-type]
+    assert _speed_jumps(runs[None][0].qdot, bound) >= 40
+    assert _speed_jumps(runs[0.02][0].qdot, bound) <= 3
+    ee = 0  # the top task
+    assert runs[0.02][1].errors[ee] <= 1.01 * runs[None][1].errors[ee]
+
+
+@pytest.mark.parametrize(("make", "message"), [
+    (lambda: OTC(projected_damping=0.0), "projected_damping must be a finite number > 0"),
+    (lambda: StrictHierarchy(projected_damping=float("nan")), "projected_damping must be a finite number > 0"),
+    (lambda: OTC("thesis", projected_damping=0.02), "projected_damping is for the exact form"),
+])
+def test_a_bad_projected_damping_is_refused(make, message: str) -> None:
+    with pytest.raises(InputError, match=message):
+        make()

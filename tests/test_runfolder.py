@@ -174,3 +174,32 @@ def test_softprio_compile_builds_the_cache_and_a_run_shows_the_compile_phase(tmp
     assert log.startswith("teaching and setup: ") and "compiled code (compiling on the first run" in log
     record = json.loads((tmp_path / "out" / "result.json").read_text())
     assert record["wall_seconds"] >= record["seconds"]
+
+
+def test_a_controller_with_projected_damping_comes_back_with_it(tmp_path: Path) -> None:
+    """The stored scenario carries ``projected_damping``; a folder read back rolls out as learned (load_run's replay
+    check) and a copied folder steps with it."""
+    from softprio.scenarios import parse_scenario
+
+    data = {"name": "damped", "robot": "kuka_lwr4", "n_steps": 60, "q0": [0.0, 0.5, 0.0, -1.0, 0.0, 0.8, 0.0],
+            "controller": {"projected_damping": 0.05},
+            "tasks": [{"name": "ee", "point": "ee", "type": "reaching", "target": [0.45, 0.2, 0.55]},
+                      {"name": "elbow", "point": "elbow", "type": "reaching", "target": [0.0, 0.3, 0.45]}],
+            "cost": {"tasks": ["ee", "elbow"]}, "optimizer": {"max_evals": 20}}
+    run_scenario(parse_scenario(data), tmp_path / "run", figures=False, bound=False)
+    copy = tmp_path / "elsewhere"
+    shutil.copytree(tmp_path / "run", copy)
+    problem, params, record = load_run(copy)
+    assert problem.plan.projected_damping == 0.05 and problem.plan.damping == 0.01
+    assert record["spec"]["controller"] == {"projected_damping": 0.05}
+    import dataclasses
+
+    from softprio.rollout import RolloutPlan
+
+    plan = problem.plan
+    undamped = RolloutPlan(problem.robot, problem.tasks, dataclasses.replace(plan.controller, projected_damping=None),
+                           problem.q0, plan.dt, plan.n_steps, plan.profile)
+    assert not np.allclose(undamped.run(params).q, plan.run(params).q)  # the setting matters here, and it was kept
+    ctrl = LearnedController.load(copy)
+    traj = np.load(copy / "trajectory.npz")
+    np.testing.assert_allclose(ctrl.step(traj["q"][5], 5 * problem.plan.dt), traj["qdot"][5], rtol=0, atol=1e-9)

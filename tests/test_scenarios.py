@@ -75,6 +75,12 @@ def test_builtin_scenarios_have_the_fixed_names_and_validate() -> None:
          r"a feature_point needs task 'left' to have 'teaching'"),
         (with_changes(controller={"type": "otc", "order": ["left", "right"]}), r"'order' is for a strict hierarchy"),
         (with_changes(controller={"type": "soft", "form": "thesis"}), r"the soft weighted sum has no projection"),
+        (with_changes(controller={"type": "soft", "projected_damping": 0.02}),
+         r"'projected_damping' is for the exact form.*the soft weighted sum has no projection"),
+        (with_changes(controller={"form": "thesis", "projected_damping": 0.02}),
+         r"'projected_damping' is for the exact form.*the thesis form inverts each task's own Jacobian"),
+        (with_changes(controller={"projected_damping": -0.02}),
+         r"controller\.projected_damping: Input should be greater"),
         (with_changes(constraints=[{"type": "tolerance", "task": "left", "radius": 0.1, "center": [0, 0, 0]}]),
          r"a 'tolerance' constraint does not use \['center'\]"),
         (with_changes(thesis={"errors": {"lft": 0.1}}), r"thesis\.errors: unknown task 'lft'"),
@@ -361,3 +367,46 @@ def test_panda_constrained_scenario_is_feasible_and_beats_its_ttc(results) -> No
     assert r["feasible"] and r["robot"] == "panda"
     # The elbow does better than under the fixed order that keeps the flange on top (its error there is ~6 m).
     assert r["errors"]["elbow"] < 0.5 * 6.0
+
+
+# -- velocity jumps: what a robot would feel --------------------------------------------------------------------
+
+
+def test_velocity_jumps_count_steps_against_each_joints_bound() -> None:
+    from softprio.rollout.plan import RolloutResult
+
+    qdot = np.zeros((6, 3))
+    qdot[2:, 0] = [1.0, -1.0, 1.0, -1.0]  # joint 0 flips by 2 of its bound 2 (100 %), from step 1 on
+    qdot[:, 2] = np.arange(6) * 100.0  # an unbounded joint: never counts
+    r = RolloutResult(np.arange(7.0), np.zeros((7, 3)), qdot, np.zeros((1, 7, 3)), np.zeros((1, 7, 3)),
+                      np.zeros((7, 1)), np.zeros((6, 1)), np.zeros((6, 1)), ("a",))
+    assert r.velocity_jumps([2.0, 2.0, np.inf]) == (4, 1.0)
+    assert r.velocity_jumps([20.0, 2.0, np.inf]) == (0, 0.1)  # 2 rad/s of 20 is below a quarter
+    assert r.velocity_jumps([np.inf] * 3) == (0, 0.0)
+
+
+def test_a_chattering_motion_is_measured_and_named_with_its_remedy(tmp_path: Path) -> None:
+    """kuka-ttc-elbow under the strict hierarchy ee > elbow chatters at λ = 0.01 (see test_rollout): result.json
+    counts the jumps, run.log and the report name them and the remedy; with projected_damping = 0.02 (and the
+    tasks' own gains) they are gone and so is the note."""
+    from softprio.runs.run import chatter_hint
+    from softprio.scenarios.overrides import apply_overrides
+
+    strict = {"controller.type": "strict", "controller.order": ["ee", "elbow"]}
+    sc = apply_overrides(builtin_scenario("kuka-ttc-elbow"), strict)
+    record = run_scenario(sc, tmp_path / "shakes", bound=False)
+    vj = record["velocity_jumps"]
+    assert vj["steps"] == 199 and vj["fraction"] == 0.25
+    assert vj["learned"]["jumps"] >= 40 and vj["baseline"]["jumps"] >= 40
+    with np.load(tmp_path / "shakes" / "trajectory.npz") as traj:
+        change = np.abs(np.diff(traj["qdot"], axis=0)).max(axis=1) / 2.0
+    assert vj["learned"]["jumps"] == int((change > 0.25).sum())
+    hint = chatter_hint(record)
+    assert hint is not None and "projected_damping" in hint and f"at {vj['learned']['jumps']} of 199 steps" in hint
+    assert f"note: {hint}" in (tmp_path / "shakes" / "run.log").read_text()
+    assert "velocity jumps" in (tmp_path / "shakes" / "report.html").read_text()
+    # learned gains can bring some chatter back (here 83 jumps with the gains learned, measured): fixed here
+    calm = run_scenario(apply_overrides(sc, {"controller.projected_damping": 0.02, "learning.gains": False}),
+                        tmp_path / "calm", figures=False, bound=False)
+    assert calm["velocity_jumps"]["learned"]["jumps"] <= 3 and chatter_hint(calm) is None
+    assert "note:" not in (tmp_path / "calm" / "run.log").read_text()

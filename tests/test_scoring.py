@@ -246,3 +246,22 @@ def test_the_portfolio_learns_the_same_with_and_without_the_compiled_path(name: 
     assert np.array_equal(fast.params, slow.params) and np.array_equal(fast.gains, slow.gains)
     assert fast.evaluation.cost == slow.evaluation.cost and fast.history == slow.history
     assert fast.stop["runs"] == slow.stop["runs"]
+
+
+def test_a_projected_damping_scores_as_in_python_and_changes_the_score() -> None:
+    problem = _problem("kuka-balanced-ee-teach", **{"controller.projected_damping": 0.02})
+    plain = _problem("kuka-balanced-ee-teach")
+    assert problem.plan.projected_damping == 0.02
+    sp = SearchSpace.of(problem)
+    fast = compiled_score(problem, sp)
+    assert fast is not None
+    work = fast.work()
+    lo, hi = sp.bounds
+    rng = np.random.default_rng(3)
+    moved = 0
+    for _ in range(6):
+        x = rng.uniform(lo, hi)
+        want = problem.evaluate(*sp.split(x))
+        assert _same(fast.score(x, 0.0, work)[0], want)
+        moved += want.cost != plain.evaluate(*sp.split(x)).cost
+    assert moved == 6

@@ -277,6 +277,10 @@ def _print_record(record: dict[str, Any]) -> None:
                   f"{record['evaluations']} evaluations in {record['seconds']:.2f} s (the whole run "
                   f"{record.get('wall_seconds', float('nan')):.1f} s)", highlight=False, markup=False)
     console.print(comparison_line(record), highlight=False, markup=False)
+    from softprio.runs.run import chatter_hint
+
+    if (hint := chatter_hint(record)) is not None:
+        console.print(f"  note: {hint}", highlight=False, markup=False)
 
 
 def comparison_line(record: dict[str, Any]) -> str:

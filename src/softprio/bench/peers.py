@@ -208,12 +208,14 @@ def _hierarchy(
     lam2: float,
     vmax: float,
     eye: Array,
+    lam2p: float,
 ) -> Array:
     """Joint velocity of one stack (see :func:`softprio.control.solve.hierarchy_velocity`), shape (n,).
 
     With Ĵ_k = J_k N_{k−1}: exact δ_k = a_k Ĵ_k# (v_k − J_k h), thesis δ_k = a_k N_{k−1} J_k# v_k; then
     h ← h + s_k δ_k with the joint speed scale s_k ∈ [0, 1] (|h_j| ≤ ``vmax``) and N_k = N_{k−1} − a_k Ĵ_k⁺ Ĵ_k.
-    ``damped`` and ``truncated`` hold each task's own J# and J⁺ (level 1 uses them).
+    ``damped`` and ``truncated`` hold each task's own J# and J⁺ (level 1 uses them); ``lam2p`` is λ_p², the
+    damping of the exact form's projected levels.
     """
     top = order[0]
     a1 = acts[top]
@@ -226,7 +228,7 @@ def _hierarchy(
         jac, a = jacs[t], acts[t]
         jac_proj = jac @ null
         if exact:
-            delta = a * (_damped_pinv(jac_proj, lam2) @ (vels[t] - jac @ h))
+            delta = a * (_damped_pinv(jac_proj, lam2p) @ (vels[t] - jac @ h))
         else:
             delta = a * (null @ (damped[t] @ vels[t]))
         h = _add_scaled(h, delta, vmax)
@@ -264,6 +266,7 @@ def _loop(plan: Any, weights: Array, kin: Kinematics) -> tuple[Array, Array, Arr
     if np.ndim(plan.max_joint_speed):
         raise InputError("the peer loops take one joint speed bound for every joint, not one per joint")
     exact, lam2, vmax = plan.form == "exact", plan.damping**2, float(plan.max_joint_speed)
+    lam2p = plan.projected_damping**2
     eye = np.eye(plan.robot.n_joints)
 
     def step(jacs: Array, vels: Array, acts: Array, w: Array) -> Array:
@@ -272,7 +275,7 @@ def _loop(plan: Any, weights: Array, kin: Kinematics) -> tuple[Array, Array, Arr
         for hh in range(depths.shape[0]):
             if w[hh] != 0.0:
                 qdot += w[hh] * _hierarchy(jacs, vels, acts, damped, truncated, orders[hh], int(depths[hh]), exact,
-                                           lam2, vmax, eye)
+                                           lam2, vmax, eye, lam2p)
         return qdot
 
     return rollout_reference(plan, weights, kinematics=kin, step_controller=step)

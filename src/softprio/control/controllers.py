@@ -92,6 +92,19 @@ def _check_damping(damping: float, max_joint_speed: SpeedBound) -> SpeedBound:
     return bound
 
 
+def _check_projected_damping(value: float | None, form: str) -> float | None:
+    """Check ``projected_damping`` (None, or a finite number > 0 [m/rad], for the exact form only)."""
+    if value is None:
+        return None
+    lam = as_float(value, "projected_damping", finite=False)
+    if not (np.isfinite(lam) and lam > 0):
+        raise InputError(f"projected_damping must be a finite number > 0 [m/rad] (or None: the damping), got {lam}")
+    if form != "exact":
+        raise InputError("projected_damping is for the exact form: the thesis form inverts each task's own Jacobian, "
+                         "never a projected one")
+    return lam
+
+
 def _check_order(order: Sequence[int], n_tasks: int, what: str) -> tuple[int, ...]:
     if isinstance(order, str | bytes) or not isinstance(order, Sequence | range | np.ndarray):
         raise InputError(f"{what} must be a sequence of task indices, got {order!r}")
@@ -117,6 +130,9 @@ class StrictHierarchy:
         damping: λ of the damped pseudo-inverses [m/rad].
         max_joint_speed: joint speed bound [rad/s] (``inf`` for none), or one per joint (e.g. a URDF's velocity
             limits) [rad/s, m/s], see :func:`~softprio.control.solve.speed_scale`.
+        projected_damping: λ_p [m/rad] of the levels below the top (exact form), whose projected Jacobians
+            J_k N_{k−1} lose rank where two tasks conflict (default None: λ); a larger λ_p there stops the
+            chatter a near-singular projected Jacobian gives at the speed bound, and leaves the top task's accuracy.
     """
 
     order: tuple[int, ...] | None = None
@@ -124,11 +140,13 @@ class StrictHierarchy:
     form: Form = "exact"
     damping: float = DEFAULT_DAMPING
     max_joint_speed: SpeedBound = DEFAULT_MAX_JOINT_SPEED
+    projected_damping: float | None = None
     uses_priorities: bool = field(default=False, init=False)
 
     def __post_init__(self) -> None:
         _check_form(self.form)
         object.__setattr__(self, "max_joint_speed", _check_damping(self.damping, self.max_joint_speed))
+        object.__setattr__(self, "projected_damping", _check_projected_damping(self.projected_damping, self.form))
         if self.order is not None:
             _check_order(self.order, len(self.order), "order")
         try:
@@ -137,6 +155,11 @@ class StrictHierarchy:
             raise InputError(f"switches must be (time [s], order) pairs, got {self.switches!r}") from None
         if any(not np.isfinite(t) for t in times) or times != sorted(times):
             raise InputError(f"switch times must be finite and increasing [s], got {times}")
+
+    @property
+    def lower_damping(self) -> float:
+        """λ_p if set, else λ [m/rad]."""
+        return self.damping if self.projected_damping is None else float(self.projected_damping)
 
     def _schedule(self, n_tasks: int) -> list[tuple[float, tuple[int, ...]]]:
         first = _check_order(self.order if self.order is not None else range(n_tasks), n_tasks, "order")
@@ -169,16 +192,25 @@ class OTC:
         damping: λ of the damped pseudo-inverses [m/rad].
         max_joint_speed: joint speed bound [rad/s] (``inf`` for none), or one per joint (e.g. a URDF's velocity
             limits) [rad/s, m/s], see :func:`~softprio.control.solve.speed_scale`.
+        projected_damping: λ_p [m/rad] of each hierarchy's levels below its top (exact form); default None: λ.
+            See :class:`StrictHierarchy`.
     """
 
     form: Form = "exact"
     damping: float = DEFAULT_DAMPING
     max_joint_speed: SpeedBound = DEFAULT_MAX_JOINT_SPEED
+    projected_damping: float | None = None
     uses_priorities: bool = field(default=True, init=False)
 
     def __post_init__(self) -> None:
         _check_form(self.form)
         object.__setattr__(self, "max_joint_speed", _check_damping(self.damping, self.max_joint_speed))
+        object.__setattr__(self, "projected_damping", _check_projected_damping(self.projected_damping, self.form))
+
+    @property
+    def lower_damping(self) -> float:
+        """λ_p if set, else λ [m/rad]."""
+        return self.damping if self.projected_damping is None else float(self.projected_damping)
 
     def structure(self, n_tasks: int) -> Structure:
         return Structure(otc_orders(n_tasks), np.full(n_tasks, n_tasks, dtype=np.int64))
@@ -202,6 +234,11 @@ class SoftWeighted:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "max_joint_speed", _check_damping(self.damping, self.max_joint_speed))
+
+    @property
+    def lower_damping(self) -> float:
+        """λ [m/rad]: one-level stacks have no projected level."""
+        return self.damping
 
     def structure(self, n_tasks: int) -> Structure:
         return Structure(otc_orders(n_tasks), np.ones(n_tasks, dtype=np.int64))

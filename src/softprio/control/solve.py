@@ -108,12 +108,13 @@ def hierarchy_velocity(
     damping: float,
     activations: Array | None = None,
     max_speed: float | Array = np.inf,
+    projected_damping: float | None = None,
 ) -> Array:
     """Joint velocity of one task stack, shape (n,).
 
     With N_0 = I, for each level k (task J_k, v_k, activation a_k), Ĵ_k = J_k N_{k−1}:
 
-    - exact form:  δ_k = a_k Ĵ_k# (v_k − J_k h)
+    - exact form:  δ_k = a_k Ĵ_k# (v_k − J_k h), damped by λ at the top and by λ_p below it
     - thesis form: δ_k = a_k N_{k−1} J_k# v_k
     - both:        h ← h + s_k δ_k,   N_k = N_{k−1} − a_k Ĵ_k⁺ Ĵ_k
 
@@ -130,8 +131,10 @@ def hierarchy_velocity(
         activations: task activations, shape (n_tasks,) (default all 1).
         max_speed: joint speed bound [rad/s] (default none), or per-joint bounds, shape (n,), see
             :func:`speed_scale`.
+        projected_damping: λ_p [m/rad] of the exact form's projected levels (k ≥ 2); default λ.
     """
     n = jacobians[0].shape[1]
+    lam_p = damping if projected_damping is None else projected_damping
     act = np.ones(len(jacobians)) if activations is None else activations
     qdot = np.zeros(n)
     null = np.eye(n)
@@ -140,7 +143,7 @@ def hierarchy_velocity(
         jac, v, a = jacobians[t], velocities[t], act[t]
         jac_proj = jac @ null
         if form == "exact":
-            delta = a * damped_pinv(jac_proj, damping) @ (v - jac @ qdot)
+            delta = a * damped_pinv(jac_proj, damping if level == 0 else lam_p) @ (v - jac @ qdot)
         else:
             delta = a * null @ damped_pinv(jac, damping) @ v
         qdot = qdot + speed_scale(qdot, delta, max_speed) * delta
@@ -158,12 +161,14 @@ def controller_velocity(
     damping: float,
     activations: Array | None = None,
     max_speed: float | Array = np.inf,
+    projected_damping: float | None = None,
 ) -> Array:
     """q̇ = Σ_h w_h · hierarchy_h for one control step; ``weights`` shape (n_h,) on the simplex."""
     qdot = np.zeros(jacobians[0].shape[1])
     for h in range(depths.shape[0]):
         if weights[h] != 0.0:
             qdot += weights[h] * hierarchy_velocity(
-                jacobians, velocities, orders[h], int(depths[h]), form, damping, activations, max_speed
+                jacobians, velocities, orders[h], int(depths[h]), form, damping, activations, max_speed,
+                projected_damping,
             )
     return qdot

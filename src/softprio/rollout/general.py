@@ -380,8 +380,8 @@ def _projector_update(jp, nr, n, a, g, have_gram, low, wmat, amat, vec, mu, null
 
 
 @jit
-def _ghierarchy(big_j, vel, row0, rows, kinds, sel, acts, orders, hh, depth, exact, lam2, vmax, vscale, n, h, dlt,
-                null, jp, mats, amat, g, low, wmat, vec, mu, rhs, y, u):
+def _ghierarchy(big_j, vel, row0, rows, kinds, sel, acts, orders, hh, depth, exact, lam2, lam2p, vmax, vscale, n, h,
+                dlt, null, jp, mats, amat, g, low, wmat, vec, mu, rhs, y, u):
     """Joint velocity h (n,) of stack orders[hh] for k-row tasks (softprio.control.solve.hierarchy_velocity).
 
     A posture task's rows are rows of the identity: its projected rows are rows of N and J h is h on its joints, so
@@ -401,6 +401,7 @@ def _ghierarchy(big_j, vel, row0, rows, kinds, sel, acts, orders, hh, depth, exa
     fro = 0.0
     for level in range(depth):
         t = orders[hh, level]
+        lam = lam2p if exact and level > 0 else lam2  # a projected level's λ_p² (exact form), else the task's own
         a = acts[t]
         r0 = row0[t]
         nr = rows[t]
@@ -413,7 +414,7 @@ def _ghierarchy(big_j, vel, row0, rows, kinds, sel, acts, orders, hh, depth, exa
             for i in range(nr):
                 j = sel[t, i]
                 if big_j[r0 + i, j] != 0.0:
-                    dlt[j] = a * vel[r0 + i] / (1.0 + lam2)
+                    dlt[j] = a * vel[r0 + i] / (1.0 + lam)
             _add_scaled(h, dlt, n, vmax, vscale)
             if level < depth - 1:
                 for i in range(nr):
@@ -449,7 +450,7 @@ def _ghierarchy(big_j, vel, row0, rows, kinds, sel, acts, orders, hh, depth, exa
                     acc = 0.0
                     for i in range(nr):
                         acc += null[r, sel[t, i]] * rhs[i]
-                    dlt[r] = a * acc / (1.0 + lam2)
+                    dlt[r] = a * acc / (1.0 + lam)
                 _add_scaled(h, dlt, n, vmax, vscale)
                 continue
         # jp = J_t N (J_t at the top)
@@ -500,7 +501,7 @@ def _ghierarchy(big_j, vel, row0, rows, kinds, sel, acts, orders, hh, depth, exa
                     g[j, i] = s
                     wmat[i, j] = s
                     wmat[j, i] = s
-                wmat[i, i] += lam2
+                wmat[i, i] += lam
             small = nr <= 3
             if not crowded:
                 _cholesky(wmat, nr, low)
@@ -515,7 +516,7 @@ def _ghierarchy(big_j, vel, row0, rows, kinds, sel, acts, orders, hh, depth, exa
                             acc -= low[i, k] * vec[k, j]
                         vec[i, j] = acc / low[i, i]
                         fro += vec[i, j] * vec[i, j]
-            if small or (not crowded and fro * lam2 < 1e-3):
+            if small or (not crowded and fro * lam < 1e-3):
                 _chol_solve(low, nr, rhs, y)
                 for c in range(n):
                     acc = 0.0
@@ -538,7 +539,7 @@ def _ghierarchy(big_j, vel, row0, rows, kinds, sel, acts, orders, hh, depth, exa
                             acc += jp[i, r] * jp[i, c]
                         nmat[r, c] = acc
                         nmat[c, r] = acc
-                    nmat[r, r] += lam2
+                    nmat[r, r] += lam
                 _cholesky(nmat, n, nlow)
                 _chol_solve(nlow, n, u, dlt)
                 for c in range(n):
@@ -576,8 +577,8 @@ def _ghierarchy(big_j, vel, row0, rows, kinds, sel, acts, orders, hh, depth, exa
 
 
 @jit
-def _gsolve(big_j, vel, row0, rows, kinds, sel, acts, orders, depths, weights, kw, exact, lam2, vmax, vscale, n, n_h, h,
-            dlt, null, jp, mats, amat, vecs, u, qdot):
+def _gsolve(big_j, vel, row0, rows, kinds, sel, acts, orders, depths, weights, kw, exact, lam2, lam2p, vmax, vscale,
+            n, n_h, h, dlt, null, jp, mats, amat, vecs, u, qdot):
     """q̇ = Σ_h w_kw,h · hierarchy_h for the stacked task rows."""
     for c in range(n):
         qdot[c] = 0.0
@@ -592,8 +593,8 @@ def _gsolve(big_j, vel, row0, rows, kinds, sel, acts, orders, depths, weights, k
         w = weights[kw, hh]
         if w == 0.0:
             continue
-        _ghierarchy(big_j, vel, row0, rows, kinds, sel, acts, orders, hh, depths[hh], exact, lam2, vmax, vscale, n, h,
-                    dlt, null, jp, mats, amat, g, low, wmat, vec, mu, rhs, y, u)
+        _ghierarchy(big_j, vel, row0, rows, kinds, sel, acts, orders, hh, depths[hh], exact, lam2, lam2p, vmax,
+                    vscale, n, h, dlt, null, jp, mats, amat, g, low, wmat, vec, mu, rhs, y, u)
         for c in range(n):
             qdot[c] += w * h[c]
 
@@ -618,12 +619,13 @@ def _gtasks(q, q_cos, q_sin, ch_fixed, ch_dh, ch_prism, ch_mult, ch_off, ch_off_
 
 @jit
 def _glimited(q, dt, lower, upper, big_j, work_j, vel, row0, rows, kinds, sel, acts, orders, depths, weights, kw, exact,
-              lam2, max_speed, speed_scale, max_passes, n, n_h, h, dlt, null, jp, mats, amat, vecs, u, locked, qdot):
+              lam2, lam2p, max_speed, speed_scale, max_passes, n, n_h, h, dlt, null, jp, mats, amat, vecs, u, locked,
+              qdot):
     """The blended velocity q̇ (n,) of the stacked task rows (:func:`_gsolve`), solved again with the joints whose
     step q + dt q̇ leaves the limits locked (their Jacobian columns zeroed in work_j), up to max_passes solves, as
     the kernel's step."""
     r_tot = big_j.shape[0]
-    _gsolve(big_j, vel, row0, rows, kinds, sel, acts, orders, depths, weights, kw, exact, lam2, max_speed,
+    _gsolve(big_j, vel, row0, rows, kinds, sel, acts, orders, depths, weights, kw, exact, lam2, lam2p, max_speed,
             speed_scale, n, n_h, h, dlt, null, jp, mats, amat, vecs, u, qdot)
     for c in range(n):
         locked[c] = False
@@ -640,15 +642,15 @@ def _glimited(q, dt, lower, upper, big_j, work_j, vel, row0, rows, kinds, sel, a
         for r in range(r_tot):
             for c in range(n):
                 work_j[r, c] = 0.0 if locked[c] else big_j[r, c]
-        _gsolve(work_j, vel, row0, rows, kinds, sel, acts, orders, depths, weights, kw, exact, lam2, max_speed,
+        _gsolve(work_j, vel, row0, rows, kinds, sel, acts, orders, depths, weights, kw, exact, lam2, lam2p, max_speed,
                 speed_scale, n, n_h, h, dlt, null, jp, mats, amat, vecs, u, qdot)
 
 
 @njit(cache=True, nogil=True, fastmath=_FASTMATH, error_model="numpy")
 def general_kernel(q0, dt, n_steps, lower, upper, ch_fixed, ch_dh, ch_prism, ch_mult, ch_off, ch_off_cos, ch_off_sin,
                    ch_jidx, ch_len, ch_last_moves, task_chain, kinds, row0, rows, sel, tref, tff, q_ref, q_ff, tconst,
-                   orders, depths, weights, exact, damping, max_speed, speed_scale, max_passes, out_q, out_qdot, out_x,
-                   out_rot, out_err, out_ang):
+                   orders, depths, weights, exact, damping, projected_damping, max_speed, speed_scale, max_passes,
+                   out_q, out_qdot, out_x, out_rot, out_err, out_ang):
     """Simulate n_steps control steps with tasks of any kind; fills out_q (N+1, n), out_qdot (N, n), out_x
     (T, N+1, 3), out_rot (T, N+1, 3, 3), out_err (N+1, T) (position [m], angle [rad] or joint [rad] error) and
     out_ang (N+1, T) (angle error [rad] of orientation and pose tasks, else 0). See :func:`_frame_task` for tref,
@@ -658,6 +660,7 @@ def general_kernel(q0, dt, n_steps, lower, upper, ch_fixed, ch_dh, ch_prism, ch_
     n_tasks = kinds.shape[0]
     n_h = depths.shape[0]
     lam2 = damping * damping
+    lam2p = projected_damping * projected_damping
     max_k = ch_fixed.shape[1]
     r_tot = 0
     r_max = 1
@@ -707,7 +710,7 @@ def general_kernel(q0, dt, n_steps, lower, upper, ch_fixed, ch_dh, ch_prism, ch_
             out_ang[k, t] = tout[t, 13]
         if k == n_steps:
             break
-        _gsolve(big_j, vel, row0, rows, kinds, sel, acts, orders, depths, weights, k, exact, lam2, max_speed,
+        _gsolve(big_j, vel, row0, rows, kinds, sel, acts, orders, depths, weights, k, exact, lam2, lam2p, max_speed,
                 speed_scale, n, n_h, h, dlt, null, jp, mats, amat, vecs, u, qdot)
         for c in range(n):
             locked[c] = False
@@ -724,8 +727,8 @@ def general_kernel(q0, dt, n_steps, lower, upper, ch_fixed, ch_dh, ch_prism, ch_
             for r in range(r_tot):
                 for c in range(n):
                     work_j[r, c] = 0.0 if locked[c] else big_j[r, c]
-            _gsolve(work_j, vel, row0, rows, kinds, sel, acts, orders, depths, weights, k, exact, lam2, max_speed,
-                    speed_scale, n, n_h, h, dlt, null, jp, mats, amat, vecs, u, qdot)
+            _gsolve(work_j, vel, row0, rows, kinds, sel, acts, orders, depths, weights, k, exact, lam2, lam2p,
+                    max_speed, speed_scale, n, n_h, h, dlt, null, jp, mats, amat, vecs, u, qdot)
         for c in range(n):
             qn = q[c] + dt * qdot[c]
             if qn > upper[c]:

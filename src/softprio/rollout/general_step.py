@@ -137,7 +137,7 @@ def general_online_step(fb: Array, ib: IntArray, wk: Array, locked: NDArray[np.b
     n, nt, nc, kf, n_h, n_rbf, n_steps, max_passes, exact, strict = _int_head(ib)
     r_tot = ib[10]
     r_max = ib[11]
-    dt, lam2, vmax, horizon, scale, shift, width, speed = _float_head(fb)
+    dt, lam2, vmax, horizon, scale, shift, width, speed, lam2p = _float_head(fb)
     n1 = n_steps + 1
     # -- constants, in pack_general_plan's order
     lower, upper, vscale, ch_fixed, ch_mult, ch_off, ch_off_cos, ch_off_sin, o = _chain_floats(fb, n, nc, kf)
@@ -270,7 +270,7 @@ def general_online_step(fb: Array, ib: IntArray, wk: Array, locked: NDArray[np.b
             ch_last, task_chain, kinds, row0, rows, sel, tref_now, tff_now, qref_now, qff_now, tconst, 0, n, jpos, tmp,
             zs, os_, big_j, vel, acts, tout)
     _glimited(q, dt, lower, upper, big_j, work_j, vel, row0, rows, kinds, sel, acts, orders, depths, wrow, 0, exact,
-              lam2, vmax, vscale, max_passes, n, n_h, h, dlt, null, jp, mats, amat, vecs, u, locked, qdot)
+              lam2, lam2p, vmax, vscale, max_passes, n, n_h, h, dlt, null, jp, mats, amat, vecs, u, locked, qdot)
     for c in range(n):
         qn = q[c] + dt * qdot[c]
         if qn > upper[c]:

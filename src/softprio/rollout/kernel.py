@@ -373,8 +373,8 @@ def _add_scaled(h, dlt, n, vmax, vscale):
 
 
 @jit_call
-def _hierarchy(jacs, vels, acts, pinvs, tpinvs, orders, hh, depth, exact, lam2, vmax, vscale, n, h, dlt, null, jp,
-               jpinv):
+def _hierarchy(jacs, vels, acts, pinvs, tpinvs, orders, hh, depth, exact, lam2, lam2p, vmax, vscale, n, h, dlt, null,
+               jp, jpinv):
     """Joint velocity h (n,) of stack ``orders[hh]``; see softprio.control.solve.hierarchy_velocity.
 
     ``pinvs`` and ``tpinvs`` (n_tasks, n, 3) hold every task's damped inverse J_i# and truncated pseudo-inverse
@@ -431,7 +431,7 @@ def _hierarchy(jacs, vels, acts, pinvs, tpinvs, orders, hh, depth, exact, lam2, 
                         acc += jacs[t, r, k] * null[k, c]
                     jp[0, r, c] = acc
         if exact:
-            _damped_pinv3(jp, 0, lam2, n, jpinv, 0)
+            _damped_pinv3(jp, 0, lam2p, n, jpinv, 0)
             r0 = v0
             r1 = v1
             r2 = v2
@@ -510,8 +510,8 @@ def _advance_trig(q_cos, q_sin, c, q_old, q_new, k):
 
 
 @jit_call
-def _solve_step(src, vels, acts, pinvs, tpinvs, orders, depths, weights, k, exact, lam2, max_speed, vscale, n, n_tasks,
-                n_h, h, dlt, null, jp, jpinv, qdot):
+def _solve_step(src, vels, acts, pinvs, tpinvs, orders, depths, weights, k, exact, lam2, lam2p, max_speed, vscale, n,
+                n_tasks, n_h, h, dlt, null, jp, jpinv, qdot):
     """qdot = Σ_h w_k,h · hierarchy_h for the task Jacobians ``src`` (n_tasks, 3, n)."""
     for c in range(n):
         qdot[c] = 0.0
@@ -521,8 +521,8 @@ def _solve_step(src, vels, acts, pinvs, tpinvs, orders, depths, weights, k, exac
         w = weights[k, hh]
         if w == 0.0:
             continue
-        _hierarchy(src, vels, acts, pinvs, tpinvs, orders, hh, depths[hh], exact, lam2, max_speed, vscale, n, h, dlt,
-                   null, jp, jpinv)
+        _hierarchy(src, vels, acts, pinvs, tpinvs, orders, hh, depths[hh], exact, lam2, lam2p, max_speed, vscale, n,
+                   h, dlt, null, jp, jpinv)
         for c in range(n):
             qdot[c] += w * h[c]
 
@@ -571,14 +571,15 @@ def _task_velocities(xs, task_ref, task_vel, kr, task_gain, task_tol, task_targe
 
 @jit
 def _limited_velocity(q, dt, lower, upper, jacs, jacs_work, vels, acts, pinvs, tpinvs, orders, depths, weights, kw,
-                      exact, lam2, max_speed, speed_scale, max_passes, n, n_tasks, n_h, h, dlt, null, jp, jpinv,
+                      exact, lam2, lam2p, max_speed, speed_scale, max_passes, n, n_h, h, dlt, null, jp, jpinv,
                       locked, qdot, qnext):
     """The step's joint velocity with the joint limits: q̇ from the weights row ``weights[kw]``, re-solved with the
     joints that would leave their limits locked, then q_next = clip(q + dt q̇) into ``qnext`` and the velocity
     actually applied, (q_next − q)/dt, into ``qdot``."""
+    n_tasks = jacs.shape[0]  # not an argument: a call of more than 30 arguments cannot be inlined
     # First solve with every joint free; re-solve with the joints that would leave their limits locked.
-    _solve_step(jacs, vels, acts, pinvs, tpinvs, orders, depths, weights, kw, exact, lam2, max_speed, speed_scale,
-                n, n_tasks, n_h, h, dlt, null, jp, jpinv, qdot)
+    _solve_step(jacs, vels, acts, pinvs, tpinvs, orders, depths, weights, kw, exact, lam2, lam2p, max_speed,
+                speed_scale, n, n_tasks, n_h, h, dlt, null, jp, jpinv, qdot)
     for c in range(n):
         locked[c] = False
     for _ in range(max_passes - 1):
@@ -595,7 +596,7 @@ def _limited_velocity(q, dt, lower, upper, jacs, jacs_work, vels, acts, pinvs, t
             for r3 in range(3):
                 for c in range(n):
                     jacs_work[t, r3, c] = 0.0 if locked[c] else jacs[t, r3, c]
-        _solve_step(jacs_work, vels, acts, pinvs, tpinvs, orders, depths, weights, kw, exact, lam2, max_speed,
+        _solve_step(jacs_work, vels, acts, pinvs, tpinvs, orders, depths, weights, kw, exact, lam2, lam2p, max_speed,
                     speed_scale, n, n_tasks, n_h, h, dlt, null, jp, jpinv, qdot)
     for c in range(n):
         qn = q[c] + dt * qdot[c]
@@ -636,6 +637,7 @@ def rollout_kernel(
     weights,
     exact,
     damping,
+    projected_damping,
     max_speed,
     speed_scale,
     max_passes,
@@ -659,6 +661,7 @@ def rollout_kernel(
     n_tasks = task_chain.shape[0]
     n_h = depths.shape[0]
     lam2 = damping * damping
+    lam2p = projected_damping * projected_damping
     max_k = ch_fixed.shape[1]
     q = q0.copy()
     q_cos = np.empty(n)
@@ -723,8 +726,8 @@ def rollout_kernel(
         if k == n_steps:
             break
         # First solve with every joint free; re-solve with the joints that would leave their limits locked.
-        _solve_step(jacs, vels, acts, pinvs, tpinvs, orders, depths, weights, k, exact, lam2, max_speed, speed_scale,
-                    n, n_tasks, n_h, h, dlt, null, jp, jpinv, qdot)
+        _solve_step(jacs, vels, acts, pinvs, tpinvs, orders, depths, weights, k, exact, lam2, lam2p, max_speed,
+                    speed_scale, n, n_tasks, n_h, h, dlt, null, jp, jpinv, qdot)
         for c in range(n):
             locked[c] = False
         for _ in range(max_passes - 1):
@@ -741,7 +744,7 @@ def rollout_kernel(
                 for r3 in range(3):
                     for c in range(n):
                         jacs_work[t, r3, c] = 0.0 if locked[c] else jacs[t, r3, c]
-            _solve_step(jacs_work, vels, acts, pinvs, tpinvs, orders, depths, weights, k, exact, lam2, max_speed,
+            _solve_step(jacs_work, vels, acts, pinvs, tpinvs, orders, depths, weights, k, exact, lam2, lam2p, max_speed,
                         speed_scale, n, n_tasks, n_h, h, dlt, null, jp, jpinv, qdot)
         for c in range(n):
             qn = q[c] + dt * qdot[c]

@@ -35,6 +35,11 @@ Implementation = Literal["compiled", "numpy"]
 MAX_LIMIT_PASSES = 3
 
 
+#: A step-to-step change of a joint velocity above this fraction of its speed bound counts as a jump
+#: (:meth:`RolloutResult.velocity_jumps`): 0.5 rad/s in one 10 ms step for the KUKA's 2 rad/s, 50 rad/s².
+JUMP_FRACTION = 0.25
+
+
 @dataclass(frozen=True)
 class RolloutResult:
     """What a rollout produced.
@@ -74,6 +79,19 @@ class RolloutResult:
     def final_distances(self, targets: Array) -> Array:
         """Distance of each task point to ``targets`` (n_tasks, 3) at the last step [m]."""
         return np.linalg.norm(self.points[:, -1] - targets, axis=1)
+
+    def velocity_jumps(self, bounds: ArrayLike, fraction: float = JUMP_FRACTION) -> tuple[int, float]:
+        """How much the commanded joint velocities jump from one step to the next, against the speed bounds b
+        (n,) [rad/s, m/s]: (the number of steps k with max_c |q̇_k+1,c − q̇_k,c| / b_c > ``fraction``, the largest
+        such ratio). Joints without a bound (b_c = inf) do not count. A smooth motion changes by a few percent of
+        the bound per step; a controller that chatters (a lower task's projected Jacobian near a singularity, at
+        the speed bound) flips by most of it, step after step."""
+        b = np.asarray(bounds, dtype=float)
+        if self.qdot.shape[0] < 2 or not np.any(np.isfinite(b)):
+            return 0, 0.0
+        ratio = np.abs(np.diff(self.qdot, axis=0))[:, np.isfinite(b)] / b[np.isfinite(b)]
+        worst = ratio.max(axis=1)
+        return int((worst > fraction).sum()), float(worst.max())
 
 
 def _check_q0(robot: Robot, q0: ArrayLike) -> Array:
@@ -182,6 +200,8 @@ class RolloutPlan:
         self.horizon = self.n_steps * self.dt
         self.form = controller.form
         self.damping = float(controller.damping)
+        #: λ_p [m/rad] of the projected levels' damped inverses (the exact form's levels below the top).
+        self.projected_damping = float(controller.lower_damping)
         mjs = controller.max_joint_speed
         if isinstance(mjs, tuple) and len(mjs) != robot.n_joints:
             raise InputError(f"max_joint_speed has {len(mjs)} bounds for the {robot.n_joints} joints of "
@@ -434,8 +454,8 @@ class RolloutPlan:
             self._ch_off_sin, self._ch_jidx, self._ch_len, self._ch_last_moves, self._task_chain, self.kinds,
             self.row_offsets, self.rows, self.joint_selection, tref, tff, q_ref, q_ff, tconst, self.structure.orders,
             self.structure.depths, np.ascontiguousarray(weights), self.form == "exact",
-            self.damping, self._speed_ref, self._speed_scale, self.max_passes, out_q, out_qdot, out_x, out_rot,
-            out_err, out_ang,
+            self.damping, self.projected_damping, self._speed_ref, self._speed_scale, self.max_passes, out_q,
+            out_qdot, out_x, out_rot, out_err, out_ang,
         )  # fmt: skip
         return out_q, out_qdot, out_x, out_rot, out_err, out_ang
 
@@ -456,7 +476,8 @@ class RolloutPlan:
             self._ch_off_sin, self._ch_jidx, self._ch_len, self._ch_last_moves, self._task_chain, self._task_prefix,
             self.references, self.feedforward, self.gains if gains is None else gains, self.tolerances, self.targets,
             self.structure.orders, self.structure.depths, np.ascontiguousarray(weights), self.form == "exact",
-            self.damping, self._speed_ref, self._speed_scale, self.max_passes, out_q, out_qdot, out_x, out_err,
+            self.damping, self.projected_damping, self._speed_ref, self._speed_scale, self.max_passes, out_q,
+            out_qdot, out_x, out_err,
         )  # fmt: skip
         return out_q, out_qdot, out_x, out_err
 

@@ -77,7 +77,7 @@ def rollout_reference(
 
         def step_controller(jacs: Any, vels: Any, acts: Array, w: Array) -> Array:
             return controller_velocity(jacs, vels, plan.structure.orders, plan.structure.depths, w, plan.form,
-                                       plan.damping, acts, plan.joint_speed_bounds)
+                                       plan.damping, acts, plan.joint_speed_bounds, plan.projected_damping)
 
     def general_step(q: Array, k: int) -> tuple[list[Array], list[Array], Array, Array, Array, Array, Array]:
         """Per task: Jacobian rows, desired velocity, activation, point, frame, error, angle error."""

@@ -97,7 +97,7 @@ def _work_size(n: int, nt: int, kf: int, n_h: int, n_rbf: int) -> int:
 
 def priority_constants(plan: Any, params: Array | None, speed: float) -> tuple[Array, Array, Array, Array, bool]:
     """What both online steps take of a plan's timing and priorities: the float header (dt [s], λ², the speed
-    bound, T [s], sigmoid scale and shift, RBF width [s], speed), the priority parameters (zeros for a strict
+    bound, T [s], sigmoid scale and shift, RBF width [s], speed, λ_p²), the priority parameters (zeros for a strict
     hierarchy), the RBF centres [s], the strict weights table (N, n_h) (zeros with priorities) and whether the
     hierarchy is strict; ``params`` and ``speed`` checked."""
     speed = float(speed)
@@ -119,7 +119,8 @@ def priority_constants(plan: Any, params: Array | None, speed: float) -> tuple[A
     width = profile.width if profile.width is not None else (
         horizon / (2 * (profile.n_rbf - 1)) if profile.n_rbf > 1 else horizon)
     centers = np.linspace(0.0, horizon, profile.n_rbf)
-    head = np.array([plan.dt, plan.damping**2, plan._speed_ref, horizon, profile.scale, profile.shift, width, speed])
+    head = np.array([plan.dt, plan.damping**2, plan._speed_ref, horizon, profile.scale, profile.shift, width, speed,
+                     plan.projected_damping**2])
     return head, p, centers, np.asarray(table, dtype=float), strict
 
 
@@ -153,7 +154,7 @@ def pack_plan(plan: object, params: Array | None, speed: float = 1.0) -> PackedS
 
 # Sizes of the buffers' headers; the int header's first ten entries and the float header are the same in both online
 # steps (softprio.rollout.general_step appends two sizes to the int header).
-_INT_HEAD, _FLOAT_HEAD = 10, 8
+_INT_HEAD, _FLOAT_HEAD = 10, 9
 
 
 @jit
@@ -163,9 +164,10 @@ def _int_head(ib: IntArray) -> tuple[int, int, int, int, int, int, int, int, boo
 
 
 @jit
-def _float_head(fb: Array) -> tuple[float, float, float, float, float, float, float, float]:
-    """dt [s], λ², the speed bound, T [s], sigmoid scale and shift, RBF width [s], speed."""
-    return fb[0], fb[1], fb[2], fb[3], fb[4], fb[5], fb[6], fb[7]
+def _float_head(fb: Array) -> tuple[float, float, float, float, float, float, float, float, float]:
+    """dt [s], λ², the speed bound, T [s], sigmoid scale and shift, RBF width [s], speed, λ_p² (the projected
+    levels' damping, squared)."""
+    return fb[0], fb[1], fb[2], fb[3], fb[4], fb[5], fb[6], fb[7], fb[8]
 
 
 @jit
@@ -298,7 +300,7 @@ def online_step(fb: Array, ib: IntArray, wk: Array, locked: NDArray[np.bool_], q
     if ib.shape[0] < _INT_HEAD or fb.shape[0] < _FLOAT_HEAD:
         return -3
     n, nt, nc, kf, n_h, n_rbf, n_steps, max_passes, exact, strict = _int_head(ib)
-    dt, lam2, vmax, horizon, scale, shift, width, speed = _float_head(fb)
+    dt, lam2, vmax, horizon, scale, shift, width, speed, lam2p = _float_head(fb)
     # -- constants, in pack_plan's order
     lower, upper, vscale, ch_fixed, ch_mult, ch_off, ch_off_cos, ch_off_sin, o = _chain_floats(fb, n, nc, kf)
     refs = view(fb, o, (nt, n_steps + 1, 3))
@@ -400,7 +402,8 @@ def online_step(fb: Array, ib: IntArray, wk: Array, locked: NDArray[np.bool_], q
                      ch_len, ch_last, task_chain, task_prefix, n, xs, jacs, tmp, zs, os_)
     _task_velocities(xs, ref_now, vel_now, 0, gains, tols, targets, acts, vels)
     _limited_velocity(q, dt, lower, upper, jacs, jacs_work, vels, acts, pinvs, tpinvs, orders, depths, wrow, 0,
-                      exact, lam2, vmax, vscale, max_passes, n, nt, n_h, h, dlt, null, jp, jpinv, locked, qdot, qnext)
+                      exact, lam2, lam2p, vmax, vscale, max_passes, n, n_h, h, dlt, null, jp, jpinv, locked,
+                      qdot, qnext)
     # measured joints can be past a limit (a real robot, a push): the way back inside keeps the speed bound too
     for c in range(n):
         v = qdot[c]

@@ -22,6 +22,7 @@ from threadpoolctl import threadpool_limits
 from softprio.optim.compiled import warm_up
 from softprio.outputs import prepare_output, staged
 from softprio.report import write_figures, write_html_report
+from softprio.rollout.plan import JUMP_FRACTION
 from softprio.runs.folder import (
     REPORT_FILE,
     TRAJECTORY_FILE,
@@ -203,6 +204,9 @@ def _run(
     lb = lower_bound(problem, result.rollout.q, [*baseline.all_q, *oracle_q]) if bound else None
     if lb is not None:
         record["lower_bound"] = {"cost": float(lb.cost), "kind": lb.kind, "errors": _floats(lb.errors)}
+    record["velocity_jumps"] = velocity_jumps(problem, result, baseline)
+    if (hint := chatter_hint(record)) is not None:
+        say(f"note: {hint}")
     deployed = deployed_problem(problem, result)
     write_controller(out, deployed, result.params if deployed.plan.controller.uses_priorities else None)
     write_trajectory(out, problem, result)
@@ -212,10 +216,43 @@ def _run(
         say("report")
         rows = {"returned controller": record["controller"],
                 "gains [1/s]": ", ".join(f"{n} {g:.4g}" for n, g in record["gains"].items())
-                + (" (learned)" if record["learned_gains"] else " (the tasks' own)"), **_references(record)}
+                + (" (learned)" if record["learned_gains"] else " (the tasks' own)"), **_references(record),
+                "velocity jumps": _jumps_row(record["velocity_jumps"])}
         write_html_report(out / REPORT_FILE, deployed, result, baseline, summary=rows, plotly_js=plotly_js)
         record["report"] = REPORT_FILE
     return record
+
+
+def velocity_jumps(problem: Problem, result: LearnResult, baseline: Baseline) -> dict[str, Any]:
+    """The ``"velocity_jumps"`` entry of ``result.json``: for the learned motion and the TTC baseline, the steps at
+    which a joint velocity changes by more than ``fraction`` of its speed bound, and the largest change (as a
+    fraction of the bound); see :meth:`~softprio.rollout.plan.RolloutResult.velocity_jumps`."""
+    bounds = problem.plan.joint_speed_bounds
+    learned, base = result.rollout.velocity_jumps(bounds), baseline.rollout.velocity_jumps(bounds)
+    return {"fraction": JUMP_FRACTION, "steps": int(problem.plan.n_steps - 1),
+            "learned": {"jumps": learned[0], "largest": learned[1]},
+            "baseline": {"jumps": base[0], "largest": base[1]}}
+
+
+#: A learned motion with jumps at more than this share of its steps gets the chatter hint.
+CHATTER_SHARE = 0.05
+
+
+def chatter_hint(record: dict[str, Any]) -> str | None:
+    """One line for a user whose learned motion chatters (see :data:`CHATTER_SHARE`), with the remedy; else None."""
+    vj = record.get("velocity_jumps")
+    if not vj or vj["learned"]["jumps"] <= CHATTER_SHARE * vj["steps"]:
+        return None
+    spec = record.get("spec", {}).get("controller", {})
+    if spec.get("form", "exact") == "exact" and spec.get("type", "otc") != "soft":
+        remedy = ("[controller] projected_damping = 0.02 damps the lower tasks' projected Jacobians"
+                  + (" (it is set: learned gains can bring the chatter back, [learning] gains = false keeps "
+                     "the tasks' own)" if "projected_damping" in spec else "") + "; see the guide")
+    else:
+        remedy = "a larger [controller] damping smooths it"
+    return (f"the run's motion: its joint velocities jump by more than {vj['fraction']:.0%} of their speed bound "
+            f"from one step to the next at {vj['learned']['jumps']} of {vj['steps']} steps (the TTC baseline's: "
+            f"{vj['baseline']['jumps']}); a robot would shake: {remedy}")
 
 
 def _controller_line(result: LearnResult) -> str:
@@ -225,6 +262,13 @@ def _controller_line(result: LearnResult) -> str:
         was = f" (the learned priorities reached {learned:.6g})" if learned is not None else ""
         return f"strict hierarchy {' > '.join(result.order)}: it beat the learned priorities{was}"
     return "learned priorities" if result.params.size else "strict hierarchy"
+
+
+def _jumps_row(vj: dict[str, Any]) -> str:
+    learned, base = vj["learned"], vj["baseline"]
+    return (f"learned: {learned['jumps']} of {vj['steps']} steps change a joint velocity by more than "
+            f"{vj['fraction']:.0%} of its speed bound (largest {learned['largest']:.0%}); TTC baseline: "
+            f"{base['jumps']} (largest {base['largest']:.0%})")
 
 
 def _references(record: dict[str, Any]) -> dict[str, str]:

@@ -488,7 +488,8 @@ def strict_plans(problem: Problem) -> list[tuple[tuple[int, ...], RolloutPlan]]:
     c = problem.scenario.controller
     plans = []
     for order in itertools.permutations(range(len(problem.tasks))):
-        ctl = StrictHierarchy(order=order, form=c.form, damping=c.damping, max_joint_speed=c.speed_bound)
+        ctl = StrictHierarchy(order=order, form=c.form, damping=c.damping, max_joint_speed=c.speed_bound,
+                              projected_damping=c.projected_damping)
         plans.append((order, RolloutPlan(problem.robot, problem.tasks, ctl, problem.q0, problem.scenario.dt,
                                          problem.scenario.n_steps, problem.plan.profile)))
     return plans

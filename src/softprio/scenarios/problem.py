@@ -218,7 +218,7 @@ class Problem:
         if order is not None:
             c = scenario.controller
             strict = ControllerSpec(type="strict", form=c.form, damping=c.damping, max_joint_speed=c.max_joint_speed,
-                                    order=[self.task_names[i] for i in order])
+                                    projected_damping=c.projected_damping, order=[self.task_names[i] for i in order])
             scenario = scenario.model_copy(update={"controller": strict})
         plan = RolloutPlan(self.robot, tasks, _controller(scenario, self.task_names), self.q0, scenario.dt,
                            scenario.n_steps, self.plan.profile)
@@ -229,11 +229,12 @@ def _controller(scenario: Scenario, names: list[str]) -> Controller:
     c = scenario.controller
     speed = c.speed_bound
     if c.type == "otc":
-        return OTC(form=c.form, damping=c.damping, max_joint_speed=speed)
+        return OTC(form=c.form, damping=c.damping, max_joint_speed=speed, projected_damping=c.projected_damping)
     if c.type == "soft":
         return SoftWeighted(damping=c.damping, max_joint_speed=speed)
     order = tuple(names.index(t) for t in c.order) if c.order is not None else None
-    return StrictHierarchy(order=order, form=c.form, damping=c.damping, max_joint_speed=speed)
+    return StrictHierarchy(order=order, form=c.form, damping=c.damping, max_joint_speed=speed,
+                           projected_damping=c.projected_damping)
 
 
 def load_path_file(path: Path, n_steps: int) -> Array:

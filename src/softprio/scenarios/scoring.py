@@ -162,7 +162,7 @@ def score_point(x: Array, rollout: Any, setup: Any, power: float, work: Any, err
     weights, gains, column, terms, out_q, out_qdot, out_x, out_err = work
     (q0, dt, n_steps, lower, upper, ch_fixed, ch_dh, ch_prism, ch_mult, ch_off, ch_off_cos, ch_off_sin, ch_jidx,
      ch_len, ch_last_moves, task_chain, task_prefix, task_ref, task_vel, task_tol, task_target, orders, depths,
-     exact, damping, max_speed, speed_scale, max_passes) = rollout
+     exact, damping, projected_damping, max_speed, speed_scale, max_passes) = rollout
     n_tasks = errors.shape[0]
     if learn_gains:
         for i in range(n_tasks):
@@ -177,7 +177,8 @@ def score_point(x: Array, rollout: Any, setup: Any, power: float, work: Any, err
         w = fixed_weights
     rollout_kernel(q0, dt, n_steps, lower, upper, ch_fixed, ch_dh, ch_prism, ch_mult, ch_off, ch_off_cos, ch_off_sin,
                    ch_jidx, ch_len, ch_last_moves, task_chain, task_prefix, task_ref, task_vel, gains, task_tol,
-                   task_target, orders, depths, w, exact, damping, max_speed, speed_scale, max_passes, out_q,
+                   task_target, orders, depths, w, exact, damping, projected_damping, max_speed, speed_scale,
+                   max_passes, out_q,
                    out_qdot, out_x, out_err)
     last = out_x.shape[1] - 1
     for i in range(n_tasks):
@@ -285,7 +286,8 @@ def compiled_score(problem: Any, space: Any) -> CompiledScore | None:
                plan._ch_prism, plan._ch_mult, plan._ch_off, plan._ch_off_cos, plan._ch_off_sin, plan._ch_jidx,
                plan._ch_len, plan._ch_last_moves, plan._task_chain, plan._task_prefix, plan.references,
                plan.feedforward, plan.tolerances, plan.targets, plan.structure.orders, plan.structure.depths,
-               plan.form == "exact", float(plan.damping), float(plan._speed_ref), plan._speed_scale,
+               plan.form == "exact", float(plan.damping), float(plan.projected_damping), float(plan._speed_ref),
+               plan._speed_scale,
                int(plan.max_passes))
     n_tasks = len(problem.tasks)
     return CompiledScore(
