@@ -229,8 +229,10 @@ def test_the_last_round_polishes_on_the_true_cost_the_others_on_the_smooth_bound
     portfolio.portfolio_search(problem, space, [start], space.sigma0(1.0), 300, 2, 16, 1, polish=polish)
     last = portfolio.plan_rounds(16, 300 - 60 - 20)[-1] if polish else 0  # 300: a leader of 60, a screen of 20
     assert len(calls) > last + 1
-    for power, value, cost in calls[: len(calls) - last]:  # the smooth bound, above the max
-        assert power == SMOOTH_POWER and value > cost
+    for power, value, cost in calls[: len(calls) - last]:  # the smooth bound, at or above the max
+        assert power == SMOOTH_POWER and value >= cost
+    # above it wherever the smaller error is not negligible beside the larger (the power-8 mean rounds to the max)
+    assert any(value > cost for _, value, cost in calls[: len(calls) - last])
     for power, value, cost in calls[len(calls) - last:]:  # the last round: the true cost itself
         assert power == 0.0 and value == cost
 

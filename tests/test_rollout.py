@@ -398,24 +398,31 @@ def test_projected_damping_quiets_a_conflicting_lower_task_and_keeps_the_top_one
         warnings.simplefilter("ignore")
         sc = load_scenario("kuka-ttc-elbow")
         runs = {}
-        for lam in (None, 0.02):
-            over = {"controller.type": "strict", "controller.order": ["ee", "elbow"]}
-            if lam is not None:
-                over["controller.projected_damping"] = lam
+        for lam in (0.01, 0.02):  # 0.01: λ_p = λ, as without the setting
+            over = {"controller.type": "strict", "controller.order": ["ee", "elbow"],
+                    "controller.projected_damping": lam}
             problem = build_problem(apply_overrides(sc, over))
             runs[lam] = (problem.plan.run(None), problem.evaluate(None))
     bound = float(sc.controller.speed_bound)  # type: ignore[arg-type]
-    assert _speed_jumps(runs[None][0].qdot, bound) >= 40
+    assert _speed_jumps(runs[0.01][0].qdot, bound) >= 40
     assert _speed_jumps(runs[0.02][0].qdot, bound) <= 3
     ee = 0  # the top task
-    assert runs[0.02][1].errors[ee] <= 1.01 * runs[None][1].errors[ee]
+    assert runs[0.02][1].errors[ee] <= 1.01 * runs[0.01][1].errors[ee]
 
 
 @pytest.mark.parametrize(("make", "message"), [
     (lambda: OTC(projected_damping=0.0), "projected_damping must be a finite number > 0"),
     (lambda: StrictHierarchy(projected_damping=float("nan")), "projected_damping must be a finite number > 0"),
-    (lambda: OTC("thesis", projected_damping=0.02), "projected_damping is for the exact form"),
 ])
 def test_a_bad_projected_damping_is_refused(make, message: str) -> None:
     with pytest.raises(InputError, match=message):
         make()
+
+
+def test_projected_damping_changes_nothing_where_no_jacobian_is_projected() -> None:
+    """The thesis form inverts each task's own Jacobian: λ_p has nothing to damp there."""
+    a = RolloutPlan(KUKA, kuka_tasks(), OTC("thesis"), Q0_KUKA, DT, N)
+    b = RolloutPlan(KUKA, kuka_tasks(), OTC("thesis", projected_damping=0.5), Q0_KUKA, DT, N)
+    p = params_for(a, 1)
+    np.testing.assert_array_equal(a.run(p).q, b.run(p).q)
+    np.testing.assert_array_equal(a.run(p, implementation="numpy").q, b.run(p, implementation="numpy").q)

@@ -75,10 +75,6 @@ def test_builtin_scenarios_have_the_fixed_names_and_validate() -> None:
          r"a feature_point needs task 'left' to have 'teaching'"),
         (with_changes(controller={"type": "otc", "order": ["left", "right"]}), r"'order' is for a strict hierarchy"),
         (with_changes(controller={"type": "soft", "form": "thesis"}), r"the soft weighted sum has no projection"),
-        (with_changes(controller={"type": "soft", "projected_damping": 0.02}),
-         r"'projected_damping' is for the exact form.*the soft weighted sum has no projection"),
-        (with_changes(controller={"form": "thesis", "projected_damping": 0.02}),
-         r"'projected_damping' is for the exact form.*the thesis form inverts each task's own Jacobian"),
         (with_changes(controller={"projected_damping": -0.02}),
          r"controller\.projected_damping: Input should be greater"),
         (with_changes(constraints=[{"type": "tolerance", "task": "left", "radius": 0.1, "center": [0, 0, 0]}]),
@@ -386,13 +382,13 @@ def test_velocity_jumps_count_steps_against_each_joints_bound() -> None:
 
 
 def test_a_chattering_motion_is_measured_and_named_with_its_remedy(tmp_path: Path) -> None:
-    """kuka-ttc-elbow under the strict hierarchy ee > elbow chatters at λ = 0.01 (see test_rollout): result.json
+    """kuka-ttc-elbow under the strict hierarchy ee > elbow chatters at λ_p = λ = 0.01 (see test_rollout): result.json
     counts the jumps, run.log and the report name them and the remedy; with projected_damping = 0.02 (and the
     tasks' own gains) they are gone and so is the note."""
     from softprio.runs.run import chatter_hint
     from softprio.scenarios.overrides import apply_overrides
 
-    strict = {"controller.type": "strict", "controller.order": ["ee", "elbow"]}
+    strict = {"controller.type": "strict", "controller.order": ["ee", "elbow"], "controller.projected_damping": 0.01}
     sc = apply_overrides(builtin_scenario("kuka-ttc-elbow"), strict)
     record = run_scenario(sc, tmp_path / "shakes", bound=False)
     vj = record["velocity_jumps"]

@@ -250,7 +250,7 @@ def test_the_portfolio_learns_the_same_with_and_without_the_compiled_path(name: 
 
 def test_a_projected_damping_scores_as_in_python_and_changes_the_score() -> None:
     problem = _problem("kuka-balanced-ee-teach", **{"controller.projected_damping": 0.02})
-    plain = _problem("kuka-balanced-ee-teach")
+    plain = _problem("kuka-balanced-ee-teach", **{"controller.projected_damping": 0.01})  # λ_p = λ
     assert problem.plan.projected_damping == 0.02
     sp = SearchSpace.of(problem)
     fast = compiled_score(problem, sp)

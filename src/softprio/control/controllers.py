@@ -92,16 +92,13 @@ def _check_damping(damping: float, max_joint_speed: SpeedBound) -> SpeedBound:
     return bound
 
 
-def _check_projected_damping(value: float | None, form: str) -> float | None:
-    """Check ``projected_damping`` (None, or a finite number > 0 [m/rad], for the exact form only)."""
+def _check_projected_damping(value: float | None) -> float | None:
+    """Check ``projected_damping``: None, or a finite number > 0 [m/rad]."""
     if value is None:
         return None
     lam = as_float(value, "projected_damping", finite=False)
     if not (np.isfinite(lam) and lam > 0):
         raise InputError(f"projected_damping must be a finite number > 0 [m/rad] (or None: the damping), got {lam}")
-    if form != "exact":
-        raise InputError("projected_damping is for the exact form: the thesis form inverts each task's own Jacobian, "
-                         "never a projected one")
     return lam
 
 
@@ -133,6 +130,7 @@ class StrictHierarchy:
         projected_damping: λ_p [m/rad] of the levels below the top (exact form), whose projected Jacobians
             J_k N_{k−1} lose rank where two tasks conflict (default None: λ); a larger λ_p there stops the
             chatter a near-singular projected Jacobian gives at the speed bound, and leaves the top task's accuracy.
+            The thesis form inverts no projected Jacobian (each task's own): there λ_p changes nothing.
     """
 
     order: tuple[int, ...] | None = None
@@ -146,7 +144,7 @@ class StrictHierarchy:
     def __post_init__(self) -> None:
         _check_form(self.form)
         object.__setattr__(self, "max_joint_speed", _check_damping(self.damping, self.max_joint_speed))
-        object.__setattr__(self, "projected_damping", _check_projected_damping(self.projected_damping, self.form))
+        object.__setattr__(self, "projected_damping", _check_projected_damping(self.projected_damping))
         if self.order is not None:
             _check_order(self.order, len(self.order), "order")
         try:
@@ -205,7 +203,7 @@ class OTC:
     def __post_init__(self) -> None:
         _check_form(self.form)
         object.__setattr__(self, "max_joint_speed", _check_damping(self.damping, self.max_joint_speed))
-        object.__setattr__(self, "projected_damping", _check_projected_damping(self.projected_damping, self.form))
+        object.__setattr__(self, "projected_damping", _check_projected_damping(self.projected_damping))
 
     @property
     def lower_damping(self) -> float:

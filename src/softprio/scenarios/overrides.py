@@ -163,8 +163,13 @@ def thesis_setting(scenario: Scenario) -> Scenario:
     """``scenario`` as the thesis learns it (:data:`THESIS_SETTING`): only the priorities (the profile of the file,
     ``n_rbf = 5`` for the built-ins, no refinement), every task at its own gain, no fallback to a strict
     hierarchy, and the (1+1)-CMA-ES with the papers' constants restarted from the next start when a run stops early
-    (``optimizer.method = "restarts"``, ``optimizer.constants = "paper"``, ``optimizer.restart = "starts"``)."""
-    return apply_overrides(scenario, THESIS_SETTING, source=f"{scenario.name!r} in the thesis's setting")
+    (``optimizer.method = "restarts"``, ``optimizer.constants = "paper"``, ``optimizer.restart = "starts"``); and
+    the controller's levels damped as its top (``controller.projected_damping`` unset: λ_p = λ), the controller the
+    thesis's results were first reproduced with."""
+    out = apply_overrides(scenario, THESIS_SETTING, source=f"{scenario.name!r} in the thesis's setting")
+    if out.controller.projected_damping is None:
+        return out
+    return out.model_copy(update={"controller": out.controller.model_copy(update={"projected_damping": None})})
 
 
 def thesis_space(scenario: Scenario) -> Scenario:

@@ -176,7 +176,8 @@ class ControllerSpec(_Strict):
     form: Literal["exact", "thesis"] = "exact"
     damping: Annotated[float, Field(gt=0, le=10, allow_inf_nan=False)] = 0.01  # beyond 10 nothing moves
     # λ_p [m/rad] of the exact form's levels below each hierarchy's top (None: damping); a larger one (0.02)
-    # stops the chatter a near-singular projected Jacobian makes at the speed bound
+    # stops the chatter a near-singular projected Jacobian makes at the speed bound. The thesis form and the soft
+    # sum invert no projected Jacobian: there it changes nothing
     projected_damping: Annotated[float, Field(gt=0, le=10, allow_inf_nan=False)] | None = None
     # joint speed bound [rad/s, m/s]; each joint also keeps its robot's velocity limit if lower; inf for none
     max_joint_speed: Annotated[float, Field(gt=0)] | Annotated[list[Annotated[float, Field(gt=0)]],
@@ -194,10 +195,6 @@ class ControllerSpec(_Strict):
             raise ValueError(f"'order' is for a strict hierarchy; a {self.type!r} controller learns its priorities")
         if self.type == "soft" and "form" in self.model_fields_set:
             raise ValueError("'form' is for the hierarchies (otc, strict); the soft weighted sum has no projection")
-        if self.projected_damping is not None and (self.type == "soft" or self.form != "exact"):
-            raise ValueError("'projected_damping' is for the exact form of a hierarchy (otc, strict): "
-                             + ("the soft weighted sum has no projection" if self.type == "soft" else
-                                "the thesis form inverts each task's own Jacobian, never a projected one"))
         return self
 
 
