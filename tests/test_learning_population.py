@@ -10,8 +10,8 @@ import pytest
 
 from softprio.scenarios import build_problem, learn, load_scenario
 from softprio.scenarios.overrides import apply_overrides, thesis_space
-from softprio.scenarios.population import DOUBLINGS, SMOOTH_SHARE, ranked_values, search_power
-from softprio.scenarios.portfolio import SMOOTH_POWER, search_cost
+from softprio.scenarios.population import DOUBLINGS, POPULATION_POWER, SMOOTH_SHARE, ranked_values, search_power
+from softprio.scenarios.portfolio import search_cost
 from softprio.scenarios.problem import Evaluation
 
 
@@ -24,12 +24,12 @@ def _problem(name: str, **overrides: object):  # type: ignore[no-untyped-def]
 def test_search_power_holds_then_doubles_to_the_end() -> None:
     budget = 1200
     half = int(SMOOTH_SHARE * budget)
-    assert all(search_power(d, budget) == SMOOTH_POWER for d in range(half + 1))
+    assert all(search_power(d, budget) == POPULATION_POWER for d in range(half + 1))
     powers = [search_power(d, budget) for d in range(half, budget)]  # the rollouts after 0 … budget − 1
     assert powers == sorted(powers) and powers[-1] > powers[0]  # grows, never decreases
-    assert SMOOTH_POWER * 2 ** (DOUBLINGS - 1) < powers[-1] <= SMOOTH_POWER * 2**DOUBLINGS
-    assert 2 ** (1 / powers[-1]) - 1 < 0.002  # the last bound within 0.2 % of a two-task max
-    assert all(search_power(d, budget, polish=False) == SMOOTH_POWER for d in range(budget + 1))
+    assert POPULATION_POWER * 2 ** (DOUBLINGS - 1) < powers[-1] <= POPULATION_POWER * 2**DOUBLINGS
+    assert 2 ** (1 / powers[-1]) - 1 < 0.003  # the last bound within 0.3 % of a two-task max
+    assert all(search_power(d, budget, polish=False) == POPULATION_POWER for d in range(budget + 1))
 
 
 def test_the_population_search_is_the_same_on_one_and_two_threads_and_keeps_its_budget_and_box() -> None:
@@ -65,10 +65,10 @@ def test_the_population_minimises_the_smooth_bound_then_a_sharper_one(monkeypatc
     problem = _problem("kuka-balanced-ee-teach", **{"optimizer.method": "population", "optimizer.max_evals": 200})
     costs: list[object] = []
     learn(problem, seed=1, threads=1, observe=costs.append)
-    assert [len(g) for g in told] == [20] * 10 and len(costs) == 200  # 10 generations of 20: every rollout told
+    assert [len(g) for g in told] == [10] * 20 and len(costs) == 200  # 20 generations of 10: every rollout told
     for g, generation in enumerate(told):  # one bound per generation, from the rollouts before it
-        power = population.search_power(20 * g, 200)
-        for value, ev in zip(generation, costs[20 * g : 20 * (g + 1)], strict=True):
+        power = population.search_power(10 * g, 200)
+        for value, ev in zip(generation, costs[10 * g : 10 * (g + 1)], strict=True):
             assert value == search_cost(problem, ev, power)  # type: ignore[arg-type]
             assert value >= ev.cost  # type: ignore[attr-defined]
     assert population.search_power(180, 200) > population.search_power(0, 200)
@@ -78,7 +78,7 @@ def test_a_sum_cost_can_use_the_population_and_a_bad_budget_fails(tmp_path) -> N
     problem = _problem("kuka-ttc-ee", **{"optimizer.method": "population", "optimizer.max_evals": 50})
     result = learn(problem, seed=2, threads=2)
     assert result.stop["method"] == "population" and result.evaluations == 50
-    assert result.stop["runs"][0]["popsize"] == 20
+    assert result.stop["runs"][0]["popsize"] == 10  # pycma's default for n = 10: 4 + ⌊3 ln 10⌋
     from softprio.errors import ConfigError
 
     with pytest.raises(ConfigError, match="max_evals"):

@@ -6,20 +6,20 @@ full covariance from them: on the balanced scenarios it went further than the (1
 It minimises
 
 - the smooth upper bound (Σ_i c_i^p)^(1/p) of the max (:func:`~softprio.scenarios.portfolio.search_cost`) with
-  p = :data:`~softprio.scenarios.portfolio.SMOOTH_POWER` for the first :data:`SMOOTH_SHARE` of the budget,
+  p = :data:`POPULATION_POWER` for the first :data:`SMOOTH_SHARE` of the budget,
 - then with p growing, doubled :data:`DOUBLINGS` times over the rest of the budget (:func:`search_power`, one p
   per generation), so that the search ends on a bound close to the max (for two tasks within 2^(1/p) − 1, about
-  0.2 % at the end of a budget of a thousand rollouts or more; the bound's minimum is not the max's).
+  0.3 % at the end of a budget of a thousand rollouts or more; the bound's minimum is not the max's).
 
 Every rollout is also scored by the true cost, which alone picks the result. When the strategy stops before the
 budget is spent (its step size or its progress ran out), it restarts from the best point found, at the initial
 step size, with twice the population (IPOP).
 
-The strategy is pycma's ``CMAEvolutionStrategy``, with its defaults but the population, λ = :data:`POPSIZE_FACTOR`
-· (4 + ⌊3 ln n⌋): weighted recombination, active covariance update, the box through its bound transformation. The
-λ candidates of a generation need no one else: they are rolled out and scored on a pool of threads (the compiled
-score, :class:`~softprio.scenarios.scoring.Scorer`, holds no lock) and reported in the order pycma asked for them,
-so a seeded search returns the same result, bit for bit, whatever the number of threads. A-level constraints, when
+The strategy is pycma's ``CMAEvolutionStrategy`` with its defaults, λ = :data:`POPSIZE_FACTOR` · (4 + ⌊3 ln n⌋):
+weighted recombination, active covariance update, the box through its bound transformation. The λ candidates of a
+generation need no one else: they are rolled out and scored on a pool of threads (the compiled score,
+:class:`~softprio.scenarios.scoring.Scorer`, holds no lock) and reported in the order pycma asked for them, so a
+seeded search returns the same result, bit for bit, whatever the number of threads. A-level constraints, when
 the method is chosen for a problem with them, enter through the ranks (:func:`ranked_values`).
 """
 
@@ -34,17 +34,23 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from softprio.scenarios.portfolio import SMOOTH_POWER, BestSeen, PortfolioResult, search_cost
+from softprio.scenarios.portfolio import BestSeen, PortfolioResult, search_cost
 from softprio.scenarios.problem import Evaluation, Problem
 from softprio.scenarios.scoring import Scorer
 
 Array = NDArray[np.float64]
 
-#: Share of the budget on the smooth bound at p = SMOOTH_POWER, before p grows.
+#: The power p of the smooth bound over the first part of the budget: lower than the portfolio's
+#: :data:`~softprio.scenarios.portfolio.SMOOTH_POWER` (a smoother bound, up to 19 % above the max for two tasks).
+#: On ``softprio bench learn`` p = 4 reached the targets of the four balanced scenarios in fewer rollouts than p = 8,
+#: 16 or 2 (medians over 11 seeds: 100, 554, 206 and 191 rollouts against 121, 580, 236 and 224 at p = 8).
+POPULATION_POWER = 4
+#: Share of the budget on the smooth bound at p = POPULATION_POWER, before p grows.
 SMOOTH_SHARE = 0.5
-#: The population λ as a multiple of pycma's default 4 + ⌊3 ln n⌋ (a wider first look at the box: on ``softprio
-#: bench learn`` twice the default found the better basins more often on the KUKA scenarios).
-POPSIZE_FACTOR = 2
+#: The population λ as a multiple of pycma's default 4 + ⌊3 ln n⌋. Twice the default found the better basins more
+#: often on the KUKA scenarios while their controller chattered (projected_damping = damping); with the damped
+#: levels the default reached every balanced scenario's target sooner on ``softprio bench learn``.
+POPSIZE_FACTOR = 1
 #: Doublings of p over the rest of the budget.
 DOUBLINGS = 6
 
@@ -52,13 +58,14 @@ DOUBLINGS = 6
 def search_power(done: int, budget: int, polish: bool = True) -> int:
     """The power p of the smooth bound for the rollout after ``done`` of ``budget``.
 
-    p = SMOOTH_POWER for the first SMOOTH_SHARE of the budget, then p = SMOOTH_POWER · 2^(DOUBLINGS (k − s)/(1 − s))
-    (k = done/budget, s = SMOOTH_SHARE, rounded down): doubled DOUBLINGS times by the end, where the bound is within
-    2^(1/p) − 1 < 0.2 % of the max for two tasks. Without ``polish`` p stays at SMOOTH_POWER."""
+    p = POPULATION_POWER for the first SMOOTH_SHARE of the budget, then
+    p = POPULATION_POWER · 2^(DOUBLINGS (k − s)/(1 − s)) (k = done/budget, s = SMOOTH_SHARE, rounded down): doubled
+    DOUBLINGS times by the end, where the bound is within 2^(1/p) − 1 < 0.3 % of the max for two tasks. Without
+    ``polish`` p stays at POPULATION_POWER."""
     k = done / max(budget, 1)
     if k <= SMOOTH_SHARE or not polish:
-        return SMOOTH_POWER
-    return int(SMOOTH_POWER * 2.0 ** (DOUBLINGS * (k - SMOOTH_SHARE) / (1.0 - SMOOTH_SHARE)))
+        return POPULATION_POWER
+    return int(POPULATION_POWER * 2.0 ** (DOUBLINGS * (k - SMOOTH_SHARE) / (1.0 - SMOOTH_SHARE)))
 
 
 def ranked_values(values: list[float], evs: list[Evaluation]) -> list[float]:
@@ -97,7 +104,7 @@ def population_search(
         seed: the search's seed; ``stage`` (the coarse-to-fine stage) and the restart enter pycma's seed.
         threads: threads rolling out a generation at once (≥ 1); the result does not depend on it.
         polish: sharpen the bound over the second part of the budget (:func:`search_power`; a coarse stage that a
-            finer one refines keeps p = SMOOTH_POWER).
+            finer one refines keeps p = POPULATION_POWER).
         observe: called as ``observe(index, x, evaluation)`` for every rollout in order, index 1-based.
         progress: called as ``progress(rollouts, best_cost)`` after every generation.
     """
