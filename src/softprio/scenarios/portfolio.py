@@ -4,8 +4,9 @@ The learning problems have several basins, and their balanced costs (the largest
 a single-sample strategy's step size collapses: one long run of the thesis's (1+1)-CMA-ES finds one basin and then
 spends most of its budget on ever smaller improvements along the ridge. The portfolio spends the same budget as
 
-1. a **leader**: :data:`LEADER_SHARE` of the budget on one run from the first start (equal priorities), which is
-   what an easy problem needs; beside it, on the other threads,
+1. a **leader**: :data:`LEADER_SHARE` of the budget on one run from the first start (equal priorities), at
+   :data:`LEADER_SIGMA` times the initial step sizes, which is what an easy problem needs; beside it, on the other
+   threads,
 2. a **screen**: :data:`SCREEN_SHARE` of the budget on seeded uniform points of the box, ranked (feasible first,
    then cost; infeasible by total violation);
 3. **rounds of successive halving**: ``runs`` members, the leader first, then the other starts (every strict
@@ -56,6 +57,12 @@ SCREEN_SHARE = 1.0 / 15.0
 #: Share of a stage's budget the first start's run gets before the portfolio (the first stage only): an easy
 #: problem is solved there, as by one run.
 LEADER_SHARE = 0.2
+#: The leader's initial step sizes as a multiple of σ0 (its first-round run goes on from the step size it ended
+#: with; the other members start at σ0). On ``softprio bench learn`` twice σ0 took the portfolio to the targets of
+#: kuka-ttc-elbow, kuka-ttc-ee, nao-ttc-left and nao-ttc-right in a median of 55, 135, 15 and 68 rollouts (53, 159,
+#: 11 and 109 at σ0; pycma 116, 377, 24 and 94.5), and on the default search space it changed the median learned
+#: costs of the eight portfolio scenarios (seeds 1–7) by −0.9 % to +0.2 %.
+LEADER_SIGMA = 2.0
 #: The power p of the smooth upper bound a member minimises in place of a balanced cost.
 SMOOTH_POWER = 8
 #: Members left after the last halving.
@@ -305,7 +312,7 @@ def portfolio_search(
     pool = ThreadPoolExecutor(max_workers=max(1, int(threads)), thread_name_prefix="softprio-learn")
     try:
         points = list(starts)
-        leader = _Member(points[0].copy(), sigma0.copy())
+        leader = _Member(points[0].copy(), LEADER_SIGMA * sigma0)
         n_lead = int(budget * LEADER_SHARE) if screen else 0
         n_screen = int(budget * SCREEN_SHARE) if screen else 0
         lead: Future[_Run] | None = None
