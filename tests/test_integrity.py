@@ -144,6 +144,17 @@ def test_exit_statuses(tmp_path: Path) -> None:
     assert cli("run", "nao-balanced", "--out", str(tmp_path / "x"), "--seed", "-1").returncode == 2
 
 
+def _communicate(proc: subprocess.Popen[str], timeout: float) -> tuple[str, str]:
+    """``proc.communicate(timeout)``; a process still running then is made to print every thread's stack
+    (faulthandler, on SIGABRT: the child runs with PYTHONFAULTHANDLER=1) and the test fails with it."""
+    try:
+        return proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGABRT)
+        _, stderr = proc.communicate(timeout=30)
+        pytest.fail(f"still running {timeout} s after the interrupt; its threads:\n{stderr[-6000:]}")
+
+
 def _wait_for(predicate, timeout: float) -> bool:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
@@ -159,13 +170,13 @@ def test_ctrl_c_during_a_rerun_keeps_the_previous_run(tmp_path: Path) -> None:
     assert cli("run", str(toml), "--out", str(out), "--quiet", "--no-figures").returncode == 0
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     long = write_toml(tmp_path / "long.toml", SMALL_TOML.format(name="long", evals=10**6))
-    env = {**os.environ, "MPLBACKEND": "Agg"}
+    env = {**os.environ, "MPLBACKEND": "Agg", "PYTHONFAULTHANDLER": "1"}
     proc = subprocess.Popen([sys.executable, "-m", "softprio.cli", "run", str(long), "--out", str(out), "--quiet"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     assert _wait_for(lambda: any(".softprio-stage-" in p.name for p in tmp_path.iterdir()), 60)
     time.sleep(0.5)
     proc.send_signal(signal.SIGINT)
-    stdout, stderr = proc.communicate(timeout=30)
+    stdout, stderr = _communicate(proc, 30)
     assert proc.returncode == 130
     assert "interrupted" in stderr and "Traceback" not in stdout + stderr
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # untouched
@@ -177,7 +188,7 @@ def test_ctrl_c_during_a_rerun_keeps_the_previous_run(tmp_path: Path) -> None:
 
 def test_ctrl_c_stops_reproduce_workers_and_writes_a_partial_summary(tmp_path: Path) -> None:
     out = tmp_path / "repro"
-    env = {**os.environ, "MPLBACKEND": "Agg"}
+    env = {**os.environ, "MPLBACKEND": "Agg", "PYTHONFAULTHANDLER": "1"}
     proc = subprocess.Popen(
         [sys.executable, "-m", "softprio.cli", "reproduce", "--out", str(out), "--jobs", "2", "--max-evals", "300",
          "--no-figures", "--quiet"],
@@ -192,7 +203,7 @@ def test_ctrl_c_stops_reproduce_workers_and_writes_a_partial_summary(tmp_path: P
     os.killpg(proc.pid, signal.SIGINT)  # what a terminal does on Ctrl-C: the whole process group
     time.sleep(0.2)
     os.killpg(proc.pid, signal.SIGINT)  # and a second Ctrl-C during the shutdown
-    stdout, stderr = proc.communicate(timeout=60)
+    stdout, stderr = _communicate(proc, 60)
     assert time.monotonic() - t0 < 10
     assert proc.returncode == 130
     assert "interrupted" in stderr and "Traceback" not in stdout + stderr and "KeyboardInterrupt" not in stderr

@@ -194,6 +194,19 @@ def test_html_report_is_self_contained(which: str, request: pytest.FixtureReques
         assert c["name"] in text
     assert "&lt;unit test&gt;" in text and "<unit test>" not in text  # summary extras, escaped
     assert f"{res.evaluation.cost:.6g}" in text
+    if which == "kuka":  # the KUKA scenarios damp the levels below each hierarchy's top
+        assert "<td>otc (exact), damping 0.01, below each top 0.02</td>" in text
+    else:
+        assert "<td>otc (exact), damping 0.01</td>" in text
+
+
+def test_the_controller_line_names_the_projected_damping_only_where_it_acts() -> None:
+    from softprio.report.html import _controller_text
+    from softprio.scenarios.schema import ControllerSpec
+
+    assert _controller_text(ControllerSpec(projected_damping=0.03)) == "otc (exact), damping 0.01, below each top 0.03"
+    assert _controller_text(ControllerSpec(form="thesis", projected_damping=0.03)) == "otc (thesis), damping 0.01"
+    assert _controller_text(ControllerSpec(type="soft", damping=0.05)) == "soft (exact), damping 0.05"
 
 
 def test_importing_report_is_light() -> None:

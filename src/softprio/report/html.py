@@ -354,6 +354,15 @@ def _table(header: list[str], rows: list[list[Any]], cls: str = "") -> str:
     return f'<table class="{cls}"><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>'
 
 
+def _controller_text(spec: Any) -> str:
+    """The controller's type, form and dampings, e.g. "otc (exact), damping 0.01, below each top 0.02" (the
+    projected damping only where it acts: the exact form of a hierarchy)."""
+    text = f"{spec.type} ({spec.form}), damping {spec.damping:g}"
+    if spec.projected_damping is not None and spec.form == "exact" and spec.type != "soft":
+        text += f", below each top {spec.projected_damping:g}"
+    return text
+
+
 def _tables(problem: Problem, result: LearnResult, baseline: Baseline | None, summary: dict[str, Any] | None) -> str:
     sc = problem.scenario
     thesis = sc.thesis.errors
@@ -397,7 +406,7 @@ def _tables(problem: Problem, result: LearnResult, baseline: Baseline | None, su
         ["rollouts (evaluations)", result.evaluations],
         ["seconds", round(float(result.seconds), 3)],
         ["seed", result.seed],
-        ["controller", f"{sc.controller.type} ({sc.controller.form})"],
+        ["controller", _controller_text(sc.controller)],
         ["robot", f"{problem.robot.name} ({problem.robot.n_joints} joints)"],
         ["steps", f"{sc.n_steps} × {sc.dt:g} s"],
     ]
