@@ -358,7 +358,7 @@ def _controller_text(spec: Any) -> str:
     """The controller's type, form and dampings, e.g. "otc (exact), damping 0.01, below each top 0.02" (the
     projected damping only where it acts: the exact form of a hierarchy)."""
     text = f"{spec.type} ({spec.form}), damping {spec.damping:g}"
-    if spec.projected_damping is not None and spec.form == "exact" and spec.type != "soft":
+    if spec.projected_damping is not None and spec.projects:
         text += f", below each top {spec.projected_damping:g}"
     return text
 

@@ -36,7 +36,7 @@ from softprio.scenarios.bounds import lower_bound
 from softprio.scenarios.learn import Baseline, LearnResult, deployed_problem, learn, ttc_baseline
 from softprio.scenarios.oracle import oracle_unsupported, trajectory_oracle
 from softprio.scenarios.problem import Problem, Taught, build_problem, teaching_key
-from softprio.scenarios.schema import Scenario
+from softprio.scenarios.schema import Scenario, projects_jacobians
 
 Progress = Callable[[int, int, float], None]
 #: The phase that loads the compiled rollout (compiles it, on the first run after installing: see softprio compile).
@@ -244,7 +244,7 @@ def chatter_hint(record: dict[str, Any]) -> str | None:
     if not vj or vj["learned"]["jumps"] <= CHATTER_SHARE * vj["steps"]:
         return None
     spec = record.get("spec", {}).get("controller", {})
-    if spec.get("form", "exact") == "exact" and spec.get("type", "otc") != "soft":
+    if projects_jacobians(spec.get("type", "otc"), spec.get("form", "exact")):
         remedy = ("[controller] projected_damping = 0.02 damps the lower tasks' projected Jacobians"
                   + (" (it is set: learned gains can bring the chatter back, [learning] gains = false keeps "
                      "the tasks' own)" if "projected_damping" in spec else "") + "; see the guide")

@@ -171,6 +171,12 @@ class RobotSpec(_Strict):
         return self
 
 
+def projects_jacobians(controller_type: str, form: str) -> bool:
+    """Whether a ``controller_type`` controller in ``form`` inverts projected Jacobians J_k N_{k−1}: the exact form
+    of a hierarchy (otc, strict); the thesis form inverts each task's own, the soft sum none."""
+    return controller_type != "soft" and form == "exact"
+
+
 class ControllerSpec(_Strict):
     type: Literal["otc", "strict", "soft"] = "otc"
     form: Literal["exact", "thesis"] = "exact"
@@ -183,6 +189,11 @@ class ControllerSpec(_Strict):
     max_joint_speed: Annotated[float, Field(gt=0)] | Annotated[list[Annotated[float, Field(gt=0)]],
                                                                Field(min_length=1)] = 2.0
     order: list[str] | None = None  # strict: task names, highest priority first
+
+    @property
+    def projects(self) -> bool:
+        """Whether the controller inverts projected Jacobians J_k N_{k−1}, where ``projected_damping`` acts."""
+        return projects_jacobians(self.type, self.form)
 
     @property
     def speed_bound(self) -> float | tuple[float, ...]:
