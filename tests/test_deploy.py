@@ -362,7 +362,8 @@ def test_every_accepted_form_of_q_and_t_gives_the_fast_paths_command(kind: str) 
 @pytest.mark.parametrize("kind", ["position", "general"])
 def test_the_typed_step_refuses_other_types_and_buffers_of_the_wrong_size(kind: str) -> None:
     from softprio.rollout.general_step import pack_general_plan
-    from softprio.rollout.step import pack_plan, typed_step
+    from softprio.rollout.online import typed_step
+    from softprio.rollout.step import pack_plan
 
     plan = kuka_plan(OTC()) if kind == "position" else _frame_plan(OTC())
     packed = (pack_plan if kind == "position" else pack_general_plan)(plan, params_for(plan))

@@ -18,7 +18,7 @@ MODEL = ("softprio.robots", "softprio.control", "softprio.rollout", "softprio.op
          "softprio.scenarios", "softprio.report", "softprio.tasks", "softprio.priorities")
 #: What runs things, writes run folders and talks to the user.
 ORCHESTRATION = ("softprio.runs", "softprio.sweep", "softprio.bench", "softprio.sim", "softprio.deploy",
-                 "softprio.cli", "softprio.launch", "softprio.compiled")
+                 "softprio.cli", "softprio.launch", "softprio.interrupts", "softprio.compiled")
 
 
 def _modules() -> dict[str, Path]:
@@ -125,3 +125,11 @@ def test_the_run_folder_has_one_owner() -> None:
 def test_no_import_cycle_runs_through(package: str) -> None:
     caught = [sorted(c) for c in cycles() if any(_within(m, (package,)) for m in c)]
     assert not caught, caught
+
+
+def test_the_import_graph_has_no_cycle() -> None:
+    """Not even through a deferred import: the console script imports the command line, which takes its signal
+    handling from softprio.interrupts, not back from the script; the online step's dispatch sits above both
+    kernels."""
+    assert not [sorted(c) for c in cycles()]
+

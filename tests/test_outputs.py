@@ -245,9 +245,9 @@ def test_an_interrupt_as_a_temporary_file_is_made_leaves_nothing_at_the_end(
 
 HALF_STAGED_SCRIPT = """
 import os, signal, sys
-from softprio import launch
+from softprio import interrupts
 from softprio.outputs import Stage, prepare_output
-launch.install_handlers()
+interrupts.install_handlers()
 stage = Stage(prepare_output(sys.argv[1]))  # not yet in the hands of staged()
 (stage.path / "result.json").write_text("{}")
 print(stage.path.name, flush=True)
@@ -255,7 +255,7 @@ try:
     os.kill(os.getpid(), signal.SIGINT)
     signal.pause()
 except KeyboardInterrupt as exc:
-    launch.quiet_exit(exc)
+    interrupts.quiet_exit(exc)
 """
 
 
@@ -268,9 +268,10 @@ def test_an_interrupted_command_leaves_no_staging_folder_it_made(tmp_path: Path)
 
 SIGINT_KEPT_SCRIPT = """
 import signal
-from softprio import launch
-launch.install_handlers()
-print(signal.getsignal(signal.SIGINT) is signal.SIG_IGN, signal.getsignal(signal.SIGTERM) is launch._raise_terminated)
+from softprio import interrupts
+interrupts.install_handlers()
+print(signal.getsignal(signal.SIGINT) is signal.SIG_IGN,
+      signal.getsignal(signal.SIGTERM) is interrupts._raise_terminated)
 """
 
 
@@ -288,10 +289,10 @@ def test_a_command_started_with_sigint_ignored_keeps_it_ignored(ignored: bool) -
 
 HANGING_CLEAN_UP_SCRIPT = """
 import atexit, subprocess, sys, threading
-from softprio import launch
+from softprio import interrupts
 from softprio.outputs import Stage, prepare_output
-launch.install_handlers()
-launch.SHUTDOWN_LIMIT = 1.0
+interrupts.install_handlers()
+interrupts.SHUTDOWN_LIMIT = 1.0
 stage = Stage(prepare_output(sys.argv[1]))
 if sys.argv[2] == "child":  # a clean-up that joins a process nothing stops (it shares our standard output)
     child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(600)"])
@@ -302,7 +303,7 @@ else:  # a clean-up that waits for nothing that comes
 try:
     raise KeyboardInterrupt
 except KeyboardInterrupt as exc:
-    launch.quiet_exit(exc)
+    interrupts.quiet_exit(exc)
 """
 
 
@@ -526,12 +527,12 @@ def _interrupt_at_timings(tmp_path: Path, make_args, check=None) -> None:  # typ
 
 REDELIVER_SCRIPT = """
 import os, signal, sys, time
-from softprio import launch
-launch.install_handlers()
+from softprio import interrupts
+interrupts.install_handlers()
 def slow_default_hook(unraisable):  # a signal comes while the hook runs
     os.kill(os.getpid(), signal.{sig})
     time.sleep(0.05)
-launch._default_unraisable = slow_default_hook
+interrupts._default_unraisable = slow_default_hook
 class Failing:
     def __del__(self):
         raise ValueError("from a finalizer")

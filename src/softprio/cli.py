@@ -638,7 +638,7 @@ def bench_sweep(
 
 
 def _interrupted(exc: BaseException | None = None) -> None:
-    from softprio.launch import quiet_exit
+    from softprio.interrupts import quiet_exit
 
     quiet_exit(exc if exc is not None else KeyboardInterrupt())
 
@@ -654,7 +654,7 @@ def main() -> None:
     or a usage error, as a one-line message), 130 after Ctrl-C and 143 after SIGTERM (one line, "interrupted" or
     "terminated").
     """
-    from softprio.launch import install_handlers
+    from softprio.interrupts import install_handlers
 
     install_handlers()
     warnings.showwarning = _show_warning
@@ -663,14 +663,14 @@ def main() -> None:
     except KeyboardInterrupt as exc:
         _interrupted(exc)
     except SoftprioError as exc:
-        from softprio.launch import interrupted
+        from softprio.interrupts import interrupted
 
         if interrupted():
             _interrupted(exc)
         _error_line(str(exc))
         sys.exit(2)
     except Exception as exc:
-        from softprio.launch import interrupted
+        from softprio.interrupts import interrupted
 
         if interrupted():  # a library turned the interrupt into an error of its own
             _interrupted(exc)
@@ -680,7 +680,7 @@ def main() -> None:
             _error_line(f"{exc.format_message()} (see '{command} --help')")
             sys.exit(int(exc.exit_code))
         raise
-    from softprio.launch import finish, work_done
+    from softprio.interrupts import finish, work_done
 
     work_done()
     if code == 130:  # the parser turned a Ctrl-C into its exit status

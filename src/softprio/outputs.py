@@ -476,7 +476,7 @@ def _forget_if_gone(path: Path) -> None:
 def remove_live_temporaries() -> list[str]:
     """Remove the staging folders and temporary files this process made and has not removed (an interrupt came
     before their writer took charge of them, or cut their removal short); returns their names. Run as the process
-    ends (``atexit``; :func:`softprio.launch.quiet_exit` runs it with the signals ignored, so a second interrupt
+    ends (``atexit``; :func:`softprio.interrupts.quiet_exit` runs it with the signals ignored, so a second interrupt
     cannot cut it)."""
     removed = []
     for path in sorted(_LIVE.copy()):

@@ -37,8 +37,9 @@ from numpy.typing import ArrayLike, NDArray
 from softprio.checks import as_float
 from softprio.errors import InputError
 from softprio.rollout.general_step import pack_general_plan
+from softprio.rollout.online import alpha_of, points_of, typed_step
 from softprio.rollout.plan import RolloutPlan
-from softprio.rollout.step import alpha_of, pack_plan, points_of, typed_step
+from softprio.rollout.step import pack_plan
 
 Array = NDArray[np.float64]
 

@@ -25,13 +25,11 @@ work area and a boolean one) instead of the thirty-odd arrays of the rollout ker
 :func:`softprio.rollout.buffers.view`: the fixed cost of a call into compiled code grows with its number of arguments
 (about 65 ns each here), and numba's own slicing and reshaping of a buffer costs about 70 ns a view; views built from
 the buffer's pointer cost next to nothing. :class:`~softprio.deploy.LearnedController` calls it through
-:func:`typed_step`, compiled for exactly the argument types it passes.
+:func:`softprio.rollout.online.typed_step`, compiled for exactly the argument types it passes.
 """
 
 from __future__ import annotations
 
-import functools
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -414,47 +412,9 @@ def online_step(fb: Array, ib: IntArray, wk: Array, locked: NDArray[np.bool_], q
     return k
 
 
-@functools.cache
-def typed_step(general: bool) -> Callable[..., int]:
-    """:func:`online_step` (or, ``general``, :func:`~softprio.rollout.general_step.general_online_step`) compiled
-    for exactly the argument types :class:`PackedStep` and a control loop pass: read-only float64 and int64
-    buffers, a float64 work area, a boolean one, C-contiguous float64 q and out, a float t. A call with any other
-    types raises TypeError at once, instead of compiling another version inside the caller's control loop."""
-    from numba import types
-
-    floats = types.Array(types.float64, 1, "C")
-    signature = types.int64(types.Array(types.float64, 1, "C", readonly=True),
-                            types.Array(types.int64, 1, "C", readonly=True), floats,
-                            types.Array(types.boolean, 1, "C"), floats, types.float64, floats)
-    if general:
-        from softprio.rollout.general_step import general_online_step as fn
-    else:
-        fn = online_step
-    typed: Callable[..., int] = njit(signature, cache=True, nogil=True, fastmath=_FASTMATH,
-                                     error_model="numpy")(fn.py_func)
-    return typed
-
-
-def _work_views(packed: PackedStep) -> tuple[int, int]:
-    """Offsets of the task points and of α in the work area of :func:`pack_plan`."""
+def work_offsets(packed: PackedStep) -> tuple[int, int]:
+    """Offsets of the task points (3 n_tasks floats) and of α (the last n_tasks) in the work area of
+    :func:`pack_plan`."""
     n, nt = packed.n_joints, packed.n_tasks
     xs = 2 * n + 2 * nt * 3 * n
     return xs, packed.work.shape[0] - nt
-
-
-def points_of(packed: PackedStep) -> Array:
-    """The task point positions (n_tasks, 3) [m] at the last step (a copy)."""
-    if packed.general:
-        from softprio.rollout.general_step import task_outputs
-
-        return np.ascontiguousarray(task_outputs(packed)[:, :3])
-    xs, _ = _work_views(packed)
-    return packed.work[xs : xs + 3 * packed.n_tasks].reshape(packed.n_tasks, 3).copy()
-
-
-def alpha_of(packed: PackedStep) -> Array:
-    """The task priorities (n_tasks,) used at the last step (a copy)."""
-    if packed.general:
-        return packed.work[: packed.n_tasks].copy()
-    _, a = _work_views(packed)
-    return packed.work[a:].copy()

@@ -81,7 +81,7 @@ class _Interrupts:
             signal.signal(sig, handler)
 
     def _handle(self, signum: int, frame: FrameType | None) -> None:
-        from softprio.launch import note_signal
+        from softprio.interrupts import note_signal
 
         note_signal(signum)
         if self._depth:
@@ -178,12 +178,12 @@ def _stderr_into(log: Path | None) -> Iterator[None]:
     during a worker's own start-up (the interpreter's start, before any code of ours can ignore it) ends it with a
     traceback: in the sweep's log, not on the user's terminal. After an interrupt the cluster's event loop may still
     start processes while the command ends, so standard error stays on the log; the command's last line goes to
-    the terminal through :func:`softprio.launch.keep_terminal_stderr`.
+    the terminal through :func:`softprio.interrupts.keep_terminal_stderr`.
     """
     if log is None:
         yield
         return
-    from softprio.launch import keep_terminal_stderr
+    from softprio.interrupts import keep_terminal_stderr
 
     sys.stderr.flush()
     saved = os.dup(2)
