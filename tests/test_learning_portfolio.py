@@ -120,6 +120,7 @@ def test_a_run_that_stops_early_is_followed_by_the_population_from_the_best_poin
         return out
 
     monkeypatch.setattr(learn_module, "minimize_run", first_run)
+    monkeypatch.setattr(learn_module, "RACE_RUNS", 1)  # one first run, not a race (tests/test_race.py)
     # on the thesis's search space the first (1+1) run of nao-tolerance-right converges (σ below its tolerance)
     # after about 900 of its 3000 rollouts
     runs = {}

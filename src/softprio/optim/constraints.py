@@ -21,7 +21,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from softprio.errors import OptimizationError
 
-__all__ = ["BoxBounds", "as_bounds", "check_constraint_values", "positive_violations"]
+__all__ = ["BoxBounds", "as_bounds", "box_transform", "box_transform_inverse", "check_constraint_values",
+           "positive_violations"]
 
 FloatArray = NDArray[np.float64]
 
@@ -90,6 +91,46 @@ def as_bounds(bounds: Any, n: int) -> BoxBounds | None:
             f"bounds must satisfy lower <= upper, got lower[{i}]={lower[i]} > upper[{i}]={upper[i]}"
         )
     return BoxBounds(lower, upper, np.flatnonzero(np.isfinite(lower)), np.flatnonzero(np.isfinite(upper)))
+
+
+def box_transform(y: FloatArray, lower: FloatArray, upper: FloatArray, margin: float) -> FloatArray:
+    """The point of the box [lower, upper] that search coordinates y stand for, coordinate by coordinate (the
+    bound handling of pycma's ``BoundTransform``, written out): with a = margin · (u − l) (0 < margin ≤ 1/2),
+    L = l − a, U = u + a and period P = 2 (U − L),
+
+        w = L + ((y − L) mod P), then w ← 2U − w where w > U          (folded into [L, U]; w = y there)
+        x = l + (w − L)² / (4a)   for w < l + a
+        x = u − (U − w)² / (4a)   for w > u − a
+        x = w                     otherwise.
+
+    x is y itself deep inside the box, bends smoothly (slope 1 at l + a, 0 at L) onto the face, and every y maps
+    into the box: a search in y needs no box constraints, and a point can sit on a face (or near it) without the
+    step distribution being shrunk across it, which is what a box's constraint vectors do. A coordinate with an
+    infinite bound is left alone. Shapes: y, lower, upper (n,); returns (n,).
+    """
+    x = np.array(y, dtype=np.float64)
+    span = upper - lower
+    ok = np.isfinite(span)
+    a = margin * np.where(ok, span, 0.0)
+    lo_, hi_ = np.where(ok, lower - a, 0.0), np.where(ok, upper + a, 0.0)
+    period = 2.0 * (hi_ - lo_)
+    xf = np.where(ok, x, 0.0)
+    w = np.where((lo_ <= xf) & (xf <= hi_), xf, lo_ + np.mod(xf - lo_, np.where(ok, period, 1.0)))
+    w = np.where(w > hi_, 2.0 * hi_ - w, w)
+    a_safe = np.where(ok, a, 1.0)
+    w = np.where(w < lower + a, lower + (w - lo_) ** 2 / (4.0 * a_safe), w)
+    w = np.where(w > upper - a, upper - (hi_ - w) ** 2 / (4.0 * a_safe), w)
+    return np.where(ok, w, x)
+
+
+def box_transform_inverse(x: FloatArray, lower: FloatArray, upper: FloatArray, margin: float) -> FloatArray:
+    """Search coordinates y in [l − a, u + a] with :func:`box_transform` (y) = x, for x in the box (n,)."""
+    x = np.asarray(x, dtype=np.float64)
+    span = upper - lower
+    ok = np.isfinite(span)
+    a = margin * np.where(ok, span, 0.0)
+    y = np.where(ok & (x < lower + a), lower - a + np.sqrt(np.maximum(4.0 * a * (x - lower), 0.0)), x)
+    return np.where(ok & (x > upper - a), upper + a - np.sqrt(np.maximum(4.0 * a * (upper - x), 0.0)), y)
 
 
 def check_constraint_values(value: Any, m: int | None) -> FloatArray:

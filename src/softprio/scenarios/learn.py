@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any, TypedDict
 
@@ -351,17 +351,24 @@ def _search(problem: Problem, space: Any, starts: list[Array], sigma0: Array, us
     lo, hi = space.bounds
     rng = np.random.default_rng([seed, len(starts), space.n])
     options = strategy_options(problem, space.n)
+    racing = stage == 0 and problem.scenario.optimizer.constants != "paper" and RACE_RUNS > 1
     best_res: OptimizeResult | None = None
     k = 0
     while used < stage_end:
         start_x = starts[k] if k < len(starts) else rng.uniform(lo, hi)
         offset = used
-        # the whole run compiled from a feasible start; no callback otherwise, so that the offspring outside the
-        # box are told in one compiled loop (fg reports progress)
-        res = minimize_run(evaluate.compiled, fg, start_x, sigma0, (lo, hi), stage_end - used, seed + restart, 0.0,
-                           options, reported).result
+        raced = _raced_run(evaluate, fg, start_x, sigma0, (lo, hi), stage_end - used, seed + restart, options,
+                           threads, reported) if racing and k == 0 else None
+        if raced is not None:
+            res, run_stops = raced
+            stops.extend(run_stops)
+        else:
+            # the whole run compiled from a feasible start; no callback otherwise, so that the offspring outside
+            # the box are told in one compiled loop (fg reports progress)
+            res = minimize_run(evaluate.compiled, fg, start_x, sigma0, (lo, hi), stage_end - used, seed + restart,
+                               0.0, options, reported).result
+            stops.append(dict(res.stop))
         used += int(res.evaluations)
-        stops.append(dict(res.stop))
         for e, f in res.history:
             if not history or f < history[-1][1]:
                 history.append((offset + int(e), float(f)))
@@ -380,6 +387,54 @@ def _search(problem: Problem, space: Any, starts: list[Array], sigma0: Array, us
             break
     assert best_res is not None
     return best_res, used, restart
+
+
+#: ``optimizer.constants = "tuned"``: the restarts method's first run from a feasible start is a race
+#: (:mod:`softprio.scenarios.race`) of this many runs, each with :data:`RACE_SHARE` of the stage's budget, in the
+#: coordinates of :func:`~softprio.optim.constraints.box_transform` with margin :data:`BOX_MARGIN`; the best goes on.
+#: On the thesis's search space kuka-constrained-ee reached ``softprio bench learn``'s target on 10 of its 11 seeds
+#: (one run with the box's offspring rejected: 5; pycma 1) in a median of 973 rollouts (816; pycma 1473), and on 19
+#: of seeds 12–33 (16).
+RACE_RUNS = 3
+RACE_SHARE = 0.1
+BOX_MARGIN = 0.1
+
+
+def _raced_run(evaluate: Scorer, fg: Callable[[Array], tuple[float, Array]], x0: Array, sigma0: Array,
+               bounds: tuple[Array, Array], budget: int, seed: int, options: Mapping[str, Any], threads: int,
+               report: Callable[[list[Evaluation]], None]) -> tuple[OptimizeResult, list[dict[str, float]]] | None:
+    """The race of :func:`~softprio.scenarios.race.race_search` from ``x0`` with ``budget`` rollouts (compiled where
+    ``evaluate`` is), or None where it does not run: x0 outside the box, a budget too small for the race's runs. An
+    infeasible x0 gets minimize's feasibility phase and one run from there, as without a race (its rollout made
+    once)."""
+    from softprio.scenarios.race import race_search
+
+    lo, hi = bounds
+    share = int(RACE_SHARE * budget)
+    if ((x0 < lo) | (x0 > hi)).any() or share < MIN_RACE_EVALS:
+        return None
+    f0, g0 = fg(x0)
+    if not (g0 <= 0.0).all():
+        return minimize_run(None, _answered(fg, x0, (f0, g0)), x0, sigma0, bounds, budget, seed, 0.0, options,
+                            report).result, []
+    return race_search(evaluate.compiled, evaluate, x0, f0, g0, sigma0, bounds, budget, seed, RACE_RUNS, share,
+                       BOX_MARGIN, options, threads, report)
+
+
+#: The fewest rollouts per run that make a race (with fewer, a single run).
+MIN_RACE_EVALS = 10
+
+
+def _answered(fg: Callable[[Array], tuple[float, Array]], x: Array, value: tuple[float, Array]
+              ) -> Callable[[Array], tuple[float, Array]]:
+    """``fg``, answering its first call at ``x`` with ``value`` (a rollout already made) instead of rolling out."""
+    pending = {x.tobytes(): value}
+
+    def call(y: Array) -> tuple[float, Array]:
+        hit = pending.pop(y.tobytes(), None)
+        return hit if hit is not None else fg(y)
+
+    return call
 
 
 def _parallel_search(problem: Problem, space: Any, starts: list[Array], sigma0: Array, used: int, share: int,
@@ -448,10 +503,12 @@ def search_method(problem: Problem, budget: int | None = None) -> str:
 
 def search_threads(problem: Problem, budget: int | None, threads: int) -> int:
     """How many of ``threads`` the search of ``problem`` with ``budget`` rollouts uses: all of them for the portfolio
-    and the population, and for the restarts method whose early stop hands over to the population
-    (``optimizer.restart = "population"``); one for the restarts method of the thesis's setting, whose runs go one
-    after the other."""
-    if search_method(problem, budget) == "restarts" and problem.scenario.optimizer.restart == "starts":
+    and the population, and for the restarts method whose first run is a race (``optimizer.constants = "tuned"``)
+    or whose early stop hands over to the population (``optimizer.restart = "population"``); one for the restarts
+    method of the thesis's setting, whose runs go one after the other."""
+    sc = problem.scenario
+    if search_method(problem, budget) == "restarts" and sc.optimizer.restart == "starts" and \
+            sc.optimizer.constants == "paper":
         return 1
     return threads
 

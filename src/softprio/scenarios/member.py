@@ -53,19 +53,39 @@ _NO_LIMIT = 2**62
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
+def _to_box(y: Array, lower: Array, upper: Array, a: Array, out: Array) -> None:
+    """:func:`~softprio.optim.constraints.box_transform` of y into ``out`` (a: the margin per coordinate, > 0),
+    compiled (a test holds the two equal)."""
+    for i in range(y.shape[0]):
+        lo_, hi_ = lower[i] - a[i], upper[i] + a[i]
+        period = 2.0 * (hi_ - lo_)
+        w = y[i] if lo_ <= y[i] <= hi_ else lo_ + ((y[i] - lo_) % period)
+        if w > hi_:
+            w = 2.0 * hi_ - w
+        if w < lower[i] + a[i]:
+            w = lower[i] + (w - lo_) ** 2 / (4.0 * a[i])
+        elif w > upper[i] - a[i]:
+            w = upper[i] - (hi_ - w) ** 2 / (4.0 * a[i])
+        out[i] = w
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
 def _member_rollouts(normals: Array, at: NDArray[np.int64], lower: Array, upper: Array,
                      lower_active: NDArray[np.intp], upper_active: NDArray[np.intp], x: Array, s: Array, v: Array,
                      A: Array, A_inv: Array, betas: Array, sigma0_sq: Array, fs: Array, counts: NDArray[np.int64],
                      consts: Array, ancestors: Array, z: Array, Az: Array, y: Array, budget: int, power: float,
                      rollout: Any, setup: Any, work: Any, out_x: Array, out_errors: Array, out_metrics: Array,
                      out_cost: Array, out_value: Array, out_success: NDArray[np.bool_], out_g: Array,
-                     compact: Array) -> tuple[int, int, int]:
+                     compact: Array, margin: Array, xt: Array) -> tuple[int, int, int]:
     """At most ``budget`` rollouts (and at most one chunk, ``out_x``'s rows) of the (1+1)-CMA-ES whose state the
     arrays are (see :mod:`softprio.optim.compiled`), in ``minimize``'s order: budget, stopping rules, sample
     inside the box, roll out, tell (infeasible, with the constraint values [g (m), 0 for the box (n_box)] in
     ``compact``, when a g_j > 0; else its value). Fills the chunk's rows (offspring, errors, metrics, cost, the
     told value, whether it was a success, g (chunk, m)) and returns (rollouts, offspring told outside the box, why
-    it returned)."""
+    it returned). With a ``margin`` (n,) (else empty), the search's points are coordinates of
+    :func:`~softprio.optim.constraints.box_transform` (margin: its a = margin · (u − l) per coordinate; the box is
+    then not carried as constraints, ``lower_active`` and ``upper_active`` are empty): each is rolled out at its
+    point of the box (``xt``, which ``out_x`` records)."""
     m_user = out_g.shape[1]
     done = 0
     told = 0
@@ -84,9 +104,13 @@ def _member_rollouts(normals: Array, at: NDArray[np.int64], lower: Array, upper:
         if status == _HALTED:
             continue  # a stopping rule holds: the check above says so
         g = out_g[done]
-        cost, value = score_point(y, rollout, setup, power, work, out_errors[done], out_metrics[done], g)
+        if margin.shape[0]:
+            _to_box(y, lower, upper, margin, xt)
+        else:
+            xt[:] = y
+        cost, value = score_point(xt, rollout, setup, power, work, out_errors[done], out_metrics[done], g)
         fy = value if math.isfinite(value) else math.inf
-        out_x[done] = y
+        out_x[done] = xt
         out_cost[done] = cost
         out_value[done] = fy
         feasible = True
@@ -127,7 +151,7 @@ def run_member(
     a feasible ``x0`` inside the box whose value ``f0`` (and, with A-level constraints, constraint values ``g0``,
     (m,)) is known (its rollout counts as the first of ``max_evals``), with fg the compiled score
     (:meth:`CompiledScore.score` at ``power``): minimize's optimisation phase (an infeasible start needs its
-    feasibility phase first: call minimize).
+    feasibility phase first: call minimize). :class:`MemberSearch` is the same run, resumable.
 
     Args:
         score: the problem's compiled score (:func:`~softprio.scenarios.scoring.compiled_score`).
@@ -145,56 +169,111 @@ def run_member(
     Returns:
         The run's result and its rollouts after x0, in order.
     """
-    if isinstance(max_evals, bool) or not isinstance(max_evals, int | np.integer) or max_evals < 1:
-        raise InputError(f"run_member's max_evals must be an integer >= 1, got {max_evals!r}")
-    m = score.n_constraints
-    if m and (g0 is None or np.shape(g0) != (m,) or not (np.asarray(g0) <= 0.0).all()):
-        raise InputError(f"run_member's start must satisfy the {m} A-level constraints (give their values g0); "
-                         "an infeasible start needs minimize's feasibility phase")
-    box = as_bounds(bounds, x0.shape[0])
-    if box is None or (box.values(x0) > 0.0).any():
-        raise InputError("run_member's start must lie inside the box")
-    stream = NormalStream(make_rng(seed))
-    es = CompiledCMAES11(x0, sigma0, f0, n_constraints=m + box.n_finite, n_box=box.n_finite, options=options,
-                         seed=stream)
-    work = score.work()
-    n, nt = x0.shape[0], score.n_tasks
-    out_x, out_e, out_m = np.empty((CHUNK, n)), np.empty((CHUNK, nt)), np.empty((CHUNK, nt))
-    out_c, out_v, out_s = np.empty(CHUNK), np.empty(CHUNK), np.zeros(CHUNK, dtype=np.bool_)
-    out_g, compact = np.empty((CHUNK, m)), np.zeros(m + box.n_finite)
-    evaluations, iterations = 1, 0
-    history: list[tuple[int, float]] = [(1, es.f)] if math.isfinite(es.f) else []
-    rollouts: list[tuple[Array, Evaluation]] = []
-    stop: dict[str, float] = {}
-    while True:
-        stream.ensure(n)
-        done, told, why = _member_rollouts(
-            stream.normals, stream.at, box.lower, box.upper, box.lower_active, box.upper_active, es._x, es._s,
-            es._v, es._A, es._A_inv, es._betas, es._sigma0_sq, es._fs, es._counts, es._consts, es._ancestors, es._z,
-            es._Az, es._y, max_evals - evaluations, float(power), score.rollout, score.setup, work, out_x, out_e,
-            out_m, out_c, out_v, out_s, out_g, compact)  # fmt: skip
-        iterations += told + done
-        chunk = []
-        for i in range(done):
-            evaluations += 1
-            ev = Evaluation(out_e[i].copy(), out_m[i].copy(), float(out_c[i]), out_g[i].copy())
-            rollouts.append((out_x[i].copy(), ev))
-            chunk.append(ev)
-            if out_s[i] and (not history or out_v[i] < history[-1][1]):
-                history.append((evaluations, float(out_v[i])))
-        if chunk and on_chunk is not None:
-            on_chunk(chunk)
-        if why == _BUDGET:
-            stop["max_evals"] = float(max_evals)
-        if why in (_BUDGET, _STOPPED):
-            stop.update(es.stop())
-            break
-    result = OptimizeResult(
-        x=es.x, f=es.f, feasible=True, evaluations=evaluations, constraint_evaluations=evaluations,
-        feasibility_evaluations=0, violations=np.zeros(m + 2 * n), stop=stop, history=tuple(history), sigma=es.sigma,
-        iterations=iterations,
-    )
-    return MemberRun(result, rollouts)
+    run = MemberSearch(score, x0, f0, sigma0, bounds, seed, power, options, g0)
+    rollouts = run.advance(max_evals, on_chunk)
+    return MemberRun(run.result(), rollouts)
+
+
+class MemberSearch:
+    """The compiled run of :func:`run_member`, resumable: :meth:`advance` goes on until a total number of
+    rollouts (or a stopping rule), :meth:`result` is the run so far.
+
+    ``margin`` > 0 (at most 1/2) searches coordinates of :func:`~softprio.optim.constraints.box_transform` with
+    that margin instead of rejecting the offspring outside the box: the box is then not carried as constraints, x0
+    is taken to its search coordinates by the inverse, and every point rolled out, recorded and returned is the
+    box's. ``counted=False``: x0's rollout was already counted elsewhere (another run from the same start), so
+    this run's rollouts are its offspring only.
+    """
+
+    def __init__(self, score: CompiledScore, x0: Array, f0: float, sigma0: Array, bounds: tuple[Array, Array],
+                 seed: int, power: float, options: CMAES11Options | Mapping[str, Any] | None = None,
+                 g0: Array | None = None, margin: float = 0.0, counted: bool = True) -> None:
+        from softprio.optim.constraints import box_transform_inverse
+
+        m = score.n_constraints
+        if m and (g0 is None or np.shape(g0) != (m,) or not (np.asarray(g0) <= 0.0).all()):
+            raise InputError(f"run_member's start must satisfy the {m} A-level constraints (give their values g0); "
+                             "an infeasible start needs minimize's feasibility phase")
+        box = as_bounds(bounds, x0.shape[0])
+        if box is None or (box.values(x0) > 0.0).any():
+            raise InputError("run_member's start must lie inside the box")
+        if not 0.0 <= margin <= 0.5 or (margin and not box.all_finite):
+            raise InputError(f"a member run's box margin must be in [0, 1/2] with a finite box, got {margin!r}")
+        n = x0.shape[0]
+        self.box, self.power, self.score, self.m, self._fraction = box, float(power), score, m, float(margin)
+        self.margin = margin * (box.upper - box.lower) if margin else np.zeros(0)
+        start = box_transform_inverse(x0, box.lower, box.upper, margin) if margin else x0
+        n_box = 0 if margin else box.n_finite
+        self._active = (np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)) if margin else \
+            (box.lower_active, box.upper_active)
+        self.stream = NormalStream(make_rng(seed))
+        self.es = CompiledCMAES11(start, sigma0, f0, n_constraints=m + n_box, n_box=n_box, options=options,
+                                  seed=self.stream)
+        self.work = score.work()
+        nt = score.n_tasks
+        self._out = (np.empty((CHUNK, n)), np.empty((CHUNK, nt)), np.empty((CHUNK, nt)), np.empty(CHUNK),
+                     np.empty(CHUNK), np.zeros(CHUNK, dtype=np.bool_), np.empty((CHUNK, m)), np.zeros(m + n_box))
+        self._xt = np.empty(n)
+        self.evaluations = 1 if counted else 0
+        self.iterations = 0
+        self.history: list[tuple[int, float]] = [(self.evaluations, self.es.f)] if math.isfinite(self.es.f) else []
+        self.stop: dict[str, float] = {}
+        self.stopped = False
+
+    @property
+    def x(self) -> Array:
+        """The parent, a point of the box (n,)."""
+        from softprio.optim.constraints import box_transform
+
+        x = self.es.x
+        return box_transform(x, self.box.lower, self.box.upper, self._fraction) if self._fraction else x
+
+    def advance(self, max_evals: int, on_chunk: Callable[[list[Evaluation]], None] | None = None
+                ) -> list[tuple[Array, Evaluation]]:
+        """Go on until ``max_evals`` rollouts in all (this run's, x0's included when counted) or a stopping rule;
+        returns the new rollouts, in order (each chunk's evaluations also go to ``on_chunk``)."""
+        if isinstance(max_evals, bool) or not isinstance(max_evals, int | np.integer) or max_evals < 1:
+            raise InputError(f"run_member's max_evals must be an integer >= 1, got {max_evals!r}")
+        es, stream, box = self.es, self.stream, self.box
+        out_x, out_e, out_m, out_c, out_v, out_s, out_g, compact = self._out
+        n = es._x.shape[0]
+        rollouts: list[tuple[Array, Evaluation]] = []
+        self.stop.pop("max_evals", None)
+        while not self.stopped:
+            stream.ensure(n)
+            done, told, why = _member_rollouts(
+                stream.normals, stream.at, box.lower, box.upper, self._active[0], self._active[1], es._x, es._s,
+                es._v, es._A, es._A_inv, es._betas, es._sigma0_sq, es._fs, es._counts, es._consts, es._ancestors,
+                es._z, es._Az, es._y, max_evals - self.evaluations, self.power, self.score.rollout,
+                self.score.setup, self.work, out_x, out_e, out_m, out_c, out_v, out_s, out_g, compact, self.margin,
+                self._xt)  # fmt: skip
+            self.iterations += told + done
+            chunk = []
+            for i in range(done):
+                self.evaluations += 1
+                ev = Evaluation(out_e[i].copy(), out_m[i].copy(), float(out_c[i]), out_g[i].copy())
+                rollouts.append((out_x[i].copy(), ev))
+                chunk.append(ev)
+                if out_s[i] and (not self.history or out_v[i] < self.history[-1][1]):
+                    self.history.append((self.evaluations, float(out_v[i])))
+            if chunk and on_chunk is not None:
+                on_chunk(chunk)
+            if why == _BUDGET:
+                self.stop["max_evals"] = float(max_evals)
+            if why in (_BUDGET, _STOPPED):
+                self.stop.update(es.stop())
+                self.stopped = why == _STOPPED
+                break
+        return rollouts
+
+    def result(self) -> OptimizeResult:
+        """The run so far as ``minimize``'s result (x a point of the box)."""
+        n = self.es._x.shape[0]
+        return OptimizeResult(
+            x=self.x, f=self.es.f, feasible=True, evaluations=self.evaluations, constraint_evaluations=self.evaluations,
+            feasibility_evaluations=0, violations=np.zeros(self.m + 2 * n), stop=dict(self.stop),
+            history=tuple(self.history), sigma=self.es.sigma, iterations=self.iterations,
+        )
 
 
 def minimize_run(score: CompiledScore | None, fg: Callable[[Array], tuple[float, Array]], x0: Array,

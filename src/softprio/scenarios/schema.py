@@ -459,7 +459,9 @@ class OptimizerSpec(_Strict):
     portfolio's members in its first round. ``threads``: threads evaluating rollouts at once, 0 for one per core; a
     seeded result does not depend on it. ``constants``: the (1+1)-CMA-ES's strategy constants, ``"paper"`` — Arnold &
     Hansen's (2010, 2012) as the thesis used them — or ``"tuned"`` (:data:`softprio.scenarios.learn.TUNED_CONSTANTS`: a
-    stronger constraint update, the p_thresh rule and mirrored sampling, better on ``softprio bench learn``).
+    stronger constraint update, the p_thresh rule and mirrored sampling; and the restarts method's first run a race of
+    :data:`~softprio.scenarios.learn.RACE_RUNS` runs in a box transform, :mod:`softprio.scenarios.race`; better on
+    ``softprio bench learn``).
     ``restart``: what the ``"restarts"`` method does when a run stops early (its step size or progress ran out) with
     rollouts left: ``"population"`` — the population search (:mod:`softprio.scenarios.population`) from the best point
     found, at σ0, for the rest of the stage; ``"starts"`` — the next (1+1) run from the next start (each strict
