@@ -136,6 +136,7 @@ def test_the_race_gives_the_best_run_the_rest_and_counts_every_rollout_once(comp
                                  None, threads, seen.extend)
         results.append((res, stops, [ev.cost for ev in seen]))
         assert res.evaluations == 300 and len(seen) == 299  # x0's rollout is the caller's
+        assert res.stop["max_evals"] == 300 == stops[-1]["max_evals"]
         lost = [s for s in stops if "race_lost" in s]
         assert len(lost) == 2 and all(s["race_lost"] >= res.history[-1][1] for s in lost)
         steps = [e for e, _ in res.history]

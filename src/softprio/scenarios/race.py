@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -159,6 +160,8 @@ def race_search(score: CompiledScore | None, evaluate: Callable[[Array], Evaluat
     history = [(offsets[k] + e, f) for k, m in enumerate(members) for e, f in m.history if 0 < e <= counts[k]]
     history += [(used + e - counts[best], f) for e, f in winner.history if e > counts[best]]
     out = winner.result()
+    if "max_evals" in out.stop:  # the race's budget, not the winner's own share of it
+        out = replace(out, stop={**out.stop, "max_evals": float(budget)})
     stops = [{**{r: v for r, v in m.stop.items() if r != "max_evals"}, "race_lost": m.es.f}
              for k, m in enumerate(members) if k != best]
     stops.append(dict(out.stop))
