@@ -170,3 +170,22 @@ def test_the_tuned_restarts_method_races_on_every_thread_and_the_thesis_setting_
     # a budget too small for the race's runs is one run
     small = learn(_problem("kuka-constrained-ee", **{"optimizer.max_evals": int(9 / RACE_SHARE)}), seed=1)
     assert not any("race_lost" in s for s in small.stop["runs"])
+
+
+def test_a_race_that_would_overrun_its_budget_is_refused() -> None:
+    problem = _problem("kuka-constrained-ee")
+    sp, x0, f0, g0 = _start(problem)
+    scorer = Scorer(problem, sp, None)
+    for runs, evals, budget in ((3, 30, 50), (3, 1, 10), (0, 10, 50)):
+        with pytest.raises(InputError, match="a race needs"):
+            race_search(None, scorer, x0, f0, g0, sp.sigma0(3.0), sp.bounds, budget, 1, runs, evals, BOX_MARGIN,
+                        None, 1, lambda evs: None)
+
+
+def test_an_infeasible_start_has_its_run_recorded_and_no_race() -> None:
+    # kuka-constrained-elbow starts infeasible: minimize's feasibility phase, then one run, as without a race
+    problem = _problem("kuka-constrained-elbow", **{"optimizer.max_evals": 200})
+    result = learn(problem, seed=1, threads=2)
+    assert result.evaluations == 200 and result.stop["runs"]
+    assert not any("race_lost" in s for s in result.stop["runs"])
+

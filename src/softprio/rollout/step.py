@@ -65,7 +65,7 @@ class PackedStep:
             the integer arrays: DH-form flags, prismatic flags, joint indices, chain lengths, last-joint flags,
             task chains, prefix sources, hierarchy orders and depths.
         work: scratch space of every intermediate quantity; after a step it holds the task points and α (see
-            :func:`points_of` and :func:`alpha_of`).
+            :func:`~softprio.rollout.online.points_of` and :func:`~softprio.rollout.online.alpha_of`).
         locked: scratch flags of the joints locked at their limits.
         general: packed by :func:`softprio.rollout.general_step.pack_general_plan` (orientation, pose or posture
             tasks: stepped by :func:`~softprio.rollout.general_step.general_online_step`), not by :func:`pack_plan`.

@@ -23,7 +23,7 @@ from softprio.control import StrictHierarchy
 from softprio.optim import OptimizeResult, default_parameters
 from softprio.optim.compiled import warm_up
 from softprio.rollout import RolloutPlan, RolloutResult
-from softprio.scenarios.member import minimize_run
+from softprio.scenarios.member import answered, minimize_run
 from softprio.scenarios.member import warm_up as warm_up_scoring
 from softprio.scenarios.problem import Evaluation, Problem
 from softprio.scenarios.scoring import Scorer
@@ -415,26 +415,15 @@ def _raced_run(evaluate: Scorer, fg: Callable[[Array], tuple[float, Array]], x0:
         return None
     f0, g0 = fg(x0)
     if not (g0 <= 0.0).all():
-        return minimize_run(None, _answered(fg, x0, (f0, g0)), x0, sigma0, bounds, budget, seed, 0.0, options,
-                            report).result, []
+        res = minimize_run(None, answered(fg, x0, (f0, g0)), x0, sigma0, bounds, budget, seed, 0.0, options,
+                           report).result
+        return res, [dict(res.stop)]
     return race_search(evaluate.compiled, evaluate, x0, f0, g0, sigma0, bounds, budget, seed, RACE_RUNS, share,
                        BOX_MARGIN, options, threads, report)
 
 
 #: The fewest rollouts per run that make a race (with fewer, a single run).
 MIN_RACE_EVALS = 10
-
-
-def _answered(fg: Callable[[Array], tuple[float, Array]], x: Array, value: tuple[float, Array]
-              ) -> Callable[[Array], tuple[float, Array]]:
-    """``fg``, answering its first call at ``x`` with ``value`` (a rollout already made) instead of rolling out."""
-    pending = {x.tobytes(): value}
-
-    def call(y: Array) -> tuple[float, Array]:
-        hit = pending.pop(y.tobytes(), None)
-        return hit if hit is not None else fg(y)
-
-    return call
 
 
 def _parallel_search(problem: Problem, space: Any, starts: list[Array], sigma0: Array, used: int, share: int,

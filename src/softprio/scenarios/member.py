@@ -192,11 +192,11 @@ class MemberSearch:
 
         m = score.n_constraints
         if m and (g0 is None or np.shape(g0) != (m,) or not (np.asarray(g0) <= 0.0).all()):
-            raise InputError(f"run_member's start must satisfy the {m} A-level constraints (give their values g0); "
+            raise InputError(f"a member run's start must satisfy the {m} A-level constraints (give their values g0); "
                              "an infeasible start needs minimize's feasibility phase")
         box = as_bounds(bounds, x0.shape[0])
         if box is None or (box.values(x0) > 0.0).any():
-            raise InputError("run_member's start must lie inside the box")
+            raise InputError("a member run's start must lie inside the box")
         if not 0.0 <= margin <= 0.5 or (margin and not box.all_finite):
             raise InputError(f"a member run's box margin must be in [0, 1/2] with a finite box, got {margin!r}")
         n = x0.shape[0]
@@ -233,7 +233,7 @@ class MemberSearch:
         """Go on until ``max_evals`` rollouts in all (this run's, x0's included when counted) or a stopping rule;
         returns the new rollouts, in order (each chunk's evaluations also go to ``on_chunk``)."""
         if isinstance(max_evals, bool) or not isinstance(max_evals, int | np.integer) or max_evals < 1:
-            raise InputError(f"run_member's max_evals must be an integer >= 1, got {max_evals!r}")
+            raise InputError(f"a member run's max_evals must be an integer >= 1, got {max_evals!r}")
         es, stream, box = self.es, self.stream, self.box
         out_x, out_e, out_m, out_c, out_v, out_s, out_g, compact = self._out
         n = es._x.shape[0]
@@ -292,12 +292,7 @@ def minimize_run(score: CompiledScore | None, fg: Callable[[Array], tuple[float,
         f0, g0 = fg(x0)
         if (g0 <= 0.0).all():
             return run_member(score, x0, f0, sigma0, bounds, max_evals, seed, power, options, on_chunk, g0=g0)
-        pending: dict[bytes, tuple[float, Array]] = {x0.tobytes(): (f0, g0)}
-
-        def call(x: Array) -> tuple[float, Array]:
-            hit = pending.pop(x.tobytes(), None)
-            return hit if hit is not None else fg(x)
-
+        call = answered(fg, x0, (f0, g0))
     return MemberRun(minimize(None, x0, sigma0, bounds=bounds, max_evals=max_evals, seed=seed, fg=call,
                               options=options), [])
 
@@ -316,3 +311,15 @@ def warm_up(problem: Any, space: Any) -> None:
     x = 0.5 * (lo + hi)
     start, f0 = score.score(x)
     run_member(score, x, f0, np.full(space.n, 0.1), (lo, hi), 3, 0, 8.0, g0=np.minimum(start.g, 0.0))
+
+
+def answered(fg: Callable[[Array], tuple[float, Array]], x: Array, value: tuple[float, Array]
+             ) -> Callable[[Array], tuple[float, Array]]:
+    """``fg``, answering its first call at ``x`` with ``value`` (a rollout already made) instead of rolling out."""
+    pending = {x.tobytes(): value}
+
+    def call(y: Array) -> tuple[float, Array]:
+        hit = pending.pop(y.tobytes(), None)
+        return hit if hit is not None else fg(y)
+
+    return call

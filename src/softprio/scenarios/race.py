@@ -128,7 +128,8 @@ def race_search(score: CompiledScore | None, evaluate: Callable[[Array], Evaluat
         margin: :func:`~softprio.optim.constraints.box_transform`'s margin.
         options: the runs' :class:`~softprio.optim.CMAES11Options`.
         threads: threads running the race.
-        report: called with the rollouts' evaluations in the fixed order above.
+        report: called with the rollouts' evaluations in the fixed order above (the race's once its runs end, the
+            winner's continuation chunk by chunk).
 
     Returns:
         (the result, in the whole race's terms: ``x``, ``f``, ``stop``, ``sigma`` the winner's, ``evaluations``
@@ -140,14 +141,19 @@ def race_search(score: CompiledScore | None, evaluate: Callable[[Array], Evaluat
         if score is not None else PythonMember(evaluate, x0, f0, sigma0, bounds, s, options, g0.shape[0], margin,
                                                counted=k == 0)
         for k, s in enumerate(race_seeds(seed, runs))]
-    share = min(race_evals, budget)
+    if runs < 1 or race_evals < 2 or runs * race_evals > budget:
+        raise InputError(f"a race needs runs >= 1 and 2 <= race_evals <= budget / runs, got {runs} runs of "
+                         f"{race_evals} rollouts for a budget of {budget}")
 
     def heat(k: int) -> list[tuple[Array, Evaluation]]:
-        # the first run counts x0's rollout; the others' own rollouts are their offspring
-        return members[k].advance(max(share if k == 0 else share - 1, 1))
+        # every run gets race_evals - 1 offspring: the first counts x0's rollout as well
+        return members[k].advance(race_evals if k == 0 else race_evals - 1)
 
-    with ThreadPoolExecutor(max_workers=max(1, min(threads if score is not None else 1, runs))) as pool:
-        heats = list(pool.map(heat, range(runs)))
+    if score is None or threads <= 1:  # in this thread: an interrupt stops the race at once
+        heats = [heat(k) for k in range(runs)]
+    else:
+        with ThreadPoolExecutor(max_workers=min(threads, runs)) as pool:
+            heats = list(pool.map(heat, range(runs)))
     counts = [m.evaluations for m in members]  # the first run's x0 included
     offsets = [sum(counts[:k]) for k in range(runs)]
     used = sum(counts)
@@ -157,8 +163,12 @@ def race_search(score: CompiledScore | None, evaluate: Callable[[Array], Evaluat
     winner = members[best]
     if budget > used:
         winner.advance(counts[best] + budget - used, report)
-    history = [(offsets[k] + e, f) for k, m in enumerate(members) for e, f in m.history if 0 < e <= counts[k]]
-    history += [(used + e - counts[best], f) for e, f in winner.history if e > counts[best]]
+    steps = [(offsets[k] + e, f) for k, m in enumerate(members) for e, f in m.history if 0 < e <= counts[k]]
+    steps += [(used + e - counts[best], f) for e, f in winner.history if e > counts[best]]
+    history: list[tuple[int, float]] = []
+    for e, f in steps:  # the best over the runs, as it improved in the fixed order
+        if not history or f < history[-1][1]:
+            history.append((e, f))
     out = winner.result()
     if "max_evals" in out.stop:  # the race's budget, not the winner's own share of it
         out = replace(out, stop={**out.stop, "max_evals": float(budget)})
