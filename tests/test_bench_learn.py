@@ -44,8 +44,11 @@ def _counting(problem: Problem, monkeypatch: pytest.MonkeyPatch) -> list[bytes]:
 def test_rows_follow_the_json_schema() -> None:
     rows = bench.run_learn_benchmark(seeds=2, scenarios=[SMALL], max_evals=60, threads=2)
     assert (rows[0]["scenario"], rows[0]["optimizer"]) == (SMALL, "softprio")
-    # the restarts method, whose population after an early stop runs on every thread; pycma on one
-    assert (rows[0]["method"], rows[0]["threads"]) == ("restarts", 2) and rows[1]["threads"] == 1
+    # the restarts method: at 60 rollouts too few for a race (its runs take a tenth each, at least 10), so one run
+    # on one thread, as the learner says it used; pycma on one
+    assert (rows[0]["method"], rows[0]["threads"]) == ("restarts", 1) and rows[1]["threads"] == 1
+    raced = bench.run_learn_benchmark(seeds=1, scenarios=[SMALL], max_evals=100, threads=2)
+    assert raced[0]["threads"] == 2  # the race's runs on both threads
     for row in rows:
         assert set(row) == ROW_KEYS
         assert row["runs"] == 2 and row["budget"] == 60 and row["target_rule"] == "absolute"

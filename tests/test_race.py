@@ -10,7 +10,7 @@ import pytest
 from softprio.errors import InputError
 from softprio.optim.constraints import box_transform, box_transform_inverse
 from softprio.scenarios import build_problem, learn, load_scenario
-from softprio.scenarios.learn import BOX_MARGIN, RACE_RUNS, RACE_SHARE, search_threads
+from softprio.scenarios.learn import BOX_MARGIN, RACE_RUNS, RACE_SHARE
 from softprio.scenarios.member import MemberSearch, _to_box
 from softprio.scenarios.overrides import apply_overrides, thesis_space
 from softprio.scenarios.problem import Evaluation, Problem
@@ -158,15 +158,13 @@ def test_race_seeds_keep_the_single_runs_seed_first() -> None:
 
 def test_the_tuned_restarts_method_races_on_every_thread_and_the_thesis_setting_does_not() -> None:
     problem = _problem("kuka-constrained-ee", **{"optimizer.max_evals": 300})
-    assert search_threads(problem, 300, 2) == 2
     raced = learn(problem, seed=1, threads=2)
     assert sum("race_lost" in s for s in raced.stop["runs"]) == RACE_RUNS - 1
-    assert raced.evaluations == 300 and raced.feasible
+    assert raced.evaluations == 300 and raced.feasible and raced.stop["threads"] == 2
     thesis = _problem("kuka-constrained-ee", **{"optimizer.max_evals": 300, "optimizer.constants": "paper",
                                                 "optimizer.restart": "starts"})
-    assert search_threads(thesis, 300, 2) == 1
     plain = learn(thesis, seed=1, threads=2)
-    assert not any("race_lost" in s for s in plain.stop["runs"])
+    assert not any("race_lost" in s for s in plain.stop["runs"]) and plain.stop["threads"] == 1
     # a budget too small for the race's runs is one run
     small = learn(_problem("kuka-constrained-ee", **{"optimizer.max_evals": int(9 / RACE_SHARE)}), seed=1)
     assert not any("race_lost" in s for s in small.stop["runs"])
@@ -188,4 +186,6 @@ def test_an_infeasible_start_has_its_run_recorded_and_no_race() -> None:
     result = learn(problem, seed=1, threads=2)
     assert result.evaluations == 200 and result.stop["runs"]
     assert not any("race_lost" in s for s in result.stop["runs"])
+    handed_over = any("generations" in s for s in result.stop["runs"])  # to the population, after an early stop
+    assert result.stop["threads"] == (2 if handed_over else 1)
 

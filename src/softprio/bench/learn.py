@@ -41,6 +41,7 @@ final best feasible cost over all runs (a run without a feasible rollout counts 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import statistics
 import time
@@ -92,12 +93,14 @@ class RunTrace:
         seed: the run's seed.
         feasible: per rollout, whether it was feasible, shape (n_rollouts,).
         cost: per rollout, its B-level cost, shape (n_rollouts,).
+        threads: threads the run used (the learner's ``stop["threads"]``; 1 for pycma).
     """
 
     optimizer: str
     seed: int
     feasible: NDArray[np.bool_]
     cost: Array
+    threads: int = 1
 
     @property
     def n_rollouts(self) -> int:
@@ -151,8 +154,8 @@ def softprio_trace(problem: Problem, seed: int, budget: int, threads: int | None
     from softprio.scenarios.learn import learn
 
     recorder = _Recorder()
-    learn(problem, seed=seed, max_evals=budget, threads=threads, observe=recorder.add)
-    return recorder.trace("softprio", seed)
+    result = learn(problem, seed=seed, max_evals=budget, threads=threads, observe=recorder.add)
+    return dataclasses.replace(recorder.trace("softprio", seed), threads=int(result.stop.get("threads", 1)))
 
 
 class _BudgetSpent(Exception):
@@ -308,7 +311,7 @@ def run_learn_benchmark(
         raise ConfigError(f"seeds must be an integer >= 1, got {seeds!r}")
     if max_evals is not None and (isinstance(max_evals, bool) or not isinstance(max_evals, int) or max_evals < 1):
         raise ConfigError(f"max_evals must be None or an integer >= 1, got {max_evals!r}")
-    from softprio.scenarios.learn import prepare, resolve_threads, search_method, search_threads
+    from softprio.scenarios.learn import prepare, resolve_threads, search_method
 
     n_threads = resolve_threads(0 if threads is None else threads)
     loaded = _scenarios(scenarios)
@@ -344,7 +347,7 @@ def run_learn_benchmark(
         for label, function, traces, seconds in runs:
             row = _row(scenario.name, label, function, traces, target, reaching, budget, seconds)
             method_used = search_method(problem, budget) if label == "softprio" else function
-            row["threads"] = search_threads(problem, budget, n_threads) if label == "softprio" else 1
+            row["threads"] = max(t.threads for t in traces)
             row["method"] = method_used
             rows.append(row)
             if progress is not None:

@@ -45,7 +45,7 @@ class LearnResult:
         seconds: wall time of the learning [s].
         seed: the optimiser's seed.
         history: (evaluations, best feasible cost) pairs.
-        stop: the optimiser's stop reasons.
+        stop: the optimiser's stop reasons (``runs``: one record per run), its ``method``, the ``threads`` it used.
         gains: every task's feedback gain [1/s] as the result runs it (learned, or the tasks' own), (n_tasks,).
         order: when a strict hierarchy beat the learned priorities (``[learning] strict_fallback``), its task order,
             highest priority first, and ``params`` is empty; None when the result is the learned priorities.
@@ -225,6 +225,10 @@ def learn(
     seconds = time.perf_counter() - start
     stop["resolutions"] = stages
     stop["method"] = method
+    # threads the search used: the portfolio's and the population's pool, the restarts method's race or its
+    # population after an early stop; else its runs one after the other on one
+    parallel = method != "restarts" or any("race_lost" in s or "generations" in s for s in stops)
+    stop["threads"] = n_threads if parallel else 1
     return LearnResult(sc.name, params, rollout, ev, problem.constraint_names, problem.task_names, used, seconds,
                        seed, history, stop, gains=np.asarray(gains, dtype=float), order=order,
                        n_rbf=plan.profile.n_rbf)
@@ -488,18 +492,6 @@ def search_method(problem: Problem, budget: int | None = None) -> str:
     n_stages = len(resolution_stages(sc.priorities.n_rbf, sc.learning.refine)) if problem.plan.n_params else 1
     per_param = (sc.optimizer.max_evals if budget is None else budget) / max(n_stages, 1) / max(n, 1)
     return "population" if n >= 2 and per_param >= POPULATION_EVALS_PER_PARAM else "portfolio"
-
-
-def search_threads(problem: Problem, budget: int | None, threads: int) -> int:
-    """How many of ``threads`` the search of ``problem`` with ``budget`` rollouts uses: all of them for the portfolio
-    and the population, and for the restarts method whose first run is a race (``optimizer.constants = "tuned"``)
-    or whose early stop hands over to the population (``optimizer.restart = "population"``); one for the restarts
-    method of the thesis's setting, whose runs go one after the other."""
-    sc = problem.scenario
-    if search_method(problem, budget) == "restarts" and sc.optimizer.restart == "starts" and \
-            sc.optimizer.constants == "paper":
-        return 1
-    return threads
 
 
 def resolve_threads(threads: int) -> int:
