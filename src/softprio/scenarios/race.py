@@ -3,8 +3,8 @@
 On problems with several basins, which basin one run of the (1+1)-CMA-ES ends in is settled by its first few
 hundred rollouts, from the first large steps away from the start. The race spends a share of the budget on
 :data:`~softprio.scenarios.learn.RACE_RUNS` runs from the start, each with its own seed and
-``share · budget`` rollouts (the start's one rollout shared), and gives the rest of the budget to the one whose
-parent is best; the others end there. Every run searches the coordinates of
+:data:`~softprio.scenarios.learn.RACE_SHARE` of the budget (the start's one rollout shared), and gives the rest of
+the budget to the one whose parent is best; the others end there. Every run searches the coordinates of
 :func:`~softprio.optim.constraints.box_transform` (pycma's way of keeping a search in a box) instead of rejecting
 offspring outside the box, so a run whose best point has coordinates on the box's faces is not slowed down by
 constraint updates across them; the A-level constraints keep the constraint vectors of Arnold & Hansen.
@@ -136,14 +136,14 @@ def race_search(score: CompiledScore | None, evaluate: Callable[[Array], Evaluat
         and ``history`` over every rollout of the race; one stop record per run: the others' (``race_lost``:
         their parent's value, with any stopping rule that held), then the winner's).
     """
+    if runs < 1 or race_evals < 2 or runs * race_evals > budget:
+        raise InputError(f"a race needs runs >= 1 and 2 <= race_evals <= budget / runs, got {runs} runs of "
+                         f"{race_evals} rollouts for a budget of {budget}")
     members: list[MemberSearch | PythonMember] = [
         MemberSearch(score, x0, f0, sigma0, bounds, s, 0.0, options, g0, margin=margin, counted=k == 0)
         if score is not None else PythonMember(evaluate, x0, f0, sigma0, bounds, s, options, g0.shape[0], margin,
                                                counted=k == 0)
         for k, s in enumerate(race_seeds(seed, runs))]
-    if runs < 1 or race_evals < 2 or runs * race_evals > budget:
-        raise InputError(f"a race needs runs >= 1 and 2 <= race_evals <= budget / runs, got {runs} runs of "
-                         f"{race_evals} rollouts for a budget of {budget}")
 
     def heat(k: int) -> list[tuple[Array, Evaluation]]:
         # every run gets race_evals - 1 offspring: the first counts x0's rollout as well
