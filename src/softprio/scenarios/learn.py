@@ -402,6 +402,8 @@ def _search(problem: Problem, space: Any, starts: list[Array], sigma0: Array, us
 RACE_RUNS = 3
 RACE_SHARE = 0.1
 BOX_MARGIN = 0.1
+#: The fewest rollouts per run that make a race (with fewer, a single run).
+MIN_RACE_EVALS = 10
 
 
 def _raced_run(evaluate: Scorer, fg: Callable[[Array], tuple[float, Array]], x0: Array, sigma0: Array,
@@ -424,10 +426,6 @@ def _raced_run(evaluate: Scorer, fg: Callable[[Array], tuple[float, Array]], x0:
         return res, [dict(res.stop)]
     return race_search(evaluate.compiled, evaluate, x0, f0, g0, sigma0, bounds, budget, seed, RACE_RUNS, share,
                        BOX_MARGIN, options, threads, report)
-
-
-#: The fewest rollouts per run that make a race (with fewer, a single run).
-MIN_RACE_EVALS = 10
 
 
 def _parallel_search(problem: Problem, space: Any, starts: list[Array], sigma0: Array, used: int, share: int,

@@ -104,13 +104,13 @@ def _member_rollouts(normals: Array, at: NDArray[np.int64], lower: Array, upper:
         if status == _HALTED:
             continue  # a stopping rule holds: the check above says so
         g = out_g[done]
+        point = y
         if margin.shape[0]:
             _to_box(y, lower, upper, margin, xt)
-        else:
-            xt[:] = y
-        cost, value = score_point(xt, rollout, setup, power, work, out_errors[done], out_metrics[done], g)
+            point = xt
+        cost, value = score_point(point, rollout, setup, power, work, out_errors[done], out_metrics[done], g)
         fy = value if math.isfinite(value) else math.inf
-        out_x[done] = xt
+        out_x[done] = point
         out_cost[done] = cost
         out_value[done] = fy
         feasible = True

@@ -169,14 +169,11 @@ def race_search(score: CompiledScore | None, evaluate: Callable[[Array], Evaluat
     for e, f in steps:  # the best over the runs, as it improved in the fixed order
         if not history or f < history[-1][1]:
             history.append((e, f))
-    out = winner.result()
-    if "max_evals" in out.stop:  # the race's budget, not the winner's own share of it
-        out = replace(out, stop={**out.stop, "max_evals": float(budget)})
+    stop = dict(winner.stop)
+    if "max_evals" in stop:  # the race's budget, not the winner's own share of it
+        stop["max_evals"] = float(budget)
     stops = [{**{r: v for r, v in m.stop.items() if r != "max_evals"}, "race_lost": m.es.f}
              for k, m in enumerate(members) if k != best]
-    stops.append(dict(out.stop))
     total = used + winner.evaluations - counts[best]
-    iterations = sum(m.iterations for m in members)
-    return OptimizeResult(x=out.x, f=out.f, feasible=True, evaluations=total, constraint_evaluations=total,
-                          feasibility_evaluations=0, violations=out.violations, stop=out.stop,
-                          history=tuple(history), sigma=out.sigma, iterations=iterations), stops
+    return replace(winner.result(), evaluations=total, constraint_evaluations=total, stop=stop,
+                   history=tuple(history), iterations=sum(m.iterations for m in members)), [*stops, dict(stop)]
